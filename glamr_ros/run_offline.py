@@ -214,20 +214,13 @@ def run_graph(info: BagInfo, out: Path, args: argparse.Namespace) -> dict[str, A
         player.start()
         progress = _Progress(info.frames, args.quiet)
         try:
-            while True:
-                g.check_alive()
-                rc = player.poll()
-                if rc is not None and rc != 0:
-                    raise GraphError(f"the bag player failed (exit {rc})\n{_tail(player)}")
-                n = len(humans.messages)
-                progress.show(n)
-                with lock:
-                    promised = end.get(HUMANS_TOPIC)
-                if promised is not None and n >= promised:
-                    break
-                if time.monotonic() - t_start > args.timeout:
-                    raise GraphError(f"no end after {args.timeout} s ({n} frames out)")
-                time.sleep(0.05)
+            try:
+                _follow(g, player, humans, progress, lock, end, t_start, args)
+            except KeyboardInterrupt:
+                # Ctrl-C: stop the graph cleanly and keep what was committed (run() reports it).
+                timings["interrupted"] = True
+                print("\nglamr run: interrupted; stopping the graph (Ctrl-C again to abort)",
+                      file=sys.stderr)  # fmt: skip
             progress.show(len(humans.messages), force=True)
             timings["processing_s"] = time.monotonic() - t_play
             arrivals = list(humans.arrival)
@@ -247,6 +240,27 @@ def run_graph(info: BagInfo, out: Path, args: argparse.Namespace) -> dict[str, A
     timings["graph_exit_status"] = rc
     timings["first_output_s"] = arrivals[0] - t_play if arrivals else None
     return timings
+
+
+def _follow(
+    g: Any, player: Any, humans: Any, progress: _Progress, lock: threading.Condition,
+    end: dict[str, int], t_start: float, args: argparse.Namespace,
+) -> None:  # fmt: skip
+    """Wait until the graph has committed every frame it promised (raises GraphError)."""
+    while True:
+        g.check_alive()
+        rc = player.poll()
+        if rc is not None and rc != 0:
+            raise GraphError(f"the bag player failed (exit {rc})\n{_tail(player)}")
+        n = len(humans.messages)
+        progress.show(n)
+        with lock:
+            promised = end.get(HUMANS_TOPIC)
+        if promised is not None and n >= promised:
+            break
+        if time.monotonic() - t_start > args.timeout:
+            raise GraphError(f"no end after {args.timeout} s ({n} frames out)")
+        time.sleep(0.05)
 
 
 def msgconv_counts(text: str) -> dict[str, int]:
@@ -392,8 +406,19 @@ def run(args: argparse.Namespace) -> int:
         write_result_bag(frames, out / "outputs")
         method = "batch"
     else:
-        timings = run_graph(info, out, args)
-        frames = read_result_bag(out / "outputs")
+        try:
+            timings = run_graph(info, out, args)
+        except KeyboardInterrupt:  # during start-up (run_graph handles it while playing)
+            print("\nglamr run: interrupted during start-up", file=sys.stderr)
+            timings = {"interrupted": True}
+        try:
+            frames = read_result_bag(out / "outputs")
+        except BagError:
+            if not timings.get("interrupted"):
+                raise
+            print(f"glamr run: interrupted before any output; logs in {out / 'logs'}",
+                  file=sys.stderr)  # fmt: skip
+            return 130
         method = "causal graph" + (" (composed)" if args.composed else "")
     summary = summarise(info, frames, timings, method)
     write_reports(info, out, frames, summary, not args.no_video)
@@ -402,6 +427,10 @@ def run(args: argparse.Namespace) -> int:
     if "camera_rotation_error_deg" in summary:
         print(f"camera rotation error: median {summary['camera_rotation_error_deg']['median']:.2f}"
               " deg")  # fmt: skip
+    if timings.get("interrupted"):
+        print("glamr run: interrupted by the user; the outputs above are the frames committed "
+              "until then", file=sys.stderr)  # fmt: skip
+        return 130
     return 0
 
 

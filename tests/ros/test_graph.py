@@ -240,6 +240,36 @@ def test_stage_node_killed_mid_run_rejoins_and_the_gap_is_reported(tmp_path: Pat
     assert "rejoining" in log
 
 
+@pytest.mark.slow
+def test_ctrl_c_stops_the_graph_and_keeps_the_committed_frames(tmp_path: Path) -> None:
+    """SIGINT to the whole process group (what a terminal's Ctrl-C does) mid-run: exit 130
+    within seconds, no node left behind, and the frames committed so far are summarised."""
+    bag = _synth_bag(tmp_path / "seq", seconds=8.0, people=1)
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "glamr_ros.cli", "run", str(bag), "--out", str(out),
+           "--quiet", "--no-video", "--param", "bag_player.rate:=1.0"]  # fmt: skip
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)  # fmt: skip
+    player_log = out / "logs" / "player" / "bag_player.log"
+    deadline = time.monotonic() + 120
+    while not (player_log.exists() and "matched" in player_log.read_text()):
+        assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
+        assert time.monotonic() < deadline
+        time.sleep(0.1)
+    time.sleep(4.0)  # about 120 of 240 frames played at rate 1
+    os.killpg(proc.pid, signal.SIGINT)
+    text, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 130, text
+    assert "interrupted" in text
+    s = json.loads((out / "summary.json").read_text())
+    assert s["timings"]["interrupted"] is True
+    assert 0 < s["frames_out"] < s["frames_in"] == 240, s
+    assert s["duplicate_frames"] == 0
+    time.sleep(1.0)
+    with pytest.raises(ProcessLookupError):  # the whole group is gone: no orphaned node
+        os.killpg(proc.pid, 0)
+
+
 DEMO_BAG = ROOT / "bags" / "demo"
 
 
