@@ -280,7 +280,6 @@ def demo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(not (DEMO_BAG / "metadata.yaml").exists(), reason="no demo bag (bags/)")
 def test_demo_bag_through_all_four_nodes_one_committed_output_per_frame(demo_run: Path) -> None:
     """Real video (bags/demo) through stages I-IV: exactly one committed /humans/global_poses
