@@ -155,6 +155,24 @@ def fk_identity_root(rest: FloatArray, body_pose: FloatArray) -> FloatArray:
     return np.stack(g_t)
 
 
+def rotation_to_axis_angle(R: FloatArray) -> FloatArray:
+    """One rotation (3, 3) -> axis-angle (3,) by OpenCV's Rodrigues (equal to
+    glamr_core.geometry.matrix_to_axis_angle to 1e-12, microseconds instead of the batched torch
+    path's per-call overhead; at exactly 180 degrees either axis sign may come out)."""
+    import cv2
+
+    aa, _ = cv2.Rodrigues(np.asarray(R, np.float64))
+    return np.asarray(aa, np.float64).reshape(3)
+
+
+def axis_angle_to_rotation(aa: FloatArray) -> FloatArray:
+    """One axis-angle (3,) -> rotation (3, 3) by OpenCV's Rodrigues (see above)."""
+    import cv2
+
+    R, _ = cv2.Rodrigues(np.asarray(aa, np.float64).reshape(3, 1))
+    return np.asarray(R, np.float64)
+
+
 def _resolve(path: str, default_name: str) -> Path:
     return Path(path) if path else WEIGHTS_DIR / default_name
 
@@ -410,7 +428,7 @@ class TrajectoryStage:
             if k not in by_index:
                 continue
             m = next(x for x in motions[k].people if x.observation.track_id == pid)
-            by_index[k][pid] = PersonTrajectory(m, ego, geo.matrix_to_axis_angle(R), p.copy())
+            by_index[k][pid] = PersonTrajectory(m, ego, rotation_to_axis_angle(R), p.copy())
 
     def _feed(self, pid: str, st: _Person3, joints: FloatArray) -> None:
         outs: list[Any] = []
@@ -530,19 +548,55 @@ class OptimizerStage:
         self._since: dict[str, int] = {}
         self._format: KeypointFormat | None = None
         self._kp_w: FloatArray | None = None
+        self._shape: tuple[FloatArray, FloatArray] | None = None  # J_template, J_shapedirs
         self._last = -1
         self.gaps: list[tuple[int, int]] = []
 
-    def _person(self, pt: PersonTrajectory) -> PersonFrameInput:
+    def joints_local(self, body_pose: FloatArray, betas: FloatArray) -> FloatArray:
+        """Joints (24, 3) of one pose (23, 3) and shape betas (B,) in the root frame, pelvis at 0
+        (identity root): the rest joints of the shape by the model's joint regressor, then the
+        numpy kinematic chain (fk_identity_root; equal to BodyModel.joints to 1e-15, several
+        times cheaper for one frame)."""
+        if self._shape is None:
+            self._shape = (self.body_model.J_template.detach().cpu().double().numpy(),
+                           self.body_model.J_shapedirs.detach().cpu().double().numpy())  # fmt: skip
+        jt, js = self._shape
+        nb = js.shape[-1]
+        b = np.zeros(nb)
+        given = np.asarray(betas, np.float64).reshape(-1)
+        if given.size > nb and np.any(given[nb:] != 0):
+            raise InputDataError(
+                f"betas have {given.size} entries but the body model has {nb} shape directions"
+            )
+        b[: min(nb, given.size)] = given[:nb]
+        rest = jt + js @ b
+        out: FloatArray = fk_identity_root(rest, body_pose) - rest[0]
+        return out
+
+    def _people(self, pts: list[PersonTrajectory]) -> list[PersonFrameInput]:
+        """Stage IV inputs of one frame's people (their keypoint points in one batched call)."""
+        if not pts:
+            return []
+        js = np.stack([self.joints_local(pt.motion.body_pose, pt.motion.betas) for pt in pts])
+        fmt = self._format
+        if fmt is None:
+            fmt = pts[0].motion.observation.keypoint_format
+        kps = np.asarray(smpl_to_keypoints(fmt, js), dtype=np.float64)
+        return [self._person(pt, j, kp) for pt, j, kp in zip(pts, js, kps, strict=True)]
+
+    def _person(self, pt: PersonTrajectory, joints: FloatArray | None = None,
+                points: FloatArray | None = None) -> PersonFrameInput:  # fmt: skip
+        """One person's stage IV input; ``joints`` (24, 3) and ``points`` (K, 3) as
+        :meth:`_people` computes them (else computed here)."""
         m = pt.motion
         obs = m.observation
         pid = obs.track_id
-        j = np.asarray(self.body_model.joints(m.body_pose[None], None, np.zeros((1, 3)),
-                                              m.betas[None]))[0]  # fmt: skip
+        j = self.joints_local(m.body_pose, m.betas) if joints is None else joints
         fmt = self._format if self._format is not None else obs.keypoint_format
         self._format = fmt
         K = len(keypoint_names(fmt))
-        pts = np.asarray(smpl_to_keypoints(fmt, j), dtype=np.float64)
+        pts = (np.asarray(smpl_to_keypoints(fmt, j), dtype=np.float64) if points is None
+               else points)  # fmt: skip
         kp = np.asarray(obs.keypoints_2d, dtype=np.float64).reshape(-1, 3)
         visible = bool(obs.visible and not m.infilled)
         if kp.shape != (K, 3) or obs.keypoint_format != fmt:
@@ -556,7 +610,7 @@ class OptimizerStage:
         self._since[pid] = 0 if visible else self._since.get(pid, 0) + 1
         return PersonFrameInput(
             track_id=pid, points_local=pts, kp2d=kp[:, :2].copy(), kp_conf=conf,
-            visible=visible, cam_rot=geo.axis_angle_to_matrix(obs.root_orient),
+            visible=visible, cam_rot=axis_angle_to_rotation(obs.root_orient),
             cam_pos=np.asarray(obs.root_position, dtype=np.float64),
             ego=np.asarray(pt.ego_trajectory, dtype=np.float64),
             spheres_local=j[list(SPHERE_JOINTS)].copy(),
@@ -575,7 +629,7 @@ class OptimizerStage:
                 humans.append(HumanPose(
                     track_id=p.track_id, observed=bool(p.visible), confidence=conf,
                     body_pose=pay.motion.body_pose.copy(),
-                    root_orient=geo.matrix_to_axis_angle(p.root_R), root_position=p.root_p.copy(),
+                    root_orient=rotation_to_axis_angle(p.root_R), root_position=p.root_p.copy(),
                     betas=pay.motion.betas.copy(),
                     joints=pay.joints_local @ p.root_R.T + p.root_p,
                 ))  # fmt: skip
@@ -591,7 +645,7 @@ class OptimizerStage:
         if self.optimizer is None:
             self.optimizer = CausalOptimizer(frame.intrinsics, self.config.causal,
                                              self.config.weights)  # fmt: skip
-        people = [self._person(pt) for pt in frame.people]
+        people = self._people(frame.people)
         present = {p.track_id for p in people}
         self._since = {k: v for k, v in self._since.items() if k in present}
         self._index[self._n] = frame.frame_index

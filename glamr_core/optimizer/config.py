@@ -132,12 +132,21 @@ class SolverConfig:
     pen_gate_m: float = 1.5
     """E_pen is only evaluated for pairs of people whose pelvises are closer than this (m) at
     the start of a solve."""
+    blas_threads: int | None = 1
+    """Threads the BLAS library (OpenBLAS under numpy / scipy) may use during a solve; None
+    leaves the library's setting. 1 by default: measured on the shared 2-core machine, the
+    threaded banded Cholesky of a 4-person window (1350 unknowns) took 0.5-2.7 s per call
+    under load against 1-2 ms on one thread."""
 
     def __post_init__(self) -> None:
         if self.method not in ("lm", "adam"):
             raise ConfigError(f"SolverConfig.method must be 'lm' or 'adam', got {self.method!r}")
         if self.max_iters < 1 or self.adam_iters < 1:
             raise ConfigError("SolverConfig.max_iters and adam_iters must be >= 1")
+        if self.blas_threads is not None and self.blas_threads < 1:
+            raise ConfigError(
+                f"SolverConfig.blas_threads must be >= 1 or None, got {self.blas_threads}"
+            )
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,9 @@ band of ``6 (3 (1 + P)) - 1`` sub-diagonals), adds Marquardt damping and solves 
 from __future__ import annotations
 
 import time
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.linalg
@@ -180,13 +182,30 @@ def solve_adam(
     return SolveStats("adam", cfg.adam_iters, cfg.adam_iters, e0, energy, 6 * n_vars, ms, terms)
 
 
+_BLAS: list[Any] = []  # the threadpoolctl controller, made once (it scans the loaded libraries)
+
+
+def _blas_limit(threads: int | None) -> AbstractContextManager[Any]:
+    """A context limiting the BLAS libraries' threads (``None``: no change)."""
+    if threads is None:
+        return nullcontext()
+    if not _BLAS:
+        from threadpoolctl import ThreadpoolController  # type: ignore[import-untyped]
+
+        _BLAS.append(ThreadpoolController())
+    limit: AbstractContextManager[Any] = _BLAS[0].limit(limits=threads, user_api="blas")
+    return limit
+
+
 def solve_window(
     w: Window, weights: EnergyWeights, cfg: SolverConfig, anchor_weight: float = 0.0
 ) -> SolveStats:
-    """Minimise the energy over the free frames of ``w`` (in place) with ``cfg.method``."""
-    if cfg.method == "adam":
-        return solve_adam(w, weights, cfg, anchor_weight)
-    return solve_lm(w, weights, cfg, anchor_weight)
+    """Minimise the energy over the free frames of ``w`` (in place) with ``cfg.method``,
+    the BLAS library limited to ``cfg.blas_threads`` threads meanwhile."""
+    with _blas_limit(cfg.blas_threads):
+        if cfg.method == "adam":
+            return solve_adam(w, weights, cfg, anchor_weight)
+        return solve_lm(w, weights, cfg, anchor_weight)
 
 
 __all__ = ["TERMS", "SolveStats", "solve_adam", "solve_lm", "solve_window"]

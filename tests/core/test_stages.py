@@ -108,3 +108,25 @@ def test_chain_commits_each_frame_once_and_batch_covers_all() -> None:
     b = run_batch(frames, cfg)
     assert [f.frame_index for f in b] == list(range(30))
     assert [len(f.humans) for f in b] == [len(f.people) for f in frames]
+
+
+def test_stage4_root_frame_joints_and_rotations_equal_the_reference_paths() -> None:
+    """The numpy fast paths of stage IV's per-frame input (root-frame FK with betas, one-rotation
+    Rodrigues) equal the body model and glamr_core.geometry to float rounding."""
+    from glamr_core import geometry as geo
+    from glamr_core.stages import OptimizerStage, axis_angle_to_rotation, rotation_to_axis_angle
+
+    st = OptimizerStage()
+    g = np.random.default_rng(3)
+    for _ in range(10):
+        pose, betas = g.normal(0, 0.5, (23, 3)), g.normal(0, 1.5, 10)
+        ref = np.asarray(st.body_model.joints(pose[None], None, np.zeros((1, 3)), betas[None]))
+        got = st.joints_local(pose, betas)
+        assert np.abs(got - ref[0]).max() < 1e-13
+        assert abs(got[0]).max() == 0.0  # pelvis at the root-frame origin
+        aa = g.normal(0, 1.0, 3)
+        R = axis_angle_to_rotation(aa)
+        assert np.abs(R - geo.axis_angle_to_matrix(aa)).max() < 1e-14
+        assert np.abs(rotation_to_axis_angle(R) - geo.matrix_to_axis_angle(R)).max() < 1e-12
+    with pytest.raises(InputDataError, match="shape directions"):
+        st.joints_local(np.zeros((23, 3)), np.ones(12))
