@@ -29,6 +29,7 @@ from glamr_core.types import (
     NUM_BETAS,
     SMPL_PARENTS,
     BodyMotion,
+    CameraDelta,
     CameraIntrinsics,
     FrameBodyMotion,
     FrameObservations,
@@ -46,6 +47,7 @@ FloatArray = npt.NDArray[np.float64]
 MessageFactory = Callable[..., Any]
 
 T_OBSERVATIONS = "glamr_msgs/msg/PersonObservationArray"
+T_CAMERA_MOTION = "glamr_msgs/msg/CameraMotion"
 T_BODY_MOTION = "glamr_msgs/msg/BodyMotionArray"
 T_TRAJECTORIES = "glamr_msgs/msg/TrajectoryArray"
 T_HUMANS = "glamr_msgs/msg/HumanPoseArray"
@@ -212,6 +214,46 @@ def msg_to_observations(msg: Any) -> FrameObservations:
     people = [msg_to_person_observation(p) for p in msg.people]
     _unique_ids([p.track_id for p in people], "PersonObservationArray")
     return FrameObservations(stamp_ns_of(msg), int(msg.frame_index), _msg_intrinsics(msg), people)
+
+
+def camera_motion_to_msg(
+    frame: FrameObservations, frame_id: str = "camera", make: MessageFactory = ROSBAGS
+) -> Any:
+    """The frame's camera_delta (or its absence: ``valid`` false) -> glamr_msgs/CameraMotion."""
+    cd = frame.camera_delta
+    q = np.array([0.0, 0.0, 0.0, 1.0])
+    if cd is not None:
+        q = np.asarray(geo.matrix_to_quaternion(np.asarray(cd.rotation, np.float64)))
+        if not np.all(np.isfinite(q)):
+            raise MessageConversionError("camera_delta.rotation contains NaN or inf")
+    return make(
+        T_CAMERA_MOTION,
+        header=_header(make, frame.stamp_ns, frame_id),
+        frame_index=int(frame.frame_index),
+        valid=cd is not None,
+        prev_stamp_ns=int(cd.prev_stamp_ns) if cd is not None else 0,
+        rotation=q.astype(np.float64),
+        inliers=int(cd.inliers) if cd is not None else 0,
+        rms_px=float(cd.rms_px) if cd is not None else 0.0,
+    )
+
+
+def msg_to_camera_delta(msg: Any) -> CameraDelta | None:
+    """glamr_msgs/CameraMotion -> CameraDelta (None where ``valid`` is false).
+
+    Raises:
+        MessageConversionError: a valid message whose quaternion is not finite or not of unit
+            length (1e-3)."""
+    if not bool(msg.valid):
+        return None
+    q = _arr(msg.rotation, 4, "CameraMotion.rotation")
+    n = float(np.linalg.norm(q)) if np.all(np.isfinite(q)) else float("nan")
+    if not abs(n - 1.0) < 1e-3:
+        raise MessageConversionError(
+            f"CameraMotion.rotation must be a unit quaternion (x, y, z, w), got {q}"
+        )
+    R = np.asarray(geo.quaternion_to_matrix(q / n), np.float64)
+    return CameraDelta(R, int(msg.prev_stamp_ns), int(msg.inliers), float(msg.rms_px))
 
 
 def _unique_ids(ids: list[str], what: str) -> None:

@@ -67,6 +67,7 @@ from glamr_core.stages import (
     OptimizerStageConfig,
     TrajectoryStage,
     TrajectoryStageConfig,
+    camera_delta_series,
     fk_identity_root,
 )
 from glamr_core.trajectory import (
@@ -557,7 +558,11 @@ class BatchPipeline:
             ))  # fmt: skip
             payloads.append([i.payload for i in inps])
         intr: CameraIntrinsics = frames[0].intrinsics
-        sol = solve_batch(SequenceInput(intr, T, series), cfg.weights, cfg.batch_solver)
+        seq = SequenceInput(intr, T, series)
+        vo = camera_delta_series(frames)
+        if vo is not None:  # image input: measured camera rotations (E_vo)
+            seq.camera_deltas, seq.camera_delta_ok = vo
+        sol = solve_batch(seq, cfg.weights, cfg.batch_solver)
         self.last_stats = sol.stats
         out = []
         for t, f in enumerate(frames):

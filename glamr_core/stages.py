@@ -53,7 +53,12 @@ from glamr_core.optimizer.causal import CausalOptimizer, CommittedFrame, PersonF
 from glamr_core.optimizer.config import CausalConfig, EnergyWeights
 from glamr_core.optimizer.problem import SPHERE_JOINTS
 from glamr_core.paths import repo_root
-from glamr_core.trajectory import TrajectoryPredictor, TrajectoryStream, trajectory_input
+from glamr_core.trajectory import (
+    TrajectoryPredictor,
+    TrajectoryStream,
+    step_streams,
+    trajectory_input,
+)
 from glamr_core.types import (
     INTERNAL_FPS,
     NUM_BETAS,
@@ -244,7 +249,8 @@ class InfillerStage:
             if len(people) != len(f.people):  # a stream must have committed everybody
                 missing = [o.track_id for o in f.people if o.track_id not in p.done]
                 raise RuntimeError(f"stage II: frame {f.frame_index} lacks {missing}")
-            out.append(FrameBodyMotion(f.stamp_ns, f.frame_index, f.intrinsics, people))
+            out.append(FrameBodyMotion(f.stamp_ns, f.frame_index, f.intrinsics, people,
+                                       f.camera_delta))  # fmt: skip
         return out
 
     def step(self, frame: FrameObservations) -> list[FrameBodyMotion]:
@@ -430,16 +436,35 @@ class TrajectoryStage:
             m = next(x for x in motions[k].people if x.observation.track_id == pid)
             by_index[k][pid] = PersonTrajectory(m, ego, rotation_to_axis_angle(R), p.copy())
 
-    def _feed(self, pid: str, st: _Person3, joints: FloatArray) -> None:
-        outs: list[Any] = []
-        if st.last_joints is not None and self.ratio > 1:
-            for j in range(1, self.ratio):
-                a = j / self.ratio
-                outs.extend(st.stream.step((1 - a) * st.last_joints + a * joints))
-        outs.extend(st.stream.step(joints))
-        st.last_joints = joints
-        st.n_in += 1
-        self._emit(pid, st, outs)
+    def _feed(self, items: list[tuple[str, _Person3, FloatArray]]) -> None:
+        """Feed one input frame of several people (pid, state, joints (69,)): the upsampling's
+        interpolated frames first, then the frame itself; at each of these internal frames the
+        people's network streams step as one batch (glamr_core.trajectory.step_streams)."""
+        outs: dict[str, list[Any]] = {pid: [] for pid, _, _ in items}
+        for j in range(1, self.ratio):
+            a = j / self.ratio
+            self._step_batch(
+                [(pid, st, (1 - a) * st.last_joints + a * x)
+                 for pid, st, x in items if st.last_joints is not None],
+                outs,
+            )  # fmt: skip
+        self._step_batch(items, outs)
+        for pid, st, x in items:
+            st.last_joints = x
+            st.n_in += 1
+            self._emit(pid, st, outs[pid])
+
+    @staticmethod
+    def _step_batch(batch: list[tuple[str, _Person3, FloatArray]], outs: dict[str, list[Any]]
+                    ) -> None:  # fmt: skip
+        nets = [(pid, st, x) for pid, st, x in batch if isinstance(st.stream, TrajectoryStream)]
+        if nets:
+            res = step_streams([st.stream for _, st, _ in nets], [x for _, _, x in nets])
+            for (pid, _, _), r in zip(nets, res, strict=True):
+                outs[pid].extend(r)
+        for pid, st, x in batch:
+            if not isinstance(st.stream, TrajectoryStream):
+                outs[pid].extend(st.stream.step(x))
 
     def _end_person(self, pid: str) -> None:
         st = self._people.pop(pid)
@@ -453,7 +478,8 @@ class TrajectoryStage:
                       if m.observation.track_id in done]  # fmt: skip
             if len(people) != len(f.people):
                 raise RuntimeError(f"stage III: frame {f.frame_index} incomplete")
-            out.append(FrameTrajectories(f.stamp_ns, f.frame_index, f.intrinsics, people))
+            out.append(FrameTrajectories(f.stamp_ns, f.frame_index, f.intrinsics, people,
+                                         f.camera_delta))  # fmt: skip
         return out
 
     def step(self, frame: FrameBodyMotion) -> list[FrameTrajectories]:
@@ -470,6 +496,7 @@ class TrajectoryStage:
         present = {m.observation.track_id for m in frame.people}
         for pid in [p for p in self._people if p not in present]:
             self._end_person(pid)
+        feed: list[tuple[str, _Person3, FloatArray]] = []
         for m in frame.people:
             pid = m.observation.track_id
             if pid not in self._people:
@@ -478,7 +505,9 @@ class TrajectoryStage:
             if self.source is not None:
                 self._emit(pid, self._people[pid], self._people[pid].stream.step(m))
             else:
-                self._feed(pid, self._people[pid], self._joints(m.body_pose))
+                feed.append((pid, self._people[pid], self._joints(m.body_pose)))
+        if feed:
+            self._feed(feed)
         lag_frames = -(-self.lag // self.ratio)  # ceil
         out.extend(self._ready(frame.frame_index - lag_frames))
         return out
@@ -549,7 +578,11 @@ class OptimizerStage:
         self._format: KeypointFormat | None = None
         self._kp_w: FloatArray | None = None
         self._shape: tuple[FloatArray, FloatArray] | None = None  # J_template, J_shapedirs
+        self._shape: tuple[FloatArray, FloatArray] | None = None  # J_template, J_shapedirs
         self._last = -1
+        self._last_stamp = -1
+        self.camera_deltas = 0
+        """Frames whose measured camera rotation (FrameTrajectories.camera_delta) stage IV used."""
         self.gaps: list[tuple[int, int]] = []
 
     def joints_local(self, body_pose: FloatArray, betas: FloatArray) -> FloatArray:
@@ -642,6 +675,12 @@ class OptimizerStage:
         if _check_order(self._last, frame.frame_index, "stage IV"):
             self.gaps.append((self._last, frame.frame_index))
         self._last = frame.frame_index
+        # E_vo: the measured camera rotation, if it is relative to the previous frame stage IV saw
+        cd = frame.camera_delta
+        delta = cd.rotation if cd is not None and cd.prev_stamp_ns == self._last_stamp else None
+        self._last_stamp = frame.stamp_ns
+        if delta is not None:
+            self.camera_deltas += 1
         if self.optimizer is None:
             self.optimizer = CausalOptimizer(frame.intrinsics, self.config.causal,
                                              self.config.weights)  # fmt: skip
@@ -649,7 +688,7 @@ class OptimizerStage:
         present = {p.track_id for p in people}
         self._since = {k: v for k, v in self._since.items() if k in present}
         self._index[self._n] = frame.frame_index
-        committed = self.optimizer.step(self._n, frame.stamp_ns, people)
+        committed = self.optimizer.step(self._n, frame.stamp_ns, people, delta)
         self._n += 1
         return self._world(committed)
 
@@ -707,7 +746,13 @@ class StreamingChain:
             return f
         from glamr_core import msgconv
 
-        return msgconv.msg_to_trajectories(msgconv.trajectories_to_msg(f))
+        out = msgconv.msg_to_trajectories(msgconv.trajectories_to_msg(f))
+        if f.camera_delta is not None:  # the graph carries it on /glamr/camera_motion
+            cm = msgconv.camera_motion_to_msg(
+                FrameObservations(f.stamp_ns, f.frame_index, f.intrinsics, [], f.camera_delta)
+            )
+            out.camera_delta = msgconv.msg_to_camera_delta(cm)
+        return out
 
     def _w(self, frames: list[FrameWorldPoses]) -> list[FrameWorldPoses]:
         if not self.message_precision:
@@ -746,6 +791,21 @@ class StreamingChain:
 # --------------------------------------------------------------------------------------------
 # Batch reference
 # --------------------------------------------------------------------------------------------
+
+
+def camera_delta_series(frames: list[FrameObservations]
+                        ) -> tuple[FloatArray, npt.NDArray[np.bool_]] | None:  # fmt: skip
+    """The frames' measured camera rotations as batch stage IV input: D (T, 3, 3) with D[t] =
+    R_{cam t-1 <- cam t} and ok (T,) where frame t's CameraDelta is relative to frame t-1;
+    None when no frame has one (observation-level input: E_vo is absent)."""
+    T = len(frames)
+    D = np.tile(np.eye(3), (T, 1, 1))
+    ok = np.zeros(T, bool)
+    for t in range(1, T):
+        cd = frames[t].camera_delta
+        if cd is not None and cd.prev_stamp_ns == frames[t - 1].stamp_ns:
+            D[t], ok[t] = cd.rotation, True
+    return (D, ok) if ok.any() else None
 
 
 def run_batch(
@@ -816,6 +876,9 @@ def run_batch(
         ))  # fmt: skip
         payloads.append([i.payload for i in inputs])
     seq = SequenceInput(frames[0].intrinsics, len(frames), persons)
+    vo = camera_delta_series(frames)
+    if vo is not None:
+        seq.camera_deltas, seq.camera_delta_ok = vo
     sol = solve_batch(seq, cfg.optimizer.weights)
     out = [FrameWorldPoses(f.stamp_ns, f.frame_index, True, sol.T_world_cam[t].copy(), [])
            for t, f in enumerate(frames)]  # fmt: skip

@@ -101,6 +101,27 @@ class PersonObservation:
     joints_3d: FloatArray
 
 
+@dataclass(frozen=True)
+class CameraDelta:
+    """Image-based camera rotation from the previous image to this one (stage I's background
+    motion estimate, glamr_core.perception.camera_motion; stage IV's optional E_vo term).
+
+    Attributes:
+        rotation: (3, 3) R_{cam t-1 <- cam t} = R_world_cam(t-1)^T R_world_cam(t): a direction
+            d_t in this image's camera frame is d_{t-1} = rotation @ d_t in the previous one,
+            so for a purely rotating camera pixels map as x_{t-1} ~ K rotation K^-1 x_t.
+        prev_stamp_ns: stamp of the image it is relative to (stage IV uses the measurement only
+            when its previous frame has this stamp).
+        inliers: background correspondences consistent with the rotation.
+        rms_px: their reprojection error (root mean square, pixels).
+    """
+
+    rotation: FloatArray
+    prev_stamp_ns: int
+    inliers: int
+    rms_px: float
+
+
 @dataclass
 class FrameObservations:
     """All stage I observations of one image."""
@@ -109,6 +130,8 @@ class FrameObservations:
     frame_index: int
     intrinsics: CameraIntrinsics
     people: list[PersonObservation] = field(default_factory=list)
+    camera_delta: CameraDelta | None = None
+    """Camera rotation since the previous image, when stage I estimated one."""
 
 
 @dataclass
@@ -127,6 +150,8 @@ class FrameBodyMotion:
     frame_index: int
     intrinsics: CameraIntrinsics
     people: list[BodyMotion] = field(default_factory=list)
+    camera_delta: CameraDelta | None = None
+    """Forwarded from the frame's FrameObservations (stage I)."""
 
 
 @dataclass
@@ -151,6 +176,8 @@ class FrameTrajectories:
     frame_index: int
     intrinsics: CameraIntrinsics
     people: list[PersonTrajectory] = field(default_factory=list)
+    camera_delta: CameraDelta | None = None
+    """Forwarded from the frame's FrameObservations (stage I)."""
 
 
 @dataclass

@@ -15,6 +15,7 @@ import numpy.typing as npt
 import torch
 
 from glamr_core.errors import InputDataError
+from glamr_core.geometry import project_to_so3
 from glamr_core.optimizer.config import EnergyWeights, SolverConfig
 from glamr_core.optimizer.init import (
     DEFAULT_T_WORLD_CAM,
@@ -38,8 +39,22 @@ class SequenceInput:
     intrinsics: CameraIntrinsics
     num_frames: int
     persons: list[PersonSeries]
+    camera_deltas: FloatArray | None = None
+    """(T, 3, 3) measured camera rotation R_{cam t-1 <- cam t} from frame t-1 to t
+    (glamr_core.types.CameraDelta), for E_vo and the camera initialisation; None = none."""
+    camera_delta_ok: npt.NDArray[np.bool_] | None = None
+    """(T,) where ``camera_deltas`` holds a measurement (entry 0 is never used)."""
 
     def validate(self) -> None:
+        if (self.camera_deltas is None) != (self.camera_delta_ok is None):
+            raise InputDataError("SequenceInput: give camera_deltas and camera_delta_ok together")
+        if self.camera_deltas is not None and self.camera_delta_ok is not None:
+            T = self.num_frames
+            if self.camera_deltas.shape != (T, 3, 3) or self.camera_delta_ok.shape != (T,):
+                raise InputDataError(
+                    f"SequenceInput: camera_deltas must be ({T}, 3, 3) and camera_delta_ok "
+                    f"({T},), got {self.camera_deltas.shape} and {self.camera_delta_ok.shape}"
+                )
         for p in self.persons:
             p.validate()
             if p.start < 0 or p.start + p.n > self.num_frames:
@@ -79,9 +94,12 @@ class BatchSolution:
     initialisation, before optimisation)."""
 
 
-def initialise(seq: SequenceInput) -> BatchSolution:
+def initialise(seq: SequenceInput, use_camera_deltas: bool = True) -> BatchSolution:
     """Paper initialisation: align each person's stage III trajectory at their start, then the
-    camera per frame from the visible people (held when nobody is visible)."""
+    camera per frame from the visible people (held when nobody is visible). With measured
+    camera rotations (``seq.camera_deltas``, ``use_camera_deltas``) the camera's rotation is
+    instead the previous frame's turned by the measurement (its centre still from the people),
+    and people starting later are aligned with that camera."""
     T = seq.num_frames
     own = [own_frame_trajectory(p.ego) for p in seq.persons]
     aligned: dict[int, tuple[FloatArray, FloatArray]] = {}
@@ -100,8 +118,18 @@ def initialise(seq: SequenceInput) -> BatchSolution:
                 out.append((R[k], pp[k], s.cam_rot[k], s.cam_pos[k]))
         return out
 
-    for t in range(T):
+    vo = seq.camera_deltas if use_camera_deltas else None
+    vo_ok = seq.camera_delta_ok
+
+    def camera(t: int) -> FloatArray | None:
         cam = initial_camera(t, visible_people(t), last)
+        if vo is not None and vo_ok is not None and vo_ok[t] and last is not None:
+            centre = (cam if cam is not None else last)[:3, 3]
+            cam = pose(project_to_so3(last[:3, :3] @ vo[t]), centre)
+        return cam
+
+    for t in range(T):
+        cam = camera(t)
         for i in starts.get(t, []):
             R, pp = own[i]
             s = seq.persons[i]
@@ -110,7 +138,7 @@ def initialise(seq: SequenceInput) -> BatchSolution:
             else:
                 W = cam @ pose(s.cam_rot[0], s.cam_pos[0])
                 aligned[i] = align_to(R, pp, W[:3, :3], W[:3, 3])
-            cam = initial_camera(t, visible_people(t), last)
+            cam = camera(t)
         cams[t] = cam
         if cam is not None:
             last = cam
@@ -162,12 +190,16 @@ def solve_batch(
     seq.validate()
     weights = weights or EnergyWeights()
     solver = solver or SolverConfig()
-    init = initialise(seq)
+    init = initialise(seq, weights.lambda_vo > 0)
     if not optimise or not seq.persons or seq.num_frames == 0:
         return init
     K = seq.persons[0].points_local.shape[1]
     w = empty_window(len(seq.persons), seq.num_frames, K)
     fill_window(w, seq.persons, 0, seq.intrinsics, weights)
+    if seq.camera_deltas is not None and seq.camera_delta_ok is not None:
+        w.vo_R = torch.from_numpy(np.asarray(seq.camera_deltas, np.float64).copy())
+        w.vo_ok = torch.from_numpy(np.asarray(seq.camera_delta_ok, bool).copy())
+        w.vo_ok[0] = False
     w.cam_R = torch.from_numpy(init.T_world_cam[:, :3, :3].copy())
     w.cam_t = torch.from_numpy(init.T_world_cam[:, :3, 3].copy())
     for i, pr in enumerate(init.persons):

@@ -95,6 +95,7 @@ class _Frame:
     cam_t: FloatArray
     people: dict[str, _PersonFrame] = field(default_factory=dict)
     committed_T: FloatArray | None = None
+    vo: FloatArray | None = None  # (3, 3) measured R_{cam t-1 <- cam t}, E_vo
 
 
 @dataclass
@@ -151,10 +152,11 @@ class CausalOptimizer:
             (q.R, q.p, q.inp.cam_rot, q.inp.cam_pos) for i in ids if (q := fr.people[i]).inp.visible
         ]
 
-    def _append(self, index: int, stamp_ns: int, people: list[PersonFrameInput]) -> None:
+    def _append(self, index: int, stamp_ns: int, people: list[PersonFrameInput],
+                vo: FloatArray | None = None) -> None:  # fmt: skip
         prev = self.frames[-1] if self.frames else None
         last_cam = pose(prev.cam_R, prev.cam_t) if prev is not None else None
-        fr = _Frame(index, stamp_ns, np.eye(3), np.zeros(3))
+        fr = _Frame(index, stamp_ns, np.eye(3), np.zeros(3), vo=vo)
         cont, new = [], []
         for inp in people:
             if prev is not None and inp.track_id in prev.people:
@@ -167,11 +169,16 @@ class CausalOptimizer:
                 new.append(inp)
         cam: FloatArray | None
         anyone = any(inp.visible for inp in people)
+        vo_rot = vo if vo is not None and self.weights.lambda_vo > 0 else None
         if not anyone and prev is not None and self.world_frame0 >= 0:
-            cam = last_cam  # nobody visible: hold (paper)
+            cam = last_cam  # nobody visible: hold (paper), turned by a measured rotation
+            if vo_rot is not None and cam is not None and prev is not None:
+                cam = pose(project_to_so3(prev.cam_R @ vo_rot), prev.cam_t.copy())
         elif len(self.frames) >= 2 and self.frames[-2].index >= self.world_frame0 >= 0:
             f1, f2 = self.frames[-2], self.frames[-1]
-            cam = pose(f2.cam_R @ (f1.cam_R.T @ f2.cam_R), 2 * f2.cam_t - f1.cam_t)
+            rot = f2.cam_R @ (vo_rot if vo_rot is not None else f1.cam_R.T @ f2.cam_R)
+            still = self.weights.camera_motion == "rotation_only"
+            cam = pose(rot, f2.cam_t.copy() if still else 2 * f2.cam_t - f1.cam_t)
             cam[:3, :3] = project_to_so3(cam[:3, :3])
         else:
             cam = initial_camera(index, self._visible(fr, cont), last_cam)
@@ -242,9 +249,13 @@ class CausalOptimizer:
         sph = np.zeros((P, T, S, 3))
         gauge = np.zeros(P, bool)
         anchored = np.zeros(T, bool)
+        vo_R = np.tile(np.eye(3), (T, 1, 1))
+        vo_ok = np.zeros(T, bool)
         a_cR, a_ct = cam_R.copy(), cam_t.copy()
         a_rR, a_rp = root_R.copy(), root_p.copy()
         for t, f in enumerate(frames):
+            if t > 0 and f.vo is not None:  # frames are consecutive: vo links t-1 and t
+                vo_R[t], vo_ok[t] = f.vo, True
             if f.committed_T is not None:
                 anchored[t] = True
                 a_cR[t], a_ct[t] = f.committed_T[:3, :3], f.committed_T[:3, 3]
@@ -282,6 +293,7 @@ class CausalOptimizer:
         w.anchored = tt(anchored)
         w.anchor_cam_R, w.anchor_cam_t = tt(a_cR), tt(a_ct)
         w.anchor_root_R, w.anchor_root_p = tt(a_rR), tt(a_rp)
+        w.vo_R, w.vo_ok = tt(vo_R), tt(vo_ok)
         self.stats.append(
             solve_window(w, self.weights, self.config.solver, self.config.anchor_weight)
         )
@@ -314,9 +326,12 @@ class CausalOptimizer:
         return out
 
     # ------------------------------------------------------------------ public API
-    def step(self, index: int, stamp_ns: int, people: list[PersonFrameInput]
-             ) -> list[CommittedFrame]:  # fmt: skip
-        """Add frame ``index`` (must be newest + 1); return the frames committed by it."""
+    def step(self, index: int, stamp_ns: int, people: list[PersonFrameInput],
+             camera_delta: FloatArray | None = None) -> list[CommittedFrame]:  # fmt: skip
+        """Add frame ``index`` (must be newest + 1); return the frames committed by it.
+
+        ``camera_delta`` (3, 3): the measured camera rotation R_{cam index-1 <- cam index}
+        (glamr_core.types.CameraDelta.rotation) for E_vo and the warm start, or None."""
         if self.newest >= 0 and index != self.newest + 1:
             from glamr_core.errors import InputDataError
 
@@ -324,7 +339,7 @@ class CausalOptimizer:
                 f"CausalOptimizer.step expects frame {self.newest + 1}, got {index}: feed every "
                 "frame in order (an empty people list for frames without anyone)"
             )
-        self._append(index, stamp_ns, people)
+        self._append(index, stamp_ns, people, camera_delta)
         self.newest = index
         self.since_solve += 1
         if self.since_solve >= self.config.stride:

@@ -17,7 +17,8 @@ from glamr_core.errors import ConfigError
 
 @dataclass(frozen=True)
 class EnergyWeights:
-    """Weights of E = l2d E_2D + l_traj E_traj + l_reg E_reg + l_cam E_cam + l_pen E_pen."""
+    """Weights of E = l2d E_2D + l_traj E_traj + l_reg E_reg + l_cam E_cam + l_pen E_pen
+    (+ the optional extension l_vo E_vo, image-based camera rotation)."""
 
     lambda_2d: float = 1.0
     """Weight of the robust 2D reprojection term E_2D (pixels^2 after the kernel)."""
@@ -83,6 +84,31 @@ class EnergyWeights:
     """"egocentric" = the paper's E_reg on psi; "global" = the Table-5 ablation that
     regularises the global 6-DoF root (velocity and absolute rotation) instead."""
 
+    lambda_vo: float = 1e10
+    """Weight of E_vo (an extension beyond the paper, as SLAHMR / TRAM use image-based camera
+    motion): ``|6D(R_world_cam(t-1)^T R_world_cam(t)) - 6D(D_t)|^2`` per frame with a measured
+    background rotation D_t (glamr_core.types.CameraDelta, stage I's
+    glamr_core.perception.camera_motion). On whenever frames carry measurements (image input);
+    observation-level input has none, so the term is absent there. 0 disables it. Measured on
+    the demo bag (causal, in process, with ``vo_hold_weight`` equal): 1e9 -> 1.9 deg median
+    camera rotation error, 1e10 -> 0.24, 1e11 -> 0.03 (58 deg without the term): the people's
+    2D / trajectory terms pull the camera with forces that only a stiff term resists; the
+    measurement itself is good to about 0.002 deg per frame there (docs/optimizer.md)."""
+    vo_sigma: float | None = 0.05
+    """Geman-McClure scale on each E_vo residual component (6D units, about 2 deg): a wrong
+    measurement (a cut, a moving background) is downweighted; None = plain least squares."""
+    vo_hold_weight: float = 1e10
+    """Causal smoother with measurements in the window: a committed frame that is still inside
+    the window keeps its committed camera rotation (6D, squared, this weight). Without it each
+    solve may turn the whole (rigidly measured) camera chain against the people, and the
+    committed stream, a concatenation of solves, jumps by that turn. 0 disables it."""
+    camera_motion: Literal["free", "rotation_only"] = "free"
+    """"free" = the paper's 6-DoF camera; "rotation_only" adds the camera-centre prior
+    ``cam_w_fixed_centre`` (a camera on a pan-tilt head or a tripod)."""
+    cam_w_fixed_centre: float = 1.0
+    """With ``camera_motion="rotation_only"``: energy lambda_cam * cam_w_fixed_centre *
+    fps^2 |c_t - c_{t-1}|^2 per frame (camera centre steps, metres)."""
+
     def __post_init__(self) -> None:
         for name in (
             "lambda_2d",
@@ -99,6 +125,9 @@ class EnergyWeights:
             "cam_w_rot_vel",
             "cam_w_trans_vel",
             "gauge_weight",
+            "lambda_vo",
+            "vo_hold_weight",
+            "cam_w_fixed_centre",
         ):
             if getattr(self, name) < 0:
                 raise ConfigError(f"EnergyWeights.{name} must be >= 0, got {getattr(self, name)}")
@@ -106,6 +135,12 @@ class EnergyWeights:
             raise ConfigError(f"EnergyWeights.w_psi must be 5 weights >= 0, got {self.w_psi}")
         if self.kp_sigma <= 0:
             raise ConfigError(f"EnergyWeights.kp_sigma must be > 0 pixels, got {self.kp_sigma}")
+        if self.vo_sigma is not None and self.vo_sigma <= 0:
+            raise ConfigError(f"EnergyWeights.vo_sigma must be > 0 or None, got {self.vo_sigma}")
+        if self.camera_motion not in ("free", "rotation_only"):
+            raise ConfigError(
+                f"camera_motion must be 'free' or 'rotation_only', got {self.camera_motion!r}"
+            )
         if self.trajectory_space not in ("egocentric", "global"):
             raise ConfigError(
                 f"trajectory_space must be 'egocentric' or 'global', got {self.trajectory_space!r}"

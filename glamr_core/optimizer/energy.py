@@ -25,6 +25,12 @@ in one batched call (see :func:`block_linearise`). Terms (the window: problem.Wi
   over body-sphere pairs (problem.SPHERE_JOINTS / SPHERE_RADII).
 - Gauge: the first person's start xy / heading held at the initial value (the energy is
   invariant to moving the whole scene in xy / yaw).
+- E_vo (optional extension beyond the paper, as SLAHMR / TRAM use image-based camera motion):
+  for frames with a measured background rotation D_t = R_{cam t-1 <- cam t}
+  (glamr_core.perception.camera_motion), ``|6D(R_world_cam(t-1)^T R_world_cam(t)) - 6D(D_t)|^2``,
+  Geman-McClure with scale ``vo_sigma``; with ``camera_motion="rotation_only"`` also the camera
+  centre steps ``fps^2 |c_t - c_{t-1}|^2`` (counted in E_cam). In a causal window with
+  measurements, committed cameras keep their committed rotation (``vo_hold_weight``).
 """
 
 from __future__ import annotations
@@ -42,7 +48,7 @@ from glamr_core.optimizer.problem import Window
 
 ResidualFn = Callable[..., Tensor]
 
-TERMS: tuple[str, ...] = ("2d", "traj", "reg", "cam", "pen", "gauge", "anchor")
+TERMS: tuple[str, ...] = ("2d", "traj", "reg", "cam", "pen", "gauge", "anchor", "vo")
 
 
 # --------------------------------------------------------------------------------------------
@@ -147,6 +153,18 @@ def res_cam_vel(Rs: Tensor, ts: Tensor) -> Tensor:
     """(..., 9): first differences of 6D(R_world_cam) and the centre. Slots: camera t-1, t."""
     r = matrix_to_rot6d(Rs)
     return torch.cat([r[..., 1, :] - r[..., 0, :], ts[..., 1, :] - ts[..., 0, :]], -1)
+
+
+def res_vo(Rs: Tensor, ts: Tensor, D: Tensor) -> Tensor:
+    """(..., 6): 6D of the relative camera rotation R_{t-1}^T R_t minus 6D of the measured one
+    D (..., 3, 3) (R_{cam t-1 <- cam t}). Slots: camera t-1, camera t."""
+    return matrix_to_rot6d(_T(Rs[..., 0, :, :]) @ Rs[..., 1, :, :]) - matrix_to_rot6d(D)
+
+
+def res_cam_step(Rs: Tensor, ts: Tensor) -> Tensor:
+    """(..., 3): camera centre step c_t - c_{t-1} (rotation-only camera prior).
+    Slots: camera t-1, camera t."""
+    return ts[..., 1, :] - ts[..., 0, :]
 
 
 def res_anchor(Rs: Tensor, ts: Tensor, A: Tensor, a: Tensor) -> Tensor:
@@ -360,6 +378,78 @@ def jac_cam_vel(Rs: Tensor, ts: Tensor) -> tuple[Tensor, Tensor]:
     return _jac_cam_diff(Rs, ts, (-1.0, 1.0))
 
 
+def jac_vo(Rs: Tensor, ts: Tensor, D: Tensor) -> tuple[Tensor, Tensor]:
+    """Analytic residual (n, 6) and Jacobian (n, 6, 12) of :func:`res_vo`.
+
+    With M = R_0^T R_1: d col_j(M) / d(rot_0) = [col_j(M)]x (as the camera slot of
+    :func:`jac_traj`), d 6D(M) / d(rot_1) = :func:`_d6d` (M); translations do not enter."""
+    R0, R1 = Rs[:, 0], Rs[:, 1]
+    M = R0.transpose(-1, -2) @ R1
+    J = torch.zeros(R0.shape[0], 6, 12, dtype=Rs.dtype)
+    J[:, 0:3, 0:3] = _skew(M[..., 0])
+    J[:, 3:6, 0:3] = _skew(M[..., 1])
+    J[:, :, 6:9] = _d6d(M)
+    return matrix_to_rot6d(M) - matrix_to_rot6d(D), J
+
+
+def jac_cam_step(Rs: Tensor, ts: Tensor) -> tuple[Tensor, Tensor]:
+    """Analytic residual (n, 3) and Jacobian (n, 3, 12) of :func:`res_cam_step`."""
+    J = torch.zeros(Rs.shape[0], 3, 12, dtype=Rs.dtype)
+    eye = torch.eye(3, dtype=Rs.dtype)
+    J[:, :, 3:6] = -eye
+    J[:, :, 9:12] = eye
+    return res_cam_step(Rs, ts), J
+
+
+_SKEW_E2 = _skew(_E[2])
+
+
+def _heading_jac(R: Tensor) -> tuple[Tensor, Tensor]:
+    """Heading (n,) of rotations R (n, 3, 3) (glamr_core.geometry.heading: atan2(R_12 - R_00,
+    R_02 + R_10)) and its derivative (n, 3) w.r.t. the increment d of R exp([d]x)
+    (d col_j(R) / d d = -R [e_j]x)."""
+    a, b = R[:, 1, 2] - R[:, 0, 0], R[:, 0, 2] + R[:, 1, 0]
+    d0, d2 = -R @ _SKEW_E0.to(R.dtype), -R @ _SKEW_E2.to(R.dtype)
+    da, db = d2[:, 1] - d0[:, 0], d2[:, 0] + d0[:, 1]
+    dh = (b[:, None] * da - a[:, None] * db) / (a * a + b * b)[:, None]
+    return torch.atan2(a, b), dh
+
+
+def jac_reg_ego(Rs: Tensor, ts: Tensor, psi: Tensor) -> tuple[Tensor, Tensor]:
+    """Residual (n, 11) and analytic Jacobian (n, 11, 12) of :func:`res_reg_ego`.
+
+    psi = (Rot(-h0) (p1 - p0)_xy, p1_z, 6D(Rz(h1)^T R1), cos(h1 - h0), sin(h1 - h0)): the
+    heading derivatives from :func:`_heading_jac`; d(Rz(h)^T)/dh = [[-s, c, 0], [-c, -s, 0], 0].
+    """
+    R0, p0, R1, p1 = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
+    n = R0.shape[0]
+    h0, dh0 = _heading_jac(R0)
+    h1, dh1 = _heading_jac(R1)
+    J = torch.zeros(n, 11, 12, dtype=Rs.dtype)
+    c0, s0 = torch.cos(h0), torch.sin(h0)
+    v = p1[:, :2] - p0[:, :2]
+    out = torch.stack([c0 * v[:, 0] + s0 * v[:, 1], -s0 * v[:, 0] + c0 * v[:, 1]], -1)
+    rot = torch.stack([torch.stack([c0, s0], -1), torch.stack([-s0, c0], -1)], -2)  # (n, 2, 2)
+    J[:, 0:2, 0:3] = torch.stack([out[:, 1], -out[:, 0]], -1)[:, :, None] * dh0[:, None, :]
+    J[:, 0:2, 3:5] = -rot
+    J[:, 0:2, 9:11] = rot
+    J[:, 2, 11] = 1.0
+    c1, s1 = torch.cos(h1), torch.sin(h1)
+    z = torch.zeros_like(c1)
+    dRzT = torch.stack([torch.stack([-s1, c1, z], -1), torch.stack([-c1, -s1, z], -1),
+                        torch.stack([z, z, z], -1)], -2)  # fmt: skip
+    M = _T(rotation_z(h1)) @ R1
+    dM = dRzT @ R1  # (n, 3, 3): d M / d h1
+    J[:, 3:6, 6:9] = dM[:, :, 0, None] * dh1[:, None, :] - M @ _SKEW_E0.to(Rs.dtype)
+    J[:, 6:9, 6:9] = dM[:, :, 1, None] * dh1[:, None, :] - M @ _SKEW_E1.to(Rs.dtype)
+    sd, cd = torch.sin(h1 - h0), torch.cos(h1 - h0)
+    J[:, 9, 0:3] = sd[:, None] * dh0
+    J[:, 9, 6:9] = -sd[:, None] * dh1
+    J[:, 10, 0:3] = -cd[:, None] * dh0
+    J[:, 10, 6:9] = cd[:, None] * dh1
+    return res_reg_ego(Rs, ts, psi), J
+
+
 def jac_anchor(Rs: Tensor, ts: Tensor, A: Tensor, a: Tensor) -> tuple[Tensor, Tensor]:
     """Analytic residual (n, 9) and Jacobian (n, 9, 6) of :func:`res_anchor`."""
     J = torch.zeros(Rs.shape[0], 9, 6, dtype=Rs.dtype)
@@ -377,6 +467,9 @@ ANALYTIC: dict[ResidualFn, Callable[..., tuple[Tensor, Tensor]]] = {
     res_cam_acc: jac_cam_acc,
     res_cam_vel: jac_cam_vel,
     res_anchor: jac_anchor,
+    res_reg_ego: jac_reg_ego,
+    res_vo: jac_vo,
+    res_cam_step: jac_cam_step,
 }
 
 
@@ -624,6 +717,28 @@ def build_blocks(
         zh = torch.zeros_like(th)
         add("cam", res_cam_vel, (True, True), torch.stack([zh, zh], 1),
             torch.stack([th - 1, th], 1), (), sh)  # fmt: skip
+
+    # E_vo (extension): relative camera rotation vs the image-based measurement
+    if cfg.lambda_vo > 0 and w.vo_ok is not None and w.vo_R is not None and bool(w.vo_ok.any()):
+        tvo = tf[(tf >= 1) & w.vo_ok[tf]]
+        zo = torch.zeros_like(tvo)
+        add("vo", res_vo, (True, True), torch.stack([zo, zo], 1),
+            torch.stack([tvo - 1, tvo], 1), (w.vo_R[tvo],),
+            torch.full((tvo.numel(), 6), math.sqrt(cfg.lambda_vo), dtype=dt),
+            cfg.vo_sigma)  # fmt: skip
+        if cfg.vo_hold_weight > 0:  # committed cameras inside a causal window keep their rotation
+            th = torch.nonzero(w.anchored & free_t, as_tuple=True)[0]
+            sh9 = torch.zeros(th.numel(), 9, dtype=dt)
+            sh9[:, :6] = math.sqrt(cfg.vo_hold_weight)
+            add("vo", res_anchor, (True,), torch.zeros_like(th)[:, None], th[:, None],
+                (w.anchor_cam_R[th], w.anchor_cam_t[th]), sh9)  # fmt: skip
+    if cfg.camera_motion == "rotation_only" and cfg.lambda_cam > 0 and cfg.cam_w_fixed_centre > 0:
+        tc1 = tf[tf >= 1]
+        zc = torch.zeros_like(tc1)
+        sc = math.sqrt(cfg.lambda_cam * cfg.cam_w_fixed_centre) * fps
+        add("cam", res_cam_step, (True, True), torch.stack([zc, zc], 1),
+            torch.stack([tc1 - 1, tc1], 1), (),
+            torch.full((tc1.numel(), 3), sc, dtype=dt))  # fmt: skip
 
     # E_pen: pairs present in the same free frame with pelvises closer than the gate
     if cfg.lambda_pen > 0 and P >= 2:

@@ -107,6 +107,8 @@ class Window:
         anchored: (Tw,) bool, frames already committed (causal): their camera and roots are
             pulled towards anchor_cam_R / anchor_cam_t / anchor_root_R / anchor_root_p (the
             committed values) by the anchor prior.
+        vo_R: (Tw, 3, 3) measured camera rotation R_{cam t-1 <- cam t} from frame t-1 to t
+            (glamr_core.types.CameraDelta), valid where vo_ok (Tw,) bool (never at t = 0).
     """
 
     intr: Tensor
@@ -134,6 +136,8 @@ class Window:
     anchor_cam_t: Tensor
     anchor_root_R: Tensor
     anchor_root_p: Tensor
+    vo_R: Tensor | None = None
+    vo_ok: Tensor | None = None
 
     @property
     def num_frames(self) -> int:
@@ -175,4 +179,6 @@ def empty_window(num_people: int, num_frames: int, num_kp: int) -> Window:
         anchor_cam_t=torch.zeros(T, 3, dtype=dt),
         anchor_root_R=eye.repeat(P, T, 1, 1),
         anchor_root_p=torch.zeros(P, T, 3, dtype=dt),
+        vo_R=eye.repeat(T, 1, 1),
+        vo_ok=torch.zeros(T, dtype=torch.bool),
     )

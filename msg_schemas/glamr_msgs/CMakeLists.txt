@@ -8,6 +8,7 @@ find_package(std_msgs REQUIRED)
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/BodyMotion.msg"
   "msg/BodyMotionArray.msg"
+  "msg/CameraMotion.msg"
   "msg/HumanPose.msg"
   "msg/HumanPoseArray.msg"
   "msg/PersonObservation.msg"

@@ -49,3 +49,22 @@ def test_custom_type_cdr_interop() -> None:
         bytes(bagio.typestore().serialize_cdr(obj, "hri_msgs/msg/IdsList")), IdsList
     )
     assert back == msg
+
+
+def test_camera_motion_cdr_interop() -> None:
+    from glamr_msgs.msg import CameraMotion
+
+    from glamr_core import msgconv
+    from glamr_core.types import CameraDelta, CameraIntrinsics, FrameObservations
+
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    frame = FrameObservations(
+        3_000_000_007, 4, CameraIntrinsics.default_for(64, 48), [], CameraDelta(R, 2, 30, 0.5)
+    )
+    made = msgconv.camera_motion_to_msg(frame, "cam", msgconv.rclpy_factory())
+    obj = bagio.typestore().deserialize_cdr(serialize_message(made), msgconv.T_CAMERA_MOTION)
+    back = msgconv.msg_to_camera_delta(obj)
+    assert back is not None and obj.frame_index == 4 and back.prev_stamp_ns == 2
+    np.testing.assert_allclose(back.rotation, R, atol=1e-15)
+    raw = bagio.typestore().serialize_cdr(obj, msgconv.T_CAMERA_MOTION)
+    assert deserialize_message(bytes(raw), CameraMotion) == made

@@ -1,0 +1,221 @@
+"""``glamr bench-camera-motion``: image-based camera rotation and stage IV's E_vo on a bag with
+camera ground truth (/gt/camera_pose, e.g. the demo bag's purely rotating virtual camera).
+
+In process, no ROS graph: stage I (glamr_core.perception.stage1.Stage1 with the graph's
+default settings) on every image, the background rotation estimator
+(glamr_core.perception.camera_motion) beside it, then stages II-IV (glamr_core.stages, the
+classes the nodes wrap, default configuration = the graph's) with and without E_vo, causal and
+batch. Reported (one table): the estimator's per-frame error and its chained drift against the
+ground truth, its cost per frame (wall and CPU time, load average), and per stage IV variant
+the camera rotation error relative to the first frame (median / max, deg; the number
+``glamr run`` puts into summary.json) and how far the camera centre travels (the true camera
+does not move). Writes ``camera_motion.md`` / ``.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from glamr_core.paths import repo_root
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``glamr bench-camera-motion``."""
+    parser.add_argument("bag", type=Path, nargs="?", default=repo_root() / "bags" / "demo",
+                        help="image bag with /gt/camera_pose (default: bags/demo)")  # fmt: skip
+    parser.add_argument("--max-frames", type=int, default=0, help="0 = all frames")
+    parser.add_argument("--no-batch", action="store_true", help="skip the batch rows")
+    parser.add_argument("--infiller", default="auto",
+                        choices=["auto", "cvae", "linear", "last_pose"],
+                        help="stage II method (default auto, as the graph)")  # fmt: skip
+    parser.add_argument("--out", type=Path, default=repo_root() / "docs" / "results",
+                        help="folder for camera_motion.md / .json")  # fmt: skip
+
+
+def _angle_deg(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    d = np.einsum("...ji,...jk->...ik", A, B)
+    c = np.clip((np.trace(d, axis1=-2, axis2=-1) - 1) / 2, -1.0, 1.0)
+    return np.asarray(np.degrees(np.arccos(c)))
+
+
+def _read(bag: Path, max_frames: int) -> tuple[list[np.ndarray], list[int], Any, np.ndarray]:
+    from glamr_core import bagio, imageconv, msgconv
+    from glamr_core.errors import BagError
+
+    images: list[np.ndarray] = []
+    stamps: list[int] = []
+    gts: list[np.ndarray] = []
+    K = None
+    with bagio.BagReader(bag) as r:
+        topics = [t for t in ("/camera/image_raw/compressed", "/camera/image_raw") if t in r.topics]
+        if not topics or "/gt/camera_pose" not in r.topics:
+            raise BagError(f"{bag}: needs an image topic and /gt/camera_pose (make it with "
+                           "glamr make-bag --pan-amp ...)")  # fmt: skip
+        want = [topics[0], "/gt/camera_pose"] + (
+            ["/camera/camera_info"] if "/camera/camera_info" in r.topics else []
+        )
+        for m in r.messages(want):
+            msg = r.deserialize(m)
+            if m.topic == "/gt/camera_pose":
+                gts.append(msgconv.pose_stamped_to_matrix(msg)[:3, :3])
+            elif m.topic == "/camera/camera_info":
+                K = K or msgconv.camera_info_to_intrinsics(msg)
+            elif len(images) < max_frames or max_frames <= 0:
+                if m.topic.endswith("compressed"):
+                    images.append(imageconv.compressed_to_array(msg, "rgb8"))
+                else:
+                    px = imageconv.image_to_array(msg)
+                    images.append(imageconv.convert_color(px, str(msg.encoding), "rgb8"))
+                stamps.append(msgconv.stamp_ns_of(msg))
+    n = len(images)
+    return images, stamps, K, np.stack(gts[:n])
+
+
+def _stage4_row(name: str, frames: list[Any], gt: np.ndarray, fn: Any) -> dict[str, Any]:
+    from glamr_core.report import camera_rotation_errors
+
+    t0 = time.perf_counter()
+    out = fn(frames)
+    secs = time.perf_counter() - t0
+    T = np.stack([f.T_world_cam for f in out])
+    err = camera_rotation_errors(list(T), list(gt[: len(T)]))
+    c = T[:, :3, 3]
+    return {
+        "method": name, "frames": len(out),
+        "rotation_error_median_deg": float(np.median(err)),
+        "rotation_error_max_deg": float(err.max()),
+        "centre_travel_max_m": float(np.linalg.norm(c - c[0], axis=1).max()),
+        "seconds": secs,
+    }  # fmt: skip
+
+
+def run(args: argparse.Namespace) -> int:
+    import cv2
+    import torch
+
+    from glamr_core.optimizer.config import EnergyWeights
+    from glamr_core.perception.camera_motion import CameraMotionEstimator
+    from glamr_core.perception.stage1 import Stage1, Stage1Config
+    from glamr_core.stages import (
+        ChainConfig,
+        InfillerStageConfig,
+        OptimizerStageConfig,
+        StreamingChain,
+        run_batch,
+    )
+
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    images, stamps, K, gt = _read(args.bag, args.max_frames)
+    # stage I as the graph runs it (glamr_ros/config/glamr.yaml: coarse_every 10)
+    stage1 = Stage1(Stage1Config(coarse_every=10))
+    est = CameraMotionEstimator()
+    frames, wall, cpu = [], [], []
+    load0 = os.getloadavg()[0]
+    for i, (im, st) in enumerate(zip(images, stamps, strict=True)):
+        f = stage1.step(im, st, i, K)
+        t0, c0 = time.perf_counter(), time.process_time()
+        f.camera_delta = est.step_frame(im, f)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+        frames.append(f)
+    load1 = os.getloadavg()[0]
+    # estimator accuracy: per frame and chained
+    ok = [t for t in range(1, len(frames)) if frames[t].camera_delta is not None]
+    per = np.array([
+        _angle_deg(gt[t - 1].T @ gt[t], frames[t].camera_delta.rotation)  # type: ignore[union-attr]
+        for t in ok
+    ])  # fmt: skip
+    acc = [np.eye(3)]
+    for t in range(1, len(frames)):
+        cd = frames[t].camera_delta
+        acc.append(acc[-1] @ (cd.rotation if cd is not None else gt[t - 1].T @ gt[t]))
+    drift = _angle_deg(np.einsum("ji,tjk->tik", gt[0], gt), np.stack(acc))
+    inliers = [frames[t].camera_delta.inliers for t in ok]  # type: ignore[union-attr]
+    estimator = {
+        "frames": len(frames), "estimates": len(ok),
+        "per_frame_error_median_deg": float(np.median(per)),
+        "per_frame_error_max_deg": float(per.max()),
+        "chained_drift_end_deg": float(drift[-1]), "chained_drift_max_deg": float(drift.max()),
+        "inliers_median": float(np.median(inliers)),
+        "ms_wall_median": 1e3 * float(np.median(wall)),
+        "ms_wall_p95": 1e3 * float(np.percentile(wall, 95)),
+        "ms_cpu_median": 1e3 * float(np.median(cpu)),
+        "load_average": [load0, load1],
+    }  # fmt: skip
+    no_vo = copy.deepcopy(frames)
+    for f in no_vo:
+        f.camera_delta = None
+    base = ChainConfig(infiller=InfillerStageConfig(method=args.infiller))
+
+    def chain(weights: EnergyWeights) -> Any:
+        cfg = replace(base, optimizer=OptimizerStageConfig(weights=weights))
+        return lambda fr: StreamingChain(cfg).run(copy.deepcopy(fr))
+
+    def batch(weights: EnergyWeights) -> Any:
+        cfg = replace(base, optimizer=OptimizerStageConfig(weights=weights))
+        return lambda fr: run_batch(copy.deepcopy(fr), cfg)
+
+    w = EnergyWeights()
+    variants: list[tuple[str, list[Any], Any]] = [
+        ("causal, paper energy (no E_vo)", no_vo, chain(w)),
+        ("causal + E_vo (default)", frames, chain(w)),
+        ("causal + E_vo, rotation_only", frames, chain(replace(w, camera_motion="rotation_only"))),
+        ("causal + E_vo, lambda_vo 1e9", frames,
+         chain(replace(w, lambda_vo=1e9, vo_hold_weight=1e9))),
+        ("causal + E_vo, no hold of committed cameras", frames,
+         chain(replace(w, vo_hold_weight=0.0))),
+    ]  # fmt: skip
+    if not args.no_batch:
+        variants += [
+            ("batch, paper energy (no E_vo)", no_vo, batch(w)),
+            ("batch + E_vo (default)", frames, batch(w)),
+        ]
+    rows = [_stage4_row(name, fr, gt, fn) for name, fr, fn in variants]
+    bag = Path(args.bag).resolve()
+    shown = bag.relative_to(repo_root()) if bag.is_relative_to(repo_root()) else bag
+    cmd = "glamr bench-camera-motion " + " ".join(
+        [str(shown)]
+        + (["--max-frames", str(args.max_frames)] if args.max_frames else [])
+        + (["--no-batch"] if args.no_batch else [])
+        + (["--infiller", args.infiller] if args.infiller != "auto" else [])
+    )
+    report = {"command": cmd, "bag": str(args.bag), "estimator": estimator, "stage4": rows}
+    e: dict[str, Any] = estimator
+    md = [
+        "# Camera rotation from the background, and stage IV with E_vo", "",
+        f"Command: `{cmd}` (in process; load average {e['load_average'][0]:.1f} -> "
+        f"{e['load_average'][1]:.1f} on the shared 2-core machine)", "",
+        "Estimator (glamr_core.perception.camera_motion) against /gt/camera_pose:", "",
+        "| frames | estimates | per-frame error median / max (deg) | chained drift end / max (deg) "
+        "| inliers (median) | ms per frame wall median / p95 | ms CPU median |",
+        "|---|---|---|---|---|---|---|",
+        f"| {e['frames']} | {e['estimates']} | {e['per_frame_error_median_deg']:.4f} / "
+        f"{e['per_frame_error_max_deg']:.4f} | {e['chained_drift_end_deg']:.3f} / "
+        f"{e['chained_drift_max_deg']:.3f} | {e['inliers_median']:.0f} | "
+        f"{e['ms_wall_median']:.1f} / {e['ms_wall_p95']:.1f} | {e['ms_cpu_median']:.1f} |", "",
+        "Stages II-IV (default stage II / III methods, as the graph runs them): camera rotation "
+        "relative to the first frame against the ground truth, and the camera centre's travel "
+        "(the true camera does not move):", "",
+        "| stage IV | rotation error median (deg) | max (deg) | centre travel max (m) | s |",
+        "|---|---|---|---|---|",
+    ] + [
+        f"| {r['method']} | {r['rotation_error_median_deg']:.2f} | "
+        f"{r['rotation_error_max_deg']:.2f} | {r['centre_travel_max_m']:.1f} | {r['seconds']:.0f} |"
+        for r in rows
+    ]  # fmt: skip
+    text = "\n".join(md) + "\n"
+    print(text)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "camera_motion.md").write_text(text)
+    (args.out / "camera_motion.json").write_text(json.dumps(report, indent=1) + "\n")
+    return 0

@@ -1,0 +1,143 @@
+"""E_vo (image-based camera rotation, an extension) and the rotation-only camera prior:
+hand-computed cases, analytic Jacobians against central differences, off without measurements,
+and the causal smoother following measured rotations."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from glamr_core.geometry import axis_angle_to_matrix
+from glamr_core.optimizer.batch import SequenceInput
+from glamr_core.optimizer.causal import CausalOptimizer, PersonFrameInput
+from glamr_core.optimizer.config import CausalConfig, EnergyWeights
+from glamr_core.optimizer.energy import (
+    ANALYTIC,
+    block_linearise,
+    build_blocks,
+    res_cam_step,
+    res_vo,
+    window_energy,
+)
+from glamr_core.optimizer.init import pose
+from glamr_core.optimizer.problem import Window, empty_window
+from glamr_core.report import camera_rotation_errors
+from tests.core.optimizer.synthetic import GroundTruth, make_scene
+from tests.core.optimizer.test_energy import INTR, LEVEL, only
+
+
+def rot(aa: list[float]) -> torch.Tensor:
+    return torch.from_numpy(axis_angle_to_matrix(np.array(aa, dtype=np.float64)))
+
+
+def camera_window(T: int = 4, seed: int = 0) -> Window:
+    """Nobody present; random camera rotations and centres."""
+    g = np.random.default_rng(seed)
+    w = empty_window(1, T, 1)
+    w.intr = INTR.clone()
+    w.cam_R = LEVEL @ torch.from_numpy(axis_angle_to_matrix(g.normal(0, 0.3, (T, 3))))
+    w.cam_t = torch.from_numpy(g.normal(0, 0.5, (T, 3)))
+    return w
+
+
+def vo_only(**kw: object) -> EnergyWeights:
+    base = only(EnergyWeights(), lambda_vo=2.0)
+    return EnergyWeights(**{**base.__dict__, "vo_sigma": None, **kw})
+
+
+def energy(w: Window, cfg: EnergyWeights) -> float:
+    return window_energy(build_blocks(w, cfg), w)[0]
+
+
+def test_vo_energy_is_zero_on_the_measurement_and_a_6d_distance_off_it() -> None:
+    w = camera_window(T=2)
+    D = w.cam_R[0].T @ w.cam_R[1]
+    w.vo_R[1], w.vo_ok[1] = D, True
+    assert energy(w, vo_only()) == pytest.approx(0.0, abs=1e-20)
+    th = 0.1  # the measured rotation off by th about the optical axis
+    w.vo_R[1] = D @ rot([0.0, 0.0, th])
+    # |6D(D) - 6D(D Rz)|^2 = |(I - Rz) e_x|^2 + |(I - Rz) e_y|^2 = 4 (1 - cos th)
+    assert energy(w, vo_only()) == pytest.approx(2.0 * 4 * (1 - math.cos(th)), rel=1e-9)
+    # the robust kernel bounds a wrong measurement's pull
+    robust = vo_only(vo_sigma=0.01)
+    w.vo_R[1] = D @ rot([0.0, 0.0, 1.0])
+    assert energy(w, robust) < 2.0 * 6 * 0.01**2
+
+
+def test_vo_term_absent_without_measurements_or_weight() -> None:
+    w = camera_window(T=3)
+    assert not [b for b in build_blocks(w, EnergyWeights()) if b.term == "vo"]
+    w.vo_ok[2] = True
+    assert [b.n for b in build_blocks(w, EnergyWeights()) if b.term == "vo"] == [1]
+    off = EnergyWeights(lambda_vo=0.0)
+    assert not [b for b in build_blocks(w, off) if b.term == "vo"]
+    w.vo_ok[0] = True  # a measurement at the window's first frame has no previous frame
+    assert [b.n for b in build_blocks(w, EnergyWeights()) if b.term == "vo"] == [1]
+
+
+def test_rotation_only_prior_penalises_camera_centre_steps() -> None:
+    w = camera_window(T=3)
+    w.cam_t[:] = 0.0
+    cfg = only(EnergyWeights(), lambda_cam=10.0)
+    cfg = EnergyWeights(**{**cfg.__dict__, "cam_w_up": 0.0, "cam_w_rot_acc": 0.0,
+                           "cam_w_trans_acc": 0.0})  # fmt: skip
+    fixed = EnergyWeights(**{**cfg.__dict__, "camera_motion": "rotation_only",
+                             "cam_w_fixed_centre": 2.0})  # fmt: skip
+    assert energy(w, fixed) == pytest.approx(0.0, abs=1e-20)
+    w.cam_t[2, 1] = 0.1
+    assert energy(w, cfg) == pytest.approx(0.0, abs=1e-20)  # "free": no such term
+    assert energy(w, fixed) == pytest.approx(10.0 * 2.0 * (30 * 0.1) ** 2, rel=1e-9)
+
+
+def test_vo_and_centre_step_jacobians_match_central_differences() -> None:
+    w = camera_window(T=5, seed=3)
+    g = np.random.default_rng(4)
+    w.vo_R = torch.from_numpy(axis_angle_to_matrix(g.normal(0, 0.05, (5, 3))))
+    w.vo_ok[1:] = True
+    w.n_fixed = 1  # a frozen first frame: its block still couples to frame 1
+    cfg = EnergyWeights(camera_motion="rotation_only", vo_sigma=0.05)
+    blocks = [b for b in build_blocks(w, cfg) if b.fn in (res_vo, res_cam_step)]
+    assert {b.fn for b in blocks} == {res_vo, res_cam_step}
+    assert res_vo in ANALYTIC and res_cam_step in ANALYTIC
+    for b in blocks:
+        assert b.n == 4 and bool((b.var_ids[:, 0] == -1).any())
+        Rs, ts = b.gather(w.cam_R, w.cam_t, w.root_R, w.root_p)
+        ra, Ja = block_linearise(b, Rs, ts, analytic=True)
+        rf, Jf = block_linearise(b, Rs, ts, analytic=False)
+        assert torch.allclose(ra, rf, atol=1e-12)
+        assert torch.allclose(Ja, Jf, rtol=1e-5, atol=1e-5), b.fn.__name__
+
+
+def _causal_rotation_error(seq: SequenceInput, gt: GroundTruth, use_vo: bool) -> float:
+    """Median camera rotation error (deg, relative to frame 0) of the causal smoother."""
+    opt = CausalOptimizer(seq.intrinsics, CausalConfig(lag=5, stride=5, window=20))
+    R_gt = gt.T_world_cam[:, :3, :3]
+    out = []
+    for t in range(seq.num_frames):
+        people = [
+            PersonFrameInput(s.track_id, s.points_local[k], s.kp2d[k], s.kp_conf[k],
+                             bool(s.visible[k]), s.cam_rot[k], s.cam_pos[k], s.ego[k],
+                             s.spheres_local[k])
+            for s in seq.persons if 0 <= (k := t - s.start) < s.n
+        ]  # fmt: skip
+        D = R_gt[t - 1].T @ R_gt[t] if use_vo and t > 0 else None
+        out += opt.step(t, t, people, D)
+    out += opt.finish()
+    assert [f.index for f in out] == list(range(seq.num_frames))
+    R = np.stack([f.T_world_cam[:3, :3] for f in out])
+    err = camera_rotation_errors(list(pose(R, np.zeros((len(R), 3)))), list(R_gt))
+    return float(np.median(err))
+
+
+def test_causal_smoother_follows_measured_rotations_over_noisy_people() -> None:
+    """Stage I orientations with 0.3 rad noise and noisy stage III steps make the people-only
+    camera drift; exact measured rotations pin it (the relative rotation composes them)."""
+    seq, gt = make_scene(T=40, n_people=2, kp_noise=3.0, rot_noise=0.3, depth_noise=0.2,
+                         ego_noise=0.01, seed=1)  # fmt: skip
+    without = _causal_rotation_error(seq, gt, use_vo=False)
+    with_vo = _causal_rotation_error(seq, gt, use_vo=True)
+    assert with_vo < 0.1, (with_vo, without)
+    assert without > 5 * with_vo, (with_vo, without)
