@@ -53,7 +53,12 @@ from glamr_core.optimizer.causal import CausalOptimizer, CommittedFrame, PersonF
 from glamr_core.optimizer.config import CausalConfig, EnergyWeights
 from glamr_core.optimizer.problem import SPHERE_JOINTS
 from glamr_core.paths import repo_root
-from glamr_core.trajectory import TrajectoryPredictor, TrajectoryStream, trajectory_input
+from glamr_core.trajectory import (
+    TrajectoryPredictor,
+    TrajectoryStream,
+    step_streams,
+    trajectory_input,
+)
 from glamr_core.types import (
     INTERNAL_FPS,
     NUM_BETAS,
@@ -431,16 +436,35 @@ class TrajectoryStage:
             m = next(x for x in motions[k].people if x.observation.track_id == pid)
             by_index[k][pid] = PersonTrajectory(m, ego, rotation_to_axis_angle(R), p.copy())
 
-    def _feed(self, pid: str, st: _Person3, joints: FloatArray) -> None:
-        outs: list[Any] = []
-        if st.last_joints is not None and self.ratio > 1:
-            for j in range(1, self.ratio):
-                a = j / self.ratio
-                outs.extend(st.stream.step((1 - a) * st.last_joints + a * joints))
-        outs.extend(st.stream.step(joints))
-        st.last_joints = joints
-        st.n_in += 1
-        self._emit(pid, st, outs)
+    def _feed(self, items: list[tuple[str, _Person3, FloatArray]]) -> None:
+        """Feed one input frame of several people (pid, state, joints (69,)): the upsampling's
+        interpolated frames first, then the frame itself; at each of these internal frames the
+        people's network streams step as one batch (glamr_core.trajectory.step_streams)."""
+        outs: dict[str, list[Any]] = {pid: [] for pid, _, _ in items}
+        for j in range(1, self.ratio):
+            a = j / self.ratio
+            self._step_batch(
+                [(pid, st, (1 - a) * st.last_joints + a * x)
+                 for pid, st, x in items if st.last_joints is not None],
+                outs,
+            )  # fmt: skip
+        self._step_batch(items, outs)
+        for pid, st, x in items:
+            st.last_joints = x
+            st.n_in += 1
+            self._emit(pid, st, outs[pid])
+
+    @staticmethod
+    def _step_batch(batch: list[tuple[str, _Person3, FloatArray]], outs: dict[str, list[Any]]
+                    ) -> None:  # fmt: skip
+        nets = [(pid, st, x) for pid, st, x in batch if isinstance(st.stream, TrajectoryStream)]
+        if nets:
+            res = step_streams([st.stream for _, st, _ in nets], [x for _, _, x in nets])
+            for (pid, _, _), r in zip(nets, res, strict=True):
+                outs[pid].extend(r)
+        for pid, st, x in batch:
+            if not isinstance(st.stream, TrajectoryStream):
+                outs[pid].extend(st.stream.step(x))
 
     def _end_person(self, pid: str) -> None:
         st = self._people.pop(pid)
@@ -472,6 +496,7 @@ class TrajectoryStage:
         present = {m.observation.track_id for m in frame.people}
         for pid in [p for p in self._people if p not in present]:
             self._end_person(pid)
+        feed: list[tuple[str, _Person3, FloatArray]] = []
         for m in frame.people:
             pid = m.observation.track_id
             if pid not in self._people:
@@ -480,7 +505,9 @@ class TrajectoryStage:
             if self.source is not None:
                 self._emit(pid, self._people[pid], self._people[pid].stream.step(m))
             else:
-                self._feed(pid, self._people[pid], self._joints(m.body_pose))
+                feed.append((pid, self._people[pid], self._joints(m.body_pose)))
+        if feed:
+            self._feed(feed)
         lag_frames = -(-self.lag // self.ratio)  # ceil
         out.extend(self._ready(frame.frame_index - lag_frames))
         return out

@@ -31,6 +31,7 @@ them at 0, so the network's outputs for them are overwritten with (0, 0) and (co
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -436,6 +437,12 @@ class CommittedTrajectory:
     """(3, 3) root rotation in the trajectory frame."""
 
 
+_CELLS: weakref.WeakKeyDictionary[nn.Module, tuple[Any, list[tuple[Tensor, Tensor]]]] = (
+    weakref.WeakKeyDictionary()
+)
+"""Stacked LSTM weights per causal net (TrajectoryStream._cells_of)."""
+
+
 class TrajectoryStream:
     """Causal streaming trajectory prediction for one person, fixed lag = the net's delay.
 
@@ -468,67 +475,44 @@ class TrajectoryStream:
         self.prev_position: FloatArray | None = None
         self.prev_heading = 0.0
 
-    @torch.inference_mode()
-    def _feed(self, x: Tensor) -> None:
-        # One LSTM step per layer as a single fused matmul on [input; h] with the layer's
-        # stacked [W_ih W_hh] (nn.LSTM's own equations and weights; a call of nn.LSTM for one
-        # step of batch 1 costs several times more). Equality with nn.LSTM over the whole
-        # sequence is tested.
+    def _cells_of(self) -> list[tuple[Tensor, Tensor]]:
+        """Per LSTM layer the stacked weight [W_ih W_hh]^T (in + H, 4H) and bias (4H,), made
+        once; the state (h, c) (1, H) per layer starts at zero."""
         if self._cells is None:
             lstm = self.net.context_net.lstm
-            w_ih = [getattr(lstm, f"weight_ih_l{k}") for k in range(lstm.num_layers)]
-            w_hh = [getattr(lstm, f"weight_hh_l{k}") for k in range(lstm.num_layers)]
-            b_ih = [getattr(lstm, f"bias_ih_l{k}") for k in range(lstm.num_layers)]
-            b_hh = [getattr(lstm, f"bias_hh_l{k}") for k in range(lstm.num_layers)]
-            self._cells = [
-                (torch.cat([a, b], 1).T.contiguous(), c + d)
-                for a, b, c, d in zip(w_ih, w_hh, b_ih, b_hh, strict=True)
-            ]
-            z = torch.zeros(1, lstm.hidden_size, dtype=x.dtype)
+            # shared by the streams of one net while its LSTM weights stay the same tensors
+            key = tuple((q.data_ptr(), q.dtype, q._version) for q in lstm.parameters())
+            cached = _CELLS.get(self.net)
+            cells = cached[1] if cached is not None and cached[0] == key else None
+            if cells is None:
+                with torch.inference_mode():
+                    w_ih = [getattr(lstm, f"weight_ih_l{k}") for k in range(lstm.num_layers)]
+                    w_hh = [getattr(lstm, f"weight_hh_l{k}") for k in range(lstm.num_layers)]
+                    b_ih = [getattr(lstm, f"bias_ih_l{k}") for k in range(lstm.num_layers)]
+                    b_hh = [getattr(lstm, f"bias_hh_l{k}") for k in range(lstm.num_layers)]
+                    cells = [
+                        (torch.cat([a, b], 1).T.contiguous(), c + d)
+                        for a, b, c, d in zip(w_ih, w_hh, b_ih, b_hh, strict=True)
+                    ]
+                _CELLS[self.net] = (key, cells)
+            self._cells = cells
+            z = torch.zeros(1, lstm.hidden_size, dtype=self.v.dtype)
             self._h = [z.clone() for _ in self._cells]
             self._c = [z.clone() for _ in self._cells]
-        inp = self.net.in_mlp(x)[None]
-        for k, (w, b) in enumerate(self._cells):
-            gates = torch.addmm(b, torch.cat([inp, self._h[k]], 1), w)
-            i, f, g, o = gates.chunk(4, 1)
-            self._c[k] = torch.sigmoid(f) * self._c[k] + torch.sigmoid(i) * torch.tanh(g)
-            self._h[k] = torch.sigmoid(o) * torch.tanh(self._c[k])
-            inp = self._h[k]
-        self.last_ctx = inp
-        self.n_fed += 1
+        return self._cells
 
-    @torch.inference_mode()
+    def _feed(self, x: Tensor) -> None:
+        _feed_many([self], x[None])
+
     def _emit(self) -> CommittedTrajectory:
-        assert self.last_ctx is not None
-        t = self.n_committed
-        out = fix_ego(self.net.decode(self.v, self.last_ctx[None]), starts=t == 0)
-        raw = out[0, 0].double().numpy()
-        if t == 0:
-            pos1, rot1 = geo.ego_to_global(raw[None])
-            pos, rot = pos1[0], rot1[0]
-            heading = 0.0
-        else:
-            assert self.prev_psi is not None and self.prev_position is not None
-            prev = self.prev_psi.copy()
-            prev[0:2] = self.prev_position[0:2]
-            prev[9:11] = (math.cos(self.prev_heading), math.sin(self.prev_heading))
-            pos2, rot2 = geo.ego_to_global(np.stack([prev, raw]))
-            pos, rot = pos2[1], rot2[1]
-            heading = self.prev_heading + math.atan2(raw[10], raw[9])
-        self.prev_psi, self.prev_position, self.prev_heading = raw, pos, heading
-        self.n_committed += 1
-        return CommittedTrajectory(t, raw, pos, rot)
+        return _emit_many([self])[0]
 
     def _due(self) -> bool:
         return self.n_committed < self.n_seen and self.n_fed - 1 - self.delay >= self.n_committed
 
     def step(self, joints: FloatArray) -> list[CommittedTrajectory]:
         """Feed one frame, joints (23, 3) or (69,) root-relative; return what became final."""
-        x = _joints_tensor(np.asarray(joints).reshape(1, -1))[0, 0].to(_dtype(self.net))
-        self._feed(x)
-        self.last_input = x
-        self.n_seen += 1
-        return [self._emit()] if self._due() else []
+        return step_streams([self], [joints])[0]
 
     def flush(self) -> list[CommittedTrajectory]:
         """End of stream: repeat the last frame up to ``delay`` times, commit the rest."""
@@ -538,6 +522,89 @@ class TrajectoryStream:
             if self._due():
                 out.append(self._emit())
         return out
+
+
+@torch.inference_mode()
+def _feed_many(streams: list[TrajectoryStream], x: Tensor) -> None:
+    """One LSTM step of several streams of one net at once, x (B, 69).
+
+    Per layer a single fused matmul on [input; h] with the layer's stacked [W_ih W_hh] (nn.LSTM's
+    own equations and weights; a call of nn.LSTM for one step costs several times more), the
+    people of a frame as the rows of one batch. Equality with nn.LSTM over the whole sequence is
+    tested."""
+    net = streams[0].net
+    cells = streams[0]._cells_of()
+    for s in streams[1:]:
+        s._cells_of()
+    inp = net.in_mlp(x)
+    for k, (w, b) in enumerate(cells):
+        h = streams[0]._h[k] if len(streams) == 1 else torch.cat([s._h[k] for s in streams])
+        c = streams[0]._c[k] if len(streams) == 1 else torch.cat([s._c[k] for s in streams])
+        gates = torch.addmm(b, torch.cat([inp, h], 1), w)
+        i, f, g, o = gates.chunk(4, 1)
+        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+        h = torch.sigmoid(o) * torch.tanh(c)
+        for j, s in enumerate(streams):
+            s._h[k], s._c[k] = h[j : j + 1], c[j : j + 1]
+        inp = h
+    for j, s in enumerate(streams):
+        s.last_ctx = inp[j : j + 1]
+        s.n_fed += 1
+
+
+@torch.inference_mode()
+def _emit_many(streams: list[TrajectoryStream]) -> list[CommittedTrajectory]:
+    """Decode and commit the next frame of several streams at once (one decoder call, one
+    EgoToGlobal step of all: the previous root as frame 0 of a 2-frame psi, so that frame 1 is
+    the committed root; a stream's first frame starts from xy 0, heading 0)."""
+    net = streams[0].net
+    v = torch.cat([s.v for s in streams])
+    ctx = torch.cat([s.last_ctx for s in streams if s.last_ctx is not None])[:, None]
+    raw_t = fix_ego(net.decode(v, ctx), starts=False)[:, 0]
+    raw_all = raw_t.double().numpy()
+    prev = np.zeros((len(streams), geo.EGO_DIM))
+    prev[:, 9] = 1.0
+    for j, s in enumerate(streams):
+        if s.n_committed == 0:  # the trajectory frame's origin (fix_ego, starts=True)
+            raw_all[j, 0:2] = 0.0
+            raw_all[j, 9:11] = (1.0, 0.0)
+        else:
+            assert s.prev_psi is not None and s.prev_position is not None
+            prev[j] = s.prev_psi
+            prev[j, 0:2] = s.prev_position[0:2]
+            prev[j, 9:11] = (math.cos(s.prev_heading), math.sin(s.prev_heading))
+    pos2, rot2 = geo.ego_to_global(np.stack([prev, raw_all], 1))
+    out = []
+    for j, s in enumerate(streams):
+        raw = raw_all[j].copy()
+        t = s.n_committed
+        heading = 0.0 if t == 0 else s.prev_heading + math.atan2(raw[10], raw[9])
+        pos, rot = pos2[j, 1].copy(), rot2[j, 1].copy()
+        s.prev_psi, s.prev_position, s.prev_heading = raw, pos, heading
+        s.n_committed += 1
+        out.append(CommittedTrajectory(t, raw, pos, rot))
+    return out
+
+
+def step_streams(
+    streams: list[TrajectoryStream], joints: list[FloatArray]
+) -> list[list[CommittedTrajectory]]:
+    """``[s.step(j) for s, j in zip(streams, joints)]`` for streams of one net, batched: the
+    people of a frame go through the LSTM and the decoder as one batch (float rounding of the
+    float32 net aside, the same results as stepping them one by one)."""
+    if not streams:
+        return []
+    if len(streams) != len(joints) or any(s.net is not streams[0].net for s in streams):
+        raise ConfigError("step_streams needs one input per stream and streams of one net")
+    dt = _dtype(streams[0].net)
+    xs = [_joints_tensor(np.asarray(j).reshape(1, -1))[0, 0].to(dt) for j in joints]
+    _feed_many(streams, torch.stack(xs))
+    for s, x in zip(streams, xs, strict=True):
+        s.last_input = x
+        s.n_seen += 1
+    due = [s for s in streams if s._due()]
+    done = dict(zip(map(id, due), _emit_many(due), strict=True)) if due else {}
+    return [[done[id(s)]] if id(s) in done else [] for s in streams]
 
 
 def trajectory_input_from_pose(body_model: BodyModel, body_pose: FloatArray) -> FloatArray:

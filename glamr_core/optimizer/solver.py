@@ -99,57 +99,124 @@ def _set_state(dst: Window, src: Window) -> None:
     dst.cam_R, dst.cam_t, dst.root_R, dst.root_p = src.cam_R, src.cam_t, src.root_R, src.root_p
 
 
+@dataclass
+class _LmLayout:
+    """What stays fixed over one LM solve: where each block's slots and the free variables lie
+    in the flat pose arrays, and where each Jacobian product lands in the band."""
+
+    slots: list[Tensor]  # per block (n, m): flat pose index of each slot
+    var_slot: Tensor  # (n_vars,) flat pose index of each free variable
+    pair_pos: list[np.ndarray]  # type: ignore[type-arg]  # per block: kept entries of (n, 6m, 6m)
+    col_pos: list[np.ndarray]  # type: ignore[type-arg]  # per block: kept entries of (n, 6m)
+    pair_flat: np.ndarray  # type: ignore[type-arg]  # band index of every kept entry, blocks in order
+    col_flat: np.ndarray  # type: ignore[type-arg]
+
+
+def _flat_state(w: Window) -> tuple[Tensor, Tensor]:
+    """The window's poses as flat arrays R (V, 3, 3), t (V, 3), V = (1 + P) Tw: the cameras of
+    the window's frames first, then each person's roots (absent entries hold finite values)."""
+    P, T = w.num_people, w.num_frames
+    R = torch.cat([w.cam_R[None], w.root_R], 0).reshape((1 + P) * T, 3, 3)
+    t = torch.cat([w.cam_t[None], w.root_p], 0).reshape((1 + P) * T, 3)
+    return R, t
+
+
+def _set_flat_state(w: Window, R: Tensor, t: Tensor) -> None:
+    P, T = w.num_people, w.num_frames
+    w.cam_R, w.cam_t = R[:T], t[:T]
+    w.root_R, w.root_p = R[T:].reshape(P, T, 3, 3), t[T:].reshape(P, T, 3)
+
+
+def _lm_layout(w: Window, blocks: list[Block], pats: list[_Pattern], cam_id: Tensor,
+               root_id: Tensor, n_vars: int) -> _LmLayout:  # fmt: skip
+    T = w.num_frames
+    slots = []
+    for b in blocks:
+        cols = [b.slot_t[:, k] if cam else (b.slot_p[:, k] + 1) * T + b.slot_t[:, k]
+                for k, cam in enumerate(b.slot_cam)]  # fmt: skip
+        slots.append(torch.stack(cols, 1))
+    ids = torch.cat([cam_id[None], root_id], 0).reshape(-1)  # (V,), -1 = not a variable
+    var_slot = torch.zeros(n_vars, dtype=torch.long)
+    var_slot[ids[ids >= 0]] = torch.nonzero(ids >= 0, as_tuple=True)[0]
+    return _LmLayout(
+        slots, var_slot,
+        [np.flatnonzero(p.pair_mask) for p in pats], [np.flatnonzero(p.col_mask) for p in pats],
+        np.concatenate([p.pair_flat for p in pats]), np.concatenate([p.col_flat for p in pats]),
+    )  # fmt: skip
+
+
+def _flat_energy(blocks: list[Block], lay: _LmLayout, R: Tensor, t: Tensor
+                 ) -> tuple[float, dict[str, float]]:  # fmt: skip
+    """energy.window_energy on flat poses (same sums in the same order)."""
+    total = 0.0
+    terms = dict.fromkeys(TERMS, 0.0)
+    for b, idx in zip(blocks, lay.slots, strict=True):
+        e = float(block_energy(b, R[idx], t[idx]))
+        total += e
+        terms[b.term] = terms.get(b.term, 0.0) + e
+    return total, terms
+
+
 def solve_lm(
     w: Window, weights: EnergyWeights, cfg: SolverConfig, anchor_weight: float = 0.0
 ) -> SolveStats:
-    """Levenberg-Marquardt on the window's free variables; updates ``w`` in place."""
+    """Levenberg-Marquardt on the window's free variables; updates ``w`` in place.
+
+    The poses live in flat arrays during the solve (one gather per block, one retraction of
+    all variables per step) and the normal equations of all blocks are accumulated by one
+    bincount into the band (index patterns computed once per solve)."""
     t0 = time.perf_counter()
-    blocks = build_blocks(w, weights, cfg.pen_gate_m, anchor_weight)
-    cam_id, root_id, n_vars = assign_variables(w)
-    N = 6 * n_vars
-    e0, terms = window_energy(blocks, w)
-    if n_vars == 0:
-        return SolveStats("lm", 0, 0, e0, e0, 0, 0.0, terms)
-    pats, bw = _patterns(blocks, N)
-    energy, mu, it, accepted = e0, cfg.damping_init, 0, 0
-    rel = 1.0
-    while it < cfg.max_iters:
-        H = np.zeros((bw + 1) * N)
-        g = np.zeros(N)
-        for b, pat in zip(blocks, pats, strict=True):
-            Rs, ts = b.gather(w.cam_R, w.cam_t, w.root_R, w.root_p)
-            with torch.no_grad():
-                r, J = block_linearise(b, Rs, ts)
-            Jt = J.transpose(1, 2)
-            Hb = torch.bmm(Jt, J).numpy()
-            gb = torch.bmm(Jt, r[:, :, None])[:, :, 0].numpy()
-            H += np.bincount(pat.pair_flat, Hb[pat.pair_mask], minlength=H.size)
-            g += np.bincount(pat.col_flat, gb[pat.col_mask], minlength=N)
-        ab = H.reshape(bw + 1, N)
-        diag = ab[0].copy()
-        improved = False
+    with torch.no_grad():
+        blocks = build_blocks(w, weights, cfg.pen_gate_m, anchor_weight)
+        cam_id, root_id, n_vars = assign_variables(w)
+        N = 6 * n_vars
+        if n_vars == 0:
+            e0, terms = window_energy(blocks, w)
+            return SolveStats("lm", 0, 0, e0, e0, 0, 0.0, terms)
+        pats, bw = _patterns(blocks, N)
+        lay = _lm_layout(w, blocks, pats, cam_id, root_id, n_vars)
+        R, t = _flat_state(w)
+        e0, terms = _flat_energy(blocks, lay, R, t)
+        energy, mu, it, accepted = e0, cfg.damping_init, 0, 0
+        rel = 1.0
+        vs = lay.var_slot
         while it < cfg.max_iters:
-            it += 1
-            ad = ab.copy()
-            ad[0] = diag + mu * diag + 1e-9
-            try:
-                dx = scipy.linalg.solveh_banded(ad, -g, lower=True, check_finite=False)
-            except np.linalg.LinAlgError:
+            h_vals, g_vals = [], []
+            for b, idx, pp, cp in zip(blocks, lay.slots, lay.pair_pos, lay.col_pos, strict=True):
+                r, J = block_linearise(b, R[idx], t[idx])
+                Jt = J.transpose(1, 2)
+                h_vals.append(torch.bmm(Jt, J).numpy().reshape(-1)[pp])
+                g_vals.append(torch.bmm(Jt, r[:, :, None]).numpy().reshape(-1)[cp])
+            H = np.bincount(lay.pair_flat, np.concatenate(h_vals), minlength=(bw + 1) * N)
+            g = np.bincount(lay.col_flat, np.concatenate(g_vals), minlength=N)
+            ab = H.reshape(bw + 1, N)
+            diag = ab[0].copy()
+            improved = False
+            while it < cfg.max_iters:
+                it += 1
+                ad = ab.copy()
+                ad[0] = diag + mu * diag + 1e-9
+                try:
+                    dx = scipy.linalg.solveh_banded(ad, -g, lower=True, check_finite=False)
+                except np.linalg.LinAlgError:
+                    mu *= 10.0
+                    continue
+                delta = torch.from_numpy(dx).reshape(n_vars, 6)
+                cR, ct = R.clone(), t.clone()
+                cR[vs], ct[vs] = retract(R[vs], t[vs], delta)
+                e_new, t_new = _flat_energy(blocks, lay, cR, ct)
+                if np.isfinite(e_new) and e_new < energy:
+                    R, t = cR, ct
+                    terms = t_new
+                    rel = (energy - e_new) / max(energy, 1e-12)
+                    energy, mu, improved = e_new, max(mu / 3.0, 1e-9), True
+                    accepted += 1
+                    break
                 mu *= 10.0
-                continue
-            delta = torch.from_numpy(dx).reshape(n_vars, 6)
-            cand = _apply_delta(w, cam_id, root_id, delta)
-            e_new, t_new = window_energy(blocks, cand)
-            if np.isfinite(e_new) and e_new < energy:
-                _set_state(w, cand)
-                terms = t_new
-                rel = (energy - e_new) / max(energy, 1e-12)
-                energy, mu, improved = e_new, max(mu / 3.0, 1e-9), True
-                accepted += 1
+            if not improved or rel < cfg.rel_tol:
                 break
-            mu *= 10.0
-        if not improved or rel < cfg.rel_tol:
-            break
+        if accepted:
+            _set_flat_state(w, R, t)
     ms = (time.perf_counter() - t0) * 1e3
     return SolveStats("lm", it, accepted, e0, energy, N, ms, terms)
 

@@ -163,3 +163,36 @@ def test_strict_loading(tmp_path: Path) -> None:
     torch.save(blob, missing)
     with pytest.raises(ModelError, match="do not match"):
         load_trajectory_net(missing)
+
+
+@pytest.mark.parametrize("double", [False, True])
+def test_batched_streams_equal_streams_stepped_one_by_one(double: bool) -> None:
+    """step_streams (the people of a frame as one batch, joining and ending at different
+    frames) commits what each stream gives alone: to rounding in float64, to float32 noise."""
+    from glamr_core.trajectory import CommittedTrajectory, step_streams
+
+    net = _net(causal=True)
+    pred = TrajectoryPredictor(net.double() if double else net)
+    js = [_joints(30, seed=k).reshape(30, 69) for k in range(3)]
+    starts = [0, 4, 9]
+    alone = []
+    for k in range(3):
+        s = pred.new_stream(k)
+        alone.append([o for n in range(starts[k], 30) for o in s.step(js[k][n])] + s.flush())
+    streams = [pred.new_stream(k) for k in range(3)]
+    got: list[list[CommittedTrajectory]] = [[], [], []]
+    for n in range(30):
+        live = [k for k in range(3) if n >= starts[k]]
+        for k, out in zip(live, step_streams([streams[k] for k in live], [js[k][n] for k in live]),
+                          strict=True):  # fmt: skip
+            got[k] += out
+    tol = 1e-12 if double else 1e-5
+    for k in range(3):
+        got[k] += streams[k].flush()
+        assert [o.index for o in got[k]] == [o.index for o in alone[k]]
+        for a, b in zip(got[k], alone[k], strict=True):
+            assert np.abs(a.ego - b.ego).max() < tol
+            assert np.abs(a.root_position - b.root_position).max() < tol
+    with pytest.raises(ConfigError, match="one net"):
+        step_streams([streams[0], TrajectoryPredictor(_net(causal=True)).new_stream(None)],
+                     [js[0][0], js[0][0]])  # fmt: skip
