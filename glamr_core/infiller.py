@@ -105,6 +105,17 @@ class InfillerConfig:
     """Size of the latent code z."""
     token_mlp: tuple[int, ...] = (512, 256)
     """Hidden sizes of the token MLPs (input embedding and output head), ReLU."""
+    token_scale: float = 16.0
+    """Factor on the token MLP outputs before the time encoding is added (sqrt(d_model), as in
+    the original Transformer): with the default initialisation the pose tokens were ~1 % of the
+    time encoding, and the context carried almost no pose information."""
+    normalise_input: bool = True
+    """Pose inputs are normalised per dimension (``pose_mean`` / ``pose_std`` buffers, set by
+    the training from its split and stored in the weights)."""
+    gap_query: bool = True
+    """Decoder queries also carry the gap geometry of their frame (:func:`gap_features`: the
+    interpolation base, the pose velocities at the gap's edges, the pose change across the gap,
+    the position in the gap); without it the decoder has to find the gap edges by attention."""
 
     def __post_init__(self) -> None:
         if self.context < 1 or self.window <= self.context or self.step < 1:
@@ -136,6 +147,53 @@ def sinusoidal_encoding(length: int, dim: int) -> Tensor:
     pe[:, 0::2] = torch.sin(pos * div)
     pe[:, 1::2] = torch.cos(pos * div)
     return pe
+
+
+GAP_SCALARS = 7
+"""Scalar features per frame in :func:`gap_features`."""
+
+
+def gap_features(pose: Tensor, visible: Tensor) -> Tensor:
+    """Per-frame geometry of the gap a frame lies in, for the decoder queries.
+
+    Args:
+        pose: (B, T, D) poses (already normalised by the caller); invisible frames never read.
+        visible: (B, T) bool.
+
+    Returns:
+        (B, T, 3 * D + 7): with ``a`` the last visible frame <= t and ``c`` the first visible
+        frame >= t: the velocity at the gap start ``10 (pose[a] - pose[a - 1])`` and at the gap
+        end ``10 (pose[c + 1] - pose[c])`` (zero where that frame pair is not visible), the
+        change across the gap ``pose[c] - pose[a]`` (zero without both anchors), then ``u =
+        (t - a) / (c - a)``, ``4 u (1 - u)``, ``(t - a) / 30``, ``(c - t) / 30``, has-a, has-c,
+        invisible. Depends only on visible frames.
+    """
+    B, T, D = pose.shape
+    idx = torch.arange(T, device=pose.device).expand(B, T)
+    prev = torch.where(visible, idx, torch.full_like(idx, -1)).cummax(dim=1).values
+    nxt = torch.where(visible, idx, torch.full_like(idx, T)).flip(1).cummin(dim=1).values.flip(1)
+    has_p, has_n = prev >= 0, nxt < T
+    pc, nc = prev.clamp(min=0), nxt.clamp(max=T - 1)
+    pc1, nc1 = (pc - 1).clamp(min=0), (nc + 1).clamp(max=T - 1)
+
+    def at(i: Tensor) -> Tensor:
+        return torch.gather(pose, 1, i[..., None].expand(B, T, D))
+
+    p_a, p_c = at(pc), at(nc)
+    ok_a = has_p & (prev >= 1) & torch.gather(visible, 1, pc1)
+    ok_c = has_n & (nxt <= T - 2) & torch.gather(visible, 1, nc1)
+    zero = torch.zeros_like(p_a)
+    v_a = torch.where(ok_a[..., None], 10.0 * (p_a - at(pc1)), zero)
+    v_c = torch.where(ok_c[..., None], 10.0 * (at(nc1) - p_c), zero)
+    both = has_p & has_n
+    delta = torch.where(both[..., None], p_c - p_a, zero)
+    fdt = pose.dtype
+    span = (nxt - prev).clamp(min=1).to(fdt)
+    u = torch.where(both, (idx - prev).to(fdt) / span, torch.zeros_like(span))
+    since = torch.where(has_p, (idx - prev).to(fdt), torch.zeros_like(span)) / 30.0
+    until = torch.where(has_n, (nxt - idx).to(fdt), torch.zeros_like(span)) / 30.0
+    scal = [u, 4.0 * u * (1.0 - u), since, until, has_p.to(fdt), has_n.to(fdt), (~visible).to(fdt)]
+    return torch.cat([v_a, v_c, delta, torch.stack(scal, -1)], dim=-1)
 
 
 def interpolation_base(pose: Tensor, visible: Tensor) -> Tensor:
@@ -206,6 +264,11 @@ class MotionInfillerNet(nn.Module):
         d = cfg.d_model
         self.time_enc: Tensor
         self.register_buffer("time_enc", sinusoidal_encoding(cfg.window, d), persistent=False)
+        self.pose_mean: Tensor
+        self.pose_std: Tensor
+        keep = cfg.normalise_input  # stored in the weights only when used
+        self.register_buffer("pose_mean", torch.zeros(cfg.pose_dim), persistent=keep)
+        self.register_buffer("pose_std", torch.ones(cfg.pose_dim), persistent=keep)
         self.in_mlp = mlp(cfg.pose_dim, cfg.token_mlp)
         self.missing_token = nn.Parameter(torch.zeros(d))
         self.context_encoder = _encoder(cfg)
@@ -215,6 +278,9 @@ class MotionInfillerNet(nn.Module):
         self.post_encoder = _encoder(cfg)
         self.post_head = nn.Linear(d, 2 * cfg.latent)
         self.z_proj = nn.Linear(cfg.latent, d)
+        self.query_mlp: nn.Sequential | None = None
+        if cfg.gap_query:
+            self.query_mlp = mlp(4 * cfg.pose_dim + GAP_SCALARS, cfg.token_mlp)
         dec_layer = nn.TransformerDecoderLayer(
             d, cfg.n_heads, cfg.d_ff, cfg.dropout, batch_first=True, norm_first=True
         )
@@ -235,10 +301,20 @@ class MotionInfillerNet(nn.Module):
         if not bool(visible.any(dim=1).all()):
             raise InputDataError("every window needs at least one visible (or committed) frame")
 
+    def set_pose_normalisation(self, mean: Tensor, std: Tensor) -> None:
+        """Per-dimension input normalisation (69,) each (the training sets it from its split;
+        stored in the weights)."""
+        with torch.no_grad():
+            self.pose_mean.copy_(mean)
+            self.pose_std.copy_(std)
+
+    def _norm(self, pose: Tensor) -> Tensor:
+        return (pose - self.pose_mean) / self.pose_std
+
     def encode_context(self, pose: Tensor, visible: Tensor) -> Tensor:
         """Context features (B, T, d_model) from the visible frames only."""
         T = pose.shape[1]
-        tok = self.in_mlp(pose)
+        tok = self.in_mlp(self._norm(pose)) * self.cfg.token_scale
         tok = torch.where(visible[..., None], tok, self.missing_token.expand_as(tok))
         tok = tok + self.time_enc[:T]
         ctx = self.context_encoder(tok, src_key_padding_mask=~visible)
@@ -255,7 +331,7 @@ class MotionInfillerNet(nn.Module):
     def posterior(self, gt_pose: Tensor, ctx: Tensor) -> tuple[Tensor, Tensor]:
         """Posterior (mu, logvar) (B, latent) from the full ground-truth window."""
         T = gt_pose.shape[1]
-        tok = self.post_in_mlp(gt_pose) + ctx + self.time_enc[:T]
+        tok = self.post_in_mlp(self._norm(gt_pose)) * self.cfg.token_scale + ctx + self.time_enc[:T]
         h = self.post_encoder(tok)
         mu, logvar = self.post_head(h.mean(1)).chunk(2, dim=-1)
         return mu, logvar.clamp(-10.0, 5.0)
@@ -264,9 +340,14 @@ class MotionInfillerNet(nn.Module):
         """Poses (B, T, pose_dim) from z (B, latent) and the context features."""
         T = pose.shape[1]
         q = self.time_enc[:T].expand(z.shape[0], T, -1) + self.z_proj(z)[:, None, :]
+        base = interpolation_base(pose, visible)
+        if self.query_mlp is not None:
+            npose = self._norm(pose)
+            feat = torch.cat([self._norm(base), gap_features(npose, visible)], dim=-1)
+            q = q + self.query_mlp(feat) * self.cfg.token_scale
         h = self.decoder(q, ctx, memory_key_padding_mask=~visible)
         residual: Tensor = self.out_head(self.out_mlp(h))
-        return interpolation_base(pose, visible) + residual
+        return base + residual
 
     def forward(
         self,
@@ -307,6 +388,11 @@ def kl_divergence(mu_q: Tensor, lv_q: Tensor, mu_p: Tensor, lv_p: Tensor) -> Ten
     )
 
 
+LEGACY_OPTIONS: dict[str, Any] = {"token_scale": 1.0, "normalise_input": False, "gap_query": False}
+"""Config values of weight files written before ``token_scale`` / ``normalise_input`` /
+``gap_query`` existed (the network they were trained as)."""
+
+
 def load_infiller(path: Path | str, device: str = "cpu") -> MotionInfillerNet:
     """Load a trained infiller from an explicit file, strictly.
 
@@ -318,6 +404,8 @@ def load_infiller(path: Path | str, device: str = "cpu") -> MotionInfillerNet:
 
     def build(cfg_d: dict[str, Any]) -> MotionInfillerNet:
         cfg_d["token_mlp"] = tuple(cfg_d["token_mlp"])
+        if "token_scale" not in cfg_d:  # weights from before these options: that network
+            cfg_d.update(LEGACY_OPTIONS)
         return MotionInfillerNet(InfillerConfig(**cfg_d))
 
     return load_strict(

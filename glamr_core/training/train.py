@@ -129,6 +129,11 @@ class Task(Protocol):
     def validate(self) -> dict[str, float]: ...
 
 
+STD_FLOOR = 0.05
+"""Smallest per-dimension std (rad) of the infiller's input normalisation (some joints of the
+corpus never move)."""
+
+
 class InfillerTask:
     """CVAE loss: sum over pose dims of the squared error on invisible frames + KL."""
 
@@ -147,6 +152,10 @@ class InfillerTask:
         )  # fmt: skip
         g = torch.Generator().manual_seed(12345)
         self.val_batch = val.sample(cfg.val_windows, g)
+        # input normalisation from the training windows (stored in the weights; a resumed run
+        # gets the same values back from its checkpoint)
+        stats = self.sampler.sample(4096, torch.Generator().manual_seed(777)).gt.reshape(-1, 69)
+        self.net.set_pose_normalisation(stats.mean(0), stats.std(0).clamp(min=STD_FLOOR))
 
     def _loss(
         self, b: InfillerBatch, eps: Tensor | None, post: bool, bf16: bool = False

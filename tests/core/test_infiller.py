@@ -10,11 +10,13 @@ import torch
 
 from glamr_core.errors import ConfigError, InputDataError, ModelError
 from glamr_core.infiller import (
+    LEGACY_OPTIONS,
     CvaeInfiller,
     InfillerConfig,
     LastPoseInfiller,
     LinearInterpolationInfiller,
     MotionInfillerNet,
+    gap_features,
     interpolation_base,
     load_infiller,
 )
@@ -95,6 +97,50 @@ def test_interpolation_base_by_hand() -> None:
     vis = torch.tensor([[False, True, False, False, True, False]])
     base = interpolation_base(pose, vis)[0, :, 0]
     assert torch.allclose(base, torch.tensor([1.0, 1.0, 2.0, 3.0, 4.0, 4.0]))
+
+
+def test_gap_features_by_hand() -> None:
+    pose = torch.zeros(1, 8, 1)
+    pose[0, :, 0] = torch.tensor([0.0, 1.0, 9.0, 9.0, 9.0, 5.0, 7.0, 9.0])
+    vis = torch.tensor([[True, True, False, False, False, True, True, False]])
+    f = gap_features(pose, vis)[0]  # columns: v_a, v_c, delta, u, 4u(1-u), since, until, ...
+    # frame 3: a = 1, c = 5; velocity at a = 10 (1 - 0), at c = 10 (7 - 5); delta = 5 - 1
+    assert torch.allclose(f[3, :3], torch.tensor([10.0, 20.0, 4.0]))
+    assert torch.allclose(f[3, 3:], torch.tensor([0.5, 1.0, 2 / 30, 2 / 30, 1.0, 1.0, 1.0]))
+    # frame 7: no visible frame after it: no end velocity, no delta, u = 0, has-c = 0
+    assert torch.allclose(f[7, :5], torch.tensor([10.0 * 2, 0.0, 0.0, 0.0, 0.0]))
+    assert f[7, 7:10].tolist() == [1.0, 0.0, 1.0]  # has-a, has-c, invisible
+    # frame 0 is visible and has no frame before it: no start velocity
+    assert [float(f[0, 0]), float(f[0, 7]), float(f[0, 9])] == [0.0, 1.0, 0.0]
+
+
+def test_pose_normalisation_is_stored_and_legacy_weights_still_load(tmp_path: Path) -> None:
+    torch.manual_seed(1)
+    small = {"d_model": 32, "d_ff": 64, "token_mlp": (64, 32), "latent": 8, "n_heads": 4}
+    net = MotionInfillerNet(InfillerConfig(**small)).eval()  # type: ignore[arg-type]
+    for head in (net.out_head, net.post_head):
+        torch.nn.init.normal_(head.weight, 0.0, 0.1)
+    net.set_pose_normalisation(torch.full((69,), 0.2), torch.full((69,), 0.5))
+    path = tmp_path / "infiller.pt"
+    export_weights(net, path, fp16=False, meta={"steps": 0})
+    loaded = load_infiller(path)
+    assert torch.equal(loaded.pose_std, torch.full((69,), 0.5))
+    pose = torch.randn(2, 50, 69) * 0.3
+    vis = torch.ones(2, 50, dtype=torch.bool)
+    vis[:, 15:35] = False
+    assert torch.equal(loaded(pose, vis).pose, net(pose, vis).pose)
+    assert not torch.allclose(loaded(pose, vis).pose, net(pose * 1.5, vis).pose)
+    # a file written before token_scale / normalise_input / gap_query existed
+    old = MotionInfillerNet(InfillerConfig(**small, **LEGACY_OPTIONS)).eval()  # type: ignore[arg-type]
+    assert "pose_mean" not in old.state_dict() and old.query_mlp is None
+    export_weights(old, path, fp16=False, meta={"steps": 0})
+    blob = torch.load(path, weights_only=True)
+    for k in LEGACY_OPTIONS:
+        del blob["config"][k]
+    torch.save(blob, path)
+    again = load_infiller(path)
+    assert again.cfg == old.cfg
+    assert torch.equal(again(pose, vis).pose, old(pose, vis).pose)
 
 
 def test_seeded_sampling_is_deterministic(net: MotionInfillerNet) -> None:

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import torch
 
-from glamr_core.infiller import CvaeInfiller, InfillerConfig, load_infiller
+from glamr_core.infiller import LEGACY_OPTIONS, CvaeInfiller, InfillerConfig, load_infiller
 from glamr_core.paths import repo_root
 from glamr_core.trajectory import TrajectoryConfig, TrajectoryPredictor, load_trajectory_net
 
@@ -17,7 +19,10 @@ def test_infiller_weights() -> None:
     path = WEIGHTS / "infiller.pt"
     assert path.stat().st_size < 30e6
     net = load_infiller(path)
-    assert net.cfg == InfillerConfig()
+    # the paper's sizes (the input options may be those of an older file, see LEGACY_OPTIONS)
+    assert replace(net.cfg, **{k: getattr(InfillerConfig(), k) for k in LEGACY_OPTIONS}) == (
+        InfillerConfig()
+    )
     meta = torch.load(path, weights_only=True)["meta"]
     assert meta["steps"] > 0 and "CC BY-NC 4.0" in meta["licence"]
     pose = np.zeros((60, 23, 3))
