@@ -38,7 +38,7 @@ from glamr_core.optimizer.config import CausalConfig, EnergyWeights
 from glamr_core.optimizer.init import (
     DEFAULT_T_WORLD_CAM,
     align_to,
-    extend_root,
+    extend_roots,
     initial_camera,
     own_frame_trajectory,
     pose,
@@ -158,15 +158,24 @@ class CausalOptimizer:
         last_cam = pose(prev.cam_R, prev.cam_t) if prev is not None else None
         fr = _Frame(index, stamp_ns, np.eye(3), np.zeros(3), vo=vo)
         cont, new = [], []
+        ext: list[tuple[PersonFrameInput, _PersonFrame]] = []
         for inp in people:
             if prev is not None and inp.track_id in prev.people:
-                q = prev.people[inp.track_id]
-                R, p = extend_root(q.R, q.p, inp.ego)
-                pR, pp = extend_root(q.prior_R, q.prior_p, inp.ego)
-                fr.people[inp.track_id] = _PersonFrame(inp, False, R, p, pR, pp)
+                ext.append((inp, prev.people[inp.track_id]))
                 cont.append(inp.track_id)
             else:
                 new.append(inp)
+        if ext:  # every continuing root and its prior by one EgoToGlobal step, in one call
+            n = len(ext)
+            R2, p2 = extend_roots(
+                np.stack([q.R for _, q in ext] + [q.prior_R for _, q in ext]),
+                np.stack([q.p for _, q in ext] + [q.prior_p for _, q in ext]),
+                np.stack([inp.ego for inp, _ in ext] * 2),
+            )
+            for k, (inp, _) in enumerate(ext):
+                fr.people[inp.track_id] = _PersonFrame(
+                    inp, False, R2[k], p2[k], R2[n + k], p2[n + k]
+                )
         cam: FloatArray | None
         anyone = any(inp.visible for inp in people)
         vo_rot = vo if vo is not None and self.weights.lambda_vo > 0 else None

@@ -83,6 +83,19 @@ def extend_root(R_prev: FloatArray, p_prev: FloatArray, psi: FloatArray
     return rotation_z(np.asarray(h_prev + dh)) @ R_local, p
 
 
+def extend_roots(R_prev: FloatArray, p_prev: FloatArray, psi: FloatArray
+                 ) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """:func:`extend_root` of n roots at once: R_prev (n, 3, 3), p_prev (n, 3), psi (n, 11) ->
+    R (n, 3, 3), p (n, 3)."""
+    h_prev = np.asarray(heading(R_prev), dtype=np.float64)
+    dh = np.arctan2(psi[:, 10], psi[:, 9])
+    c, s = np.cos(h_prev), np.sin(h_prev)
+    p = np.stack([p_prev[:, 0] + c * psi[:, 0] - s * psi[:, 1],
+                  p_prev[:, 1] + s * psi[:, 0] + c * psi[:, 1], psi[:, 2]], -1)  # fmt: skip
+    R_local = rot6d_to_matrix(np.ascontiguousarray(psi[:, 3:9], dtype=np.float64))
+    return np.asarray(rotation_z(h_prev + dh) @ R_local), p
+
+
 def initial_camera(
     t: int, people: list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]],
     last: FloatArray | None,
