@@ -16,16 +16,26 @@ Published for every committed frame, at the source image's stamp:
 
 /humans/global_poses goes out last for each frame. Parameters: ``common`` + ``optimizer`` of
 glamr_ros/config/glamr.yaml.
+
+/glamr/camera_motion (glamr_msgs/CameraMotion, from tracker_hmr, one per image) is kept by
+stamp and attached to the matching trajectory frame (``FrameTrajectories.camera_delta``) for
+the E_vo term (``lambda_vo`` > 0). tracker_hmr publishes it before the image's observations, so
+it is normally there long before the frame has passed stages II and III; offline, when the
+topic has a publisher and a frame's message is missing, the worker waits up to
+``camera_motion_wait`` s for it (then the frame goes without). Observation-level runs have no
+publisher: no wait, no E_vo.
 """
 
 from __future__ import annotations
 
+import threading
+import time
 from collections import deque
 from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PoseStamped
-from glamr_msgs.msg import HumanPoseArray, TrajectoryArray
+from glamr_msgs.msg import CameraMotion, HumanPoseArray, TrajectoryArray
 from hri_msgs.msg import IdsList, NormalizedRegionOfInterest2D, Skeleton2D
 from nav_msgs.msg import Path
 from tf2_msgs.msg import TFMessage
@@ -33,8 +43,14 @@ from visualization_msgs.msg import MarkerArray
 
 from glamr_core import msgconv
 from glamr_core.stages import OptimizerStage
-from glamr_core.types import CameraIntrinsics, FrameTrajectories, FrameWorldPoses, PersonObservation
-from glamr_ros import params
+from glamr_core.types import (
+    CameraDelta,
+    CameraIntrinsics,
+    FrameTrajectories,
+    FrameWorldPoses,
+    PersonObservation,
+)
+from glamr_ros import lockstep, params
 from glamr_ros.node_runner import node_main
 from glamr_ros.stage_node import StageNode
 
@@ -44,6 +60,7 @@ CAMERA_TOPIC = "/glamr/camera_pose"
 PATH_TOPIC = "/glamr/camera_path"
 MARKERS_TOPIC = "/glamr/markers"
 TRACKED_TOPIC = "/humans/bodies/tracked"
+CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
 
 
 class OptimizerNode(StageNode):
@@ -72,6 +89,18 @@ class OptimizerNode(StageNode):
         self._body_pubs: dict[str, tuple[Any, Any]] = {}
         # observations of frames in flight, for REP-155 (stage IV keeps them in its payloads)
         self._obs: dict[int, tuple[str, CameraIntrinsics, list[PersonObservation]]] = {}
+        # measured camera rotations by image stamp (E_vo), filled in the executor thread
+        self.use_camera_motion = self.stage.config.weights.lambda_vo > 0
+        self.camera_motion_wait = float(v["camera_motion_wait"]) if self.common.offline else 0.0
+        self._cm: dict[int, CameraDelta | None] = {}
+        self._cm_cond = threading.Condition()
+        self._cm_rejected = 0
+        self._cm_missing = 0
+        if self.use_camera_motion:
+            self.create_subscription(CameraMotion, CAMERA_MOTION_TOPIC, self._on_camera_motion,
+                                     lockstep.data_qos(self.common.qos_depth))  # fmt: skip
+            if self._ready is not None:
+                self._ready.declare()  # the start-up handshake covers the new subscription
         self.get_logger().info(
             f"stage IV: window {self.stage.config.causal.window}, stride "
             f"{self.stage.config.causal.stride}, lag {self.stage.config.causal.lag}"
@@ -86,7 +115,34 @@ class OptimizerNode(StageNode):
         )  # fmt: skip
         return f
 
+    def _on_camera_motion(self, msg: Any) -> None:
+        try:
+            delta = msgconv.msg_to_camera_delta(msg)
+        except msgconv.MessageConversionError as err:
+            self._cm_rejected += 1
+            self.get_logger().error(f"rejected {CAMERA_MOTION_TOPIC}: {err}")
+            delta = None
+        with self._cm_cond:
+            self._cm[msgconv.stamp_ns_of(msg)] = delta
+            self._cm_cond.notify_all()
+
+    def _camera_delta(self, stamp_ns: int) -> CameraDelta | None:
+        """The measured rotation of the frame with this stamp (waiting for it offline)."""
+        with self._cm_cond:
+            if stamp_ns not in self._cm and self.count_publishers(CAMERA_MOTION_TOPIC) > 0:
+                end = time.monotonic() + self.camera_motion_wait
+                while stamp_ns not in self._cm and (left := end - time.monotonic()) > 0:
+                    self._cm_cond.wait(min(left, 0.1))
+            if stamp_ns not in self._cm:
+                self._cm_missing += int(self.count_publishers(CAMERA_MOTION_TOPIC) > 0)
+                return None
+            for k in [k for k in self._cm if k < stamp_ns]:
+                del self._cm[k]  # frames are processed in order: older entries are done
+            return self._cm.pop(stamp_ns)
+
     def process(self, frame: FrameTrajectories) -> list[FrameWorldPoses]:
+        if self.use_camera_motion:
+            frame.camera_delta = self._camera_delta(frame.stamp_ns)
         return self.stage.step(frame)
 
     def flush(self) -> list[FrameWorldPoses]:
@@ -133,7 +189,10 @@ class OptimizerNode(StageNode):
 
     def status_values(self) -> dict[str, str]:
         return {"lag": str(self.stage.lag), "window_frames": str(self.stage.state_size()),
-                "gaps": str(len(self.stage.gaps))}  # fmt: skip
+                "gaps": str(len(self.stage.gaps)),
+                "camera_motion_frames": str(self.stage.camera_deltas),
+                "camera_motion_missing": str(self._cm_missing),
+                "camera_motion_rejected": str(self._cm_rejected)}  # fmt: skip
 
 
 main = node_main(OptimizerNode)

@@ -144,7 +144,8 @@ def optimizer_config(v: dict[str, Any]) -> OptimizerStageConfig:
         EnergyWeights(),
         lambda_2d=float(v["lambda_2d"]), lambda_traj=float(v["lambda_traj"]),
         lambda_reg=float(v["lambda_reg"]), lambda_cam=float(v["lambda_cam"]),
-        lambda_pen=float(v["lambda_pen"]),
+        lambda_pen=float(v["lambda_pen"]), lambda_vo=float(v["lambda_vo"]),
+        vo_hold_weight=float(v["vo_hold_weight"]), camera_motion=v["camera_motion"],
     )  # fmt: skip
     return OptimizerStageConfig(causal=causal, weights=weights)
 

@@ -46,6 +46,7 @@ from glamr_core.types import CameraIntrinsics, FrameWorldPoses
 GRAPH_FILE = Path(__file__).resolve().parent / "launch" / "glamr_graph.yaml"
 IMAGE_TOPICS = ("/camera/image_raw/compressed", "/camera/image_raw")
 OBS_TOPIC = "/glamr/observations"
+CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
 HUMANS_TOPIC = "/humans/global_poses"
 STAGE_INPUTS = {
     "tracker_hmr": None,  # filled with the image topic
@@ -445,4 +446,11 @@ def run_batch_on_bag(info: BagInfo) -> list[FrameWorldPoses]:
         )
     with bagio.BagReader(info.path) as r:
         obs = [msgconv.msg_to_observations(r.deserialize(m)) for m in r.messages([OBS_TOPIC])]
+        if CAMERA_MOTION_TOPIC in r.topics:  # a causal run's measured camera rotations (E_vo)
+            deltas = {}
+            for m in r.messages([CAMERA_MOTION_TOPIC]):
+                msg = r.deserialize(m)
+                deltas[msgconv.stamp_ns_of(msg)] = msgconv.msg_to_camera_delta(msg)
+            for f in obs:
+                f.camera_delta = deltas.get(f.stamp_ns)
     return run_batch(obs)

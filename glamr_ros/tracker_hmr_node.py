@@ -1,7 +1,10 @@
 """Stage I node: images (/camera/image_raw sensor_msgs/Image or /camera/image_raw/compressed
 sensor_msgs/CompressedImage) + /camera/camera_info -> /glamr/observations
 (PersonObservationArray), via glamr_core.perception.stage1.Stage1 (detection, tracking with
-re-identification, 2D keypoints, camera-frame SMPL).
+re-identification, 2D keypoints, camera-frame SMPL); with ``camera_motion`` (default on) also
+/glamr/camera_motion (glamr_msgs/CameraMotion, one per image, published before the image's
+observations): the camera rotation since the previous image from the background
+(glamr_core.perception.camera_motion), for stage IV's E_vo term.
 
 Both image topics are subscribed; whichever carries frames is used. The intrinsics are the
 latest CameraInfo (``use_camera_info``), else the documented default (f = sqrt(W^2 + H^2),
@@ -14,7 +17,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from glamr_msgs.msg import PersonObservationArray
+from glamr_msgs.msg import CameraMotion, PersonObservationArray
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from glamr_core import imageconv, msgconv
@@ -28,6 +31,7 @@ IMAGE_TOPIC = "/camera/image_raw"
 COMPRESSED_TOPIC = "/camera/image_raw/compressed"
 INFO_TOPIC = "/camera/camera_info"
 OUTPUT_TOPIC = "/glamr/observations"
+CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
 
 
 class TrackerHmrNode(StageNode):
@@ -47,6 +51,13 @@ class TrackerHmrNode(StageNode):
         self.intrinsics: CameraIntrinsics | None = None
         self._make = msgconv.rclpy_factory()
         self._pub = self.create_publisher(PersonObservationArray, OUTPUT_TOPIC, self.out_qos)
+        self.camera_motion = None
+        self._cm_pub = None
+        if bool(self.values["camera_motion"]):
+            from glamr_core.perception.camera_motion import CameraMotionEstimator
+
+            self.camera_motion = CameraMotionEstimator()
+            self._cm_pub = self.create_publisher(CameraMotion, CAMERA_MOTION_TOPIC, self.out_qos)
         self._index = 0
         self._frame_id = "camera"
         self.start()
@@ -80,6 +91,8 @@ class TrackerHmrNode(StageNode):
         if k is not None and (k.width, k.height) != (rgb.shape[1], rgb.shape[0]):
             k = None  # CameraInfo of another resolution: use the default
         out = self.stage.step(rgb, stamp, self._index, k)
+        if self.camera_motion is not None:
+            out.camera_delta = self.camera_motion.step_frame(rgb, out)
         self._index += 1
         return [out]
 
@@ -88,6 +101,9 @@ class TrackerHmrNode(StageNode):
 
     def publish(self, outputs: list[FrameObservations]) -> None:
         for f in outputs:
+            if self._cm_pub is not None:  # before the observations: stage IV looks it up
+                self._cm_pub.publish(msgconv.camera_motion_to_msg(f, self._frame_id, self._make))
+                self.count_out(self._cm_pub.topic_name)
             self._pub.publish(msgconv.observations_to_msg(f, self._frame_id, self._make))
             self.count_out(self._pub.topic_name)
 

@@ -172,6 +172,8 @@ def run(args: argparse.Namespace) -> int:
         ("causal + E_vo, rotation_only", frames, chain(replace(w, camera_motion="rotation_only"))),
         ("causal + E_vo, lambda_vo 1e9", frames,
          chain(replace(w, lambda_vo=1e9, vo_hold_weight=1e9))),
+        ("causal + E_vo, lambda_vo 1e11", frames,
+         chain(replace(w, lambda_vo=1e11, vo_hold_weight=1e11))),
         ("causal + E_vo, no hold of committed cameras", frames,
          chain(replace(w, vo_hold_weight=0.0))),
     ]  # fmt: skip

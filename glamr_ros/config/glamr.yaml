@@ -22,6 +22,7 @@ tracker_hmr:  # stage I: images -> /glamr/observations
   min_pose_score: {default: 0.5, description: "landmark model's pose score needed to accept a person"}
   model_dir: {default: "", description: "BlazePose model folder (empty: the default cache)"}
   use_camera_info: {default: true, description: "take the intrinsics from /camera/camera_info when it has arrived (else the default f = sqrt(W^2 + H^2), centred)"}
+  camera_motion: {default: true, description: "measure the camera rotation between consecutive images from the background (corners tracked outside the people's boxes, rotation-only RANSAC; glamr_core.perception.camera_motion) and publish it on /glamr/camera_motion for stage IV's E_vo term"}
 
 infiller:  # stage II: /glamr/observations -> /glamr/body_motion
   method: {default: auto, description: "cvae (trained CVAE Transformer), linear, last_pose, or auto (cvae if the weights exist, else linear)"}
@@ -47,6 +48,10 @@ optimizer:  # stage IV: /glamr/trajectories -> /humans/global_poses, camera, TF,
   lambda_reg: {default: 100.0, description: "weight of E_reg (egocentric trajectory vs stage III)"}
   lambda_cam: {default: 10000.0, description: "weight of E_cam (uprightness + smoothness)"}
   lambda_pen: {default: 100000.0, description: "weight of E_pen (inter-person penetration); 0 disables it"}
+  lambda_vo: {default: 10000000000.0, description: "weight of E_vo (extension): relative camera rotation vs the measured one on /glamr/camera_motion; 0 ignores the measurements"}
+  vo_hold_weight: {default: 10000000000.0, description: "with measurements: committed cameras still inside the window keep their rotation (weight)"}
+  camera_motion: {default: free, description: "free (6-DoF camera, the paper) or rotation_only (camera centre held still: a tripod / pan-tilt head)"}
+  camera_motion_wait: {default: 10.0, description: "offline: seconds to wait for a frame's /glamr/camera_motion message when that topic has a publisher (it is published before the frame's observations, so it is normally there)"}
   world_frame: {default: world, description: "frame id of the world (z up) in the outputs and TF"}
   camera_frame: {default: camera, description: "TF child frame of the camera (T_world_camera)"}
   path_length: {default: 1000, description: "most recent poses kept in /glamr/camera_path (0: all, grows without bound)"}

@@ -295,14 +295,28 @@ def test_demo_bag_through_all_four_nodes_one_committed_output_per_frame(demo_run
     assert (demo_run / "top_down.png").exists() and s["video"] is not None
 
 
+@pytest.mark.skipif(not (DEMO_BAG / "metadata.yaml").exists(), reason="no demo bag (bags/)")
+def test_demo_bag_camera_motion_reaches_stage_iv(demo_run: Path) -> None:
+    """tracker_hmr publishes one /glamr/camera_motion per image (the first without an estimate)
+    and the optimizer uses every valid one (E_vo), none missing or rejected."""
+    last: dict[str, str] = {}
+    with bagio.BagReader(demo_run / "outputs") as r:
+        cms = [r.deserialize(m) for m in r.messages(["/glamr/camera_motion"])]
+        for m in r.messages(["/diagnostics"]):
+            for st in r.deserialize(m).status:
+                if st.name.endswith("optimizer"):
+                    last = {kv.key: kv.value for kv in st.values}
+    info = run_offline.BagInfo(DEMO_BAG)
+    assert [msgconv.stamp_ns_of(m) for m in cms] == info.stamps
+    valid = [bool(m.valid) for m in cms]
+    assert not valid[0] and sum(valid) >= 0.95 * len(valid)
+    assert all(m.prev_stamp_ns == info.stamps[i] for i, m in enumerate(cms[1:]) if m.valid)
+    assert int(last["camera_motion_frames"]) == sum(valid[1:]), last
+    assert last["camera_motion_missing"] == "0" and last["camera_motion_rejected"] == "0"
+
+
 @pytest.mark.slow
 @pytest.mark.skipif(not (DEMO_BAG / "metadata.yaml").exists(), reason="no demo bag (bags/)")
-@pytest.mark.xfail(
-    reason="measured 2026-12-12 with the trained trajectory net and the linear infiller: median "
-    "27.6 deg (the estimated camera drifts while the virtual camera turns <= 4 deg); the graph "
-    "reproduces the in-process stages, the error is theirs (see docs/graph.md)",
-    strict=False,
-)
 def test_demo_bag_camera_rotation_follows_the_recorded_virtual_rotation(demo_run: Path) -> None:
     """The estimated camera rotation relative to the first frame follows /gt/camera_pose with a
     median error of at most 3 degrees."""

@@ -73,7 +73,7 @@ def test_rotations_of_a_warped_texture_are_recovered_well_under_0_01_deg() -> No
 
 
 def test_moving_blobs_inside_the_given_boxes_do_not_bias_the_estimate() -> None:
-    """Four large textured blobs move 6 px per frame against a slowly panning background:
+    """Four large textured blobs move 3-6 px per frame against a slowly panning background:
     with their boxes masked the rotation stays exact; unmasked they pull it off."""
     Rs = [rot([0.0, np.radians(0.3) * t, 0.0]) for t in range(8)]
     blob = texture(5, 90, 140)
@@ -102,8 +102,9 @@ def test_moving_blobs_inside_the_given_boxes_do_not_bias_the_estimate() -> None:
         err_m.append(angle_deg(gt, dm.rotation))
         err_u.append(np.inf if du is None else angle_deg(gt, du.rotation))
     assert max(err_m) < 0.01, err_m
-    # the blobs' tracks are rejected by RANSAC or counted: either way, masking them is never worse
-    assert np.median(err_m) <= np.median(err_u) + 1e-9
+    # unmasked, the blobs hold most corners and RANSAC locks onto one blob's motion (measured
+    # 0.5-1.1 deg): the boxes matter
+    assert np.median(err_u) > 0.1, err_u
 
 
 def test_no_estimate_on_a_blank_image_or_a_size_change_and_bad_input_is_refused() -> None:
