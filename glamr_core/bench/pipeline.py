@@ -273,24 +273,29 @@ def speed(args: argparse.Namespace) -> dict[str, Any]:
             )
         p = StreamingPipeline(cfg, trajectory_source=src)
         rss, out_n = [], 0
-        t0 = time.perf_counter()
+        load0 = os.getloadavg()
+        t0, c0 = time.perf_counter(), time.process_time()
         for i, f in enumerate(obs):
             out_n += len(p.step(f))
             if i % 1000 == 0:
                 rss.append((i, _rss_mb(), p.stage4.state_size()))
         out_n += len(p.finish())
-        dt = time.perf_counter() - t0
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0
+        rss.append((n_frames, _rss_mb(), p.stage4.state_size()))
         res[key] = {
             "sequence": name,
             "frames": n_frames,
             "committed": out_n,
             "frames_per_s": n_frames / dt,
+            "frames_per_cpu_s": n_frames / cpu,
+            "load_average_start_end": [list(load0), list(os.getloadavg())],
             "stage_seconds": p.timing_s,
             "rss_mb_by_frame": rss,
             "source": "learned" if src is None else "oracle",
         }
         print(
-            f"  speed {key}: {n_frames / dt:.1f} frames/s, RSS {rss[0][1]:.0f} -> "
+            f"  speed {key}: {n_frames / dt:.1f} frames/s wall, {n_frames / cpu:.1f} per CPU "
+            f"second, RSS {rss[0][1]:.0f} -> "
             f"{rss[-1][1]:.0f} MB",
             file=sys.stderr,
         )
@@ -450,11 +455,21 @@ def run(args: argparse.Namespace) -> int:
     if args.speed:
         sp = speed(args)
         report["speed"] = sp
-        md += ["## Streaming speed and memory (one thread)", ""]
+        md += [
+            "## Streaming speed and memory (one thread)",
+            "",
+            "frames/s on one core = frames / CPU seconds of this process (on the shared machine "
+            "the wall-clock rate also counts the time spent waiting for a core: both shown, with "
+            "the load average at the start and end of each run).",
+            "",
+        ]
         for k, v in sp.items():
+            la = v["load_average_start_end"]
             md.append(
                 f"- {k} ({v['sequence']} looped, {v['frames']} frames, {v['source']} "
-                f"stage III): {v['frames_per_s']:.1f} frames/s; RSS "
+                f"stage III): {v['frames_per_cpu_s']:.1f} frames per CPU second, "
+                f"{v['frames_per_s']:.1f} frames/s wall (load {la[0][0]:.1f} -> "
+                f"{la[1][0]:.1f}); RSS "
                 f"{v['rss_mb_by_frame'][0][1]:.0f} MB at frame 0 -> "
                 f"{v['rss_mb_by_frame'][-1][1]:.0f} MB at frame "
                 f"{v['rss_mb_by_frame'][-1][0]}; stage seconds "
