@@ -738,7 +738,9 @@ class StreamingChain:
             return f
         from glamr_core import msgconv
 
-        return msgconv.msg_to_body_motion(msgconv.body_motion_to_msg(f))
+        out = msgconv.msg_to_body_motion(msgconv.body_motion_to_msg(f))
+        out.camera_delta = f.camera_delta  # the graph sends it to stage IV directly (see _t)
+        return out
 
     def _t(self, f: FrameTrajectories) -> FrameTrajectories:
         if not self.message_precision:

@@ -1,0 +1,87 @@
+"""glamr_core.stages with measured camera rotations (FrameObservations.camera_delta): forwarded
+through stages II and III, used by stage IV only when relative to its previous frame, followed
+by the committed camera (causal, message precision, batch)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from glamr_core.geometry import axis_angle_to_matrix
+from glamr_core.report import camera_rotation_errors
+from glamr_core.stages import (
+    ChainConfig,
+    InfillerStageConfig,
+    StreamingChain,
+    TrajectoryStageConfig,
+    camera_delta_series,
+    run_batch,
+)
+from glamr_core.types import CameraDelta, FrameObservations
+from tests.core.test_stages import _frames
+
+CFG = ChainConfig(
+    InfillerStageConfig(method="linear", lag=3), TrajectoryStageConfig(method="static")
+)
+STEP = axis_angle_to_matrix(np.array([0.0, np.radians(0.5), 0.0]))  # a 0.5 deg pan per frame
+
+
+def _with_deltas(frames: list[FrameObservations], skip: int = -1) -> list[FrameObservations]:
+    """Each frame (but the first and ``skip``) carries the 0.5 deg step from its predecessor."""
+    out = []
+    for t, f in enumerate(frames):
+        cd = None
+        if t > 0 and t != skip:
+            cd = CameraDelta(STEP.copy(), frames[t - 1].stamp_ns, 100, 0.2)
+        out.append(dataclasses.replace(f, camera_delta=cd))
+    return out
+
+
+def _truth(n: int) -> list[np.ndarray]:
+    R = [np.eye(3)]
+    for _ in range(n - 1):
+        R.append(R[-1] @ STEP)
+    return R
+
+
+def test_deltas_flow_to_stage_iv_and_the_camera_follows_them() -> None:
+    torch.set_num_threads(1)
+    frames = _with_deltas(_frames(30, {"a": range(30), "b": range(5, 20)}), skip=12)
+    chain = StreamingChain(CFG)
+    out = chain.run(frames)
+    assert [f.frame_index for f in out] == list(range(30))
+    assert chain.stage4.camera_deltas == 28  # 29 measurements, one missing (frame 12)
+    err = camera_rotation_errors([f.T_world_cam for f in out], _truth(30))
+    # frame 12's step has no measurement (the people alone decide it): a small jump there
+    assert np.median(err) < 0.05 and err[:12].max() < 0.02, err
+    plain = StreamingChain(CFG).run(_frames(30, {"a": range(30), "b": range(5, 20)}))
+    err0 = camera_rotation_errors([f.T_world_cam for f in plain], _truth(30))
+    assert np.median(err0) > 2.0  # the static people say "the camera stands still"
+    # the graph's message precision (quaternion round trip) changes nothing that matters
+    out_m = StreamingChain(CFG, message_precision=True).run(frames)
+    err_m = camera_rotation_errors([f.T_world_cam for f in out_m], _truth(30))
+    assert np.abs(err_m - err).max() < 1e-3
+
+
+def test_a_delta_not_relative_to_the_previous_frame_is_ignored() -> None:
+    frames = _with_deltas(_frames(12, {"a": range(12)}))
+    # frame 6 claims to be relative to a frame stage IV never saw (frames lost upstream)
+    frames[6] = dataclasses.replace(
+        frames[6], camera_delta=dataclasses.replace(frames[6].camera_delta, prev_stamp_ns=1)
+    )
+    chain = StreamingChain(CFG)
+    chain.run(frames)
+    assert chain.stage4.camera_deltas == 10
+    _, ok = camera_delta_series(frames) or (None, None)
+    assert ok is not None and ok.tolist() == [False] + [True] * 5 + [False] + [True] * 5
+    assert camera_delta_series(_frames(5, {"a": range(5)})) is None
+
+
+def test_batch_follows_the_deltas() -> None:
+    torch.set_num_threads(1)
+    frames = _with_deltas(_frames(30, {"a": range(30), "b": range(5, 20)}))
+    out = run_batch(frames, CFG)
+    err = camera_rotation_errors([f.T_world_cam for f in out], _truth(30))
+    assert err.max() < 0.02, err
