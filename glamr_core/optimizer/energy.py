@@ -401,6 +401,79 @@ def jac_cam_step(Rs: Tensor, ts: Tensor) -> tuple[Tensor, Tensor]:
     return res_cam_step(Rs, ts), J
 
 
+_SKEW_E2 = _skew(_E[2])
+
+
+def _heading_jac(R: Tensor) -> tuple[Tensor, Tensor]:
+    """Heading (n,) of rotations R (n, 3, 3) (glamr_core.geometry.heading: atan2(R_12 - R_00,
+    R_02 + R_10)) and its derivative (n, 3) w.r.t. the increment d of R exp([d]x)
+    (d col_j(R) / d d = -R [e_j]x)."""
+    a, b = R[:, 1, 2] - R[:, 0, 0], R[:, 0, 2] + R[:, 1, 0]
+    d0, d2 = -R @ _SKEW_E0.to(R.dtype), -R @ _SKEW_E2.to(R.dtype)
+    da, db = d2[:, 1] - d0[:, 0], d2[:, 0] + d0[:, 1]
+    dh = (b[:, None] * da - a[:, None] * db) / (a * a + b * b)[:, None]
+    return torch.atan2(a, b), dh
+
+
+def jac_reg_ego(Rs: Tensor, ts: Tensor, psi: Tensor) -> tuple[Tensor, Tensor]:
+    """Residual (n, 11) and analytic Jacobian (n, 11, 12) of :func:`res_reg_ego`.
+
+    psi = (Rot(-h0) (p1 - p0)_xy, p1_z, 6D(Rz(h1)^T R1), cos(h1 - h0), sin(h1 - h0)): the
+    heading derivatives from :func:`_heading_jac`; d(Rz(h)^T)/dh = [[-s, c, 0], [-c, -s, 0], 0].
+    """
+    R0, p0, R1, p1 = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
+    n = R0.shape[0]
+    h0, dh0 = _heading_jac(R0)
+    h1, dh1 = _heading_jac(R1)
+    J = torch.zeros(n, 11, 12, dtype=Rs.dtype)
+    c0, s0 = torch.cos(h0), torch.sin(h0)
+    v = p1[:, :2] - p0[:, :2]
+    out = torch.stack([c0 * v[:, 0] + s0 * v[:, 1], -s0 * v[:, 0] + c0 * v[:, 1]], -1)
+    rot = torch.stack([torch.stack([c0, s0], -1), torch.stack([-s0, c0], -1)], -2)  # (n, 2, 2)
+    J[:, 0:2, 0:3] = torch.stack([out[:, 1], -out[:, 0]], -1)[:, :, None] * dh0[:, None, :]
+    J[:, 0:2, 3:5] = -rot
+    J[:, 0:2, 9:11] = rot
+    J[:, 2, 11] = 1.0
+    c1, s1 = torch.cos(h1), torch.sin(h1)
+    z = torch.zeros_like(c1)
+    dRzT = torch.stack([torch.stack([-s1, c1, z], -1), torch.stack([-c1, -s1, z], -1),
+                        torch.stack([z, z, z], -1)], -2)  # fmt: skip
+    M = _T(rotation_z(h1)) @ R1
+    dM = dRzT @ R1  # (n, 3, 3): d M / d h1
+    J[:, 3:6, 6:9] = dM[:, :, 0, None] * dh1[:, None, :] - M @ _SKEW_E0.to(Rs.dtype)
+    J[:, 6:9, 6:9] = dM[:, :, 1, None] * dh1[:, None, :] - M @ _SKEW_E1.to(Rs.dtype)
+    sd, cd = torch.sin(h1 - h0), torch.cos(h1 - h0)
+    J[:, 9, 0:3] = sd[:, None] * dh0
+    J[:, 9, 6:9] = -sd[:, None] * dh1
+    J[:, 10, 0:3] = -cd[:, None] * dh0
+    J[:, 10, 6:9] = cd[:, None] * dh1
+    return res_reg_ego(Rs, ts, psi), J
+
+
+def jac_pen(Rs: Tensor, ts: Tensor, sa: Tensor, sb: Tensor, radii: Tensor
+            ) -> tuple[Tensor, Tensor]:  # fmt: skip
+    """Residual (n, S*S) and analytic Jacobian (n, S*S, 12) of :func:`res_pen`.
+
+    r_ij = relu(rad_i + rad_j - |c_i - c_j|) with c_i = R_a s_i + t_a, c_j = R_b s_j + t_b; where
+    active, with u = (c_i - c_j) / |c_i - c_j|: dr/d(rot_a) = (R_a^T u) x s_i, dr/dt_a = -u,
+    dr/d(rot_b) = -(R_b^T u) x s_j, dr/dt_b = u (d c / d(rot) = -R [s]x)."""
+    Ra, ta, Rb, tb = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
+    n, S = sa.shape[0], sa.shape[1]
+    ca = sa @ _T(Ra) + ta[:, None, :]
+    cb = sb @ _T(Rb) + tb[:, None, :]
+    diff = ca[:, :, None, :] - cb[:, None, :, :]  # (n, S, S, 3)
+    d = torch.sqrt((diff**2).sum(-1) + 1e-12)
+    active = (radii[:, :, None] + radii[:, None, :] - d) > 0
+    u = torch.where(active[..., None], diff / d[..., None], torch.zeros_like(diff))
+    ua = u @ Ra[:, None]  # rows R_a^T u
+    ub = u @ Rb[:, None]
+    J = torch.cat(
+        [torch.linalg.cross(ua, sa[:, :, None, :].expand_as(ua)), -u,
+         -torch.linalg.cross(ub, sb[:, None, :, :].expand_as(ub)), u], -1,
+    )  # fmt: skip
+    return res_pen(Rs, ts, sa, sb, radii), J.reshape(n, S * S, 12)
+
+
 def jac_anchor(Rs: Tensor, ts: Tensor, A: Tensor, a: Tensor) -> tuple[Tensor, Tensor]:
     """Analytic residual (n, 9) and Jacobian (n, 9, 6) of :func:`res_anchor`."""
     J = torch.zeros(Rs.shape[0], 9, 6, dtype=Rs.dtype)
@@ -418,6 +491,8 @@ ANALYTIC: dict[ResidualFn, Callable[..., tuple[Tensor, Tensor]]] = {
     res_cam_acc: jac_cam_acc,
     res_cam_vel: jac_cam_vel,
     res_anchor: jac_anchor,
+    res_reg_ego: jac_reg_ego,
+    res_pen: jac_pen,
     res_vo: jac_vo,
     res_cam_step: jac_cam_step,
 }

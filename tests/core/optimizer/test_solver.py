@@ -49,3 +49,26 @@ def test_solve_runs_on_the_configured_blas_threads_and_restores_them() -> None:
     assert {i["filepath"]: i["num_threads"] for i in threadpool_info()} == before
     with pytest.raises(ConfigError, match="blas_threads"):
         SolverConfig(blas_threads=0)
+
+
+def test_penetration_jacobian_is_analytic_and_matches_central_differences() -> None:
+    from glamr_core.geometry import axis_angle_to_matrix
+    from glamr_core.optimizer.energy import Block, jac_pen, res_pen
+
+    assert ANALYTIC[res_pen] is jac_pen
+    g = torch.Generator().manual_seed(0)
+    n, S = 6, 18
+    Rs = torch.from_numpy(axis_angle_to_matrix(torch.randn(n, 2, 3, generator=g).numpy()))
+    ts = 0.15 * torch.randn(n, 2, 3, generator=g, dtype=torch.float64)
+    sa = 0.3 * torch.randn(n, S, 3, generator=g, dtype=torch.float64)
+    sb = 0.3 * torch.randn(n, S, 3, generator=g, dtype=torch.float64)
+    radii = 0.1 + 0.03 * torch.rand(n, S, generator=g, dtype=torch.float64)
+    zero = torch.zeros(n, 2, dtype=torch.long)
+    b = Block("pen", res_pen, (False, False), zero, zero, (sa, sb, radii),
+              torch.ones(n, S * S, dtype=torch.float64), None, zero)  # fmt: skip
+    ra, Ja = block_linearise(b, Rs, ts, analytic=True)
+    rf, Jf = block_linearise(b, Rs, ts, analytic=False)
+    assert torch.equal(ra, rf)
+    assert int((ra > 0).sum()) > 20  # overlapping spheres exist
+    away = ((ra > 1e-5) | (ra == 0))[..., None].expand_as(Ja)  # off the relu kink
+    assert float((Ja - Jf).abs()[away].max()) < 1e-8
