@@ -315,7 +315,6 @@ def test_demo_bag_camera_motion_reaches_stage_iv(demo_run: Path) -> None:
     assert last["camera_motion_missing"] == "0" and last["camera_motion_rejected"] == "0"
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(not (DEMO_BAG / "metadata.yaml").exists(), reason="no demo bag (bags/)")
 def test_demo_bag_camera_rotation_follows_the_recorded_virtual_rotation(demo_run: Path) -> None:
     """The estimated camera rotation relative to the first frame follows /gt/camera_pose with a
