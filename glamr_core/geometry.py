@@ -46,6 +46,7 @@ from collections.abc import Callable
 from typing import TypeVar
 
 import numpy as np
+import numpy.typing as npt
 import torch
 from torch import Tensor
 
@@ -517,6 +518,35 @@ def ego_to_global(psi: ArrayT) -> tuple[ArrayT, ArrayT]:
     """
     pos, rot = _ego_to_global(_to_tensor(psi))
     return _back(pos, psi), _back(rot, psi)
+
+
+def ego_to_global_step(
+    prev_position: npt.NDArray[np.float64],
+    prev_heading: npt.NDArray[np.float64],
+    psi: npt.NDArray[np.float64],
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """One EgoToGlobal step in numpy for a few streams at once (streaming, per frame):
+    prev_position (B, 3) and prev_heading (B,) of the root at t-1, psi (B, 11) of frame t ->
+    (root_position (B, 3), root_rotmat (B, 3, 3)) at t. Equal to frame 1 of
+    :func:`ego_to_global` of the 2-frame psi [(prev xy, ., ., ., ., ., ., cos h, sin h), psi]
+    to float rounding, without the torch round trip (microseconds instead of ~0.2 ms)."""
+    ph = np.asarray(prev_heading, dtype=np.float64)
+    p = np.asarray(psi, dtype=np.float64)
+    h0 = np.arctan2(np.sin(ph), np.cos(ph))
+    h = h0 + np.arctan2(p[:, 10], p[:, 9])
+    c0, s0 = np.cos(h0), np.sin(h0)
+    xy = np.asarray(prev_position, dtype=np.float64)[:, :2] + np.stack(
+        [c0 * p[:, 0] - s0 * p[:, 1], s0 * p[:, 0] + c0 * p[:, 1]], -1
+    )
+    a1, a2 = p[:, 3:6], p[:, 6:9]
+    b1 = a1 / np.sqrt(np.maximum((a1 * a1).sum(-1, keepdims=True), 1e-12))
+    u = a2 - (b1 * a2).sum(-1, keepdims=True) * b1
+    b2 = u / np.sqrt(np.maximum((u * u).sum(-1, keepdims=True), 1e-12))
+    local = np.stack([b1, b2, np.cross(b1, b2)], -1)
+    c, s = np.cos(h), np.sin(h)
+    o, one = np.zeros_like(h), np.ones_like(h)
+    rz = np.stack([c, -s, o, s, c, o, o, o, one], -1).reshape(-1, 3, 3)
+    return np.concatenate([xy, p[:, 2:3]], -1), rz @ local
 
 
 def wrap_angle(a: ArrayT) -> ArrayT:

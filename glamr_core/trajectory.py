@@ -450,7 +450,8 @@ class TrajectoryStream:
     once ``delay`` more frames have arrived, returns frame ``n - delay`` with its egocentric
     psi and the integrated root position and rotation. Bounded state: the LSTM (h, c), the
     last input frame and the integration state (last psi, position, heading).
-    The LSTM state is stepped with nn.LSTM's equations and weights directly (see ``_feed``).
+    The LSTM state is stepped with nn.LSTM's equations and weights directly (see
+    ``_feed_many``); :func:`step_streams` steps several people's streams as one batch.
     """
 
     def __init__(self, net: TrajectoryNet, seed: int | None) -> None:
@@ -555,31 +556,29 @@ def _feed_many(streams: list[TrajectoryStream], x: Tensor) -> None:
 @torch.inference_mode()
 def _emit_many(streams: list[TrajectoryStream]) -> list[CommittedTrajectory]:
     """Decode and commit the next frame of several streams at once (one decoder call, one
-    EgoToGlobal step of all: the previous root as frame 0 of a 2-frame psi, so that frame 1 is
-    the committed root; a stream's first frame starts from xy 0, heading 0)."""
+    EgoToGlobal step of all from their previous roots, geometry.ego_to_global_step; a stream's
+    first frame starts from xy 0, heading 0)."""
     net = streams[0].net
     v = torch.cat([s.v for s in streams])
     ctx = torch.cat([s.last_ctx for s in streams if s.last_ctx is not None])[:, None]
     raw_t = fix_ego(net.decode(v, ctx), starts=False)[:, 0]
     raw_all = raw_t.double().numpy()
-    prev = np.zeros((len(streams), geo.EGO_DIM))
-    prev[:, 9] = 1.0
+    prev_pos = np.zeros((len(streams), 3))
+    prev_heading = np.zeros(len(streams))
     for j, s in enumerate(streams):
         if s.n_committed == 0:  # the trajectory frame's origin (fix_ego, starts=True)
             raw_all[j, 0:2] = 0.0
             raw_all[j, 9:11] = (1.0, 0.0)
         else:
-            assert s.prev_psi is not None and s.prev_position is not None
-            prev[j] = s.prev_psi
-            prev[j, 0:2] = s.prev_position[0:2]
-            prev[j, 9:11] = (math.cos(s.prev_heading), math.sin(s.prev_heading))
-    pos2, rot2 = geo.ego_to_global(np.stack([prev, raw_all], 1))
+            assert s.prev_position is not None
+            prev_pos[j], prev_heading[j] = s.prev_position, s.prev_heading
+    pos_all, rot_all = geo.ego_to_global_step(prev_pos, prev_heading, raw_all)
     out = []
     for j, s in enumerate(streams):
         raw = raw_all[j].copy()
         t = s.n_committed
         heading = 0.0 if t == 0 else s.prev_heading + math.atan2(raw[10], raw[9])
-        pos, rot = pos2[j, 1].copy(), rot2[j, 1].copy()
+        pos, rot = pos_all[j].copy(), rot_all[j].copy()
         s.prev_psi, s.prev_position, s.prev_heading = raw, pos, heading
         s.n_committed += 1
         out.append(CommittedTrajectory(t, raw, pos, rot))

@@ -196,3 +196,14 @@ def test_batched_streams_equal_streams_stepped_one_by_one(double: bool) -> None:
     with pytest.raises(ConfigError, match="one net"):
         step_streams([streams[0], TrajectoryPredictor(_net(causal=True)).new_stream(None)],
                      [js[0][0], js[0][0]])  # fmt: skip
+
+
+def test_numpy_ego_step_equals_ego_to_global() -> None:
+    g = np.random.default_rng(4)
+    psi, prev_p, prev_h = g.normal(size=(6, 11)), g.normal(size=(6, 3)), g.normal(0, 4, 6)
+    prev = np.zeros((6, 11))
+    prev[:, :2], prev[:, 9], prev[:, 10] = prev_p[:, :2], np.cos(prev_h), np.sin(prev_h)
+    pos2, rot2 = geo.ego_to_global(np.stack([prev, psi], 1))
+    pos, rot = geo.ego_to_global_step(prev_p, prev_h, psi)
+    assert np.abs(pos - pos2[:, 1]).max() < 1e-13
+    assert np.abs(rot - rot2[:, 1]).max() < 1e-13
