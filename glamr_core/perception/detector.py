@@ -3,7 +3,8 @@
 BlazePose's detector (input 224x224, 2254 anchors) only fires when the person fills most of its
 input, so it is run on square crops around candidate boxes: the coarse detector's boxes for new
 people and the tracker's predicted boxes for known ones. The coarse detector is OpenCV's HOG
-people detector on an upscaled frame (so that people down to about 60 px tall are found).
+people detector (Daimler 48x96 window by default, so that people down to about 77 px tall are
+found without upscaling the frame; the INRIA 64x128 one on an upscaled frame on request).
 
 Coordinates are image pixels (u right, v down) unless stated otherwise.
 """
@@ -17,7 +18,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from glamr_core.errors import InputDataError
+from glamr_core.errors import ConfigError, InputDataError
 from glamr_core.perception.models import POSE_DETECTOR, load_interpreter
 from glamr_core.types import FloatArray
 
@@ -179,22 +180,42 @@ class HogConfig:
     """Coarse HOG people detector settings.
 
     Attributes:
-        upscale: the frame is resized by this factor first (HOG's window is 64x128, so people
-            under about 128 / upscale px tall are missed otherwise).
+        window: which of OpenCV's two trained linear SVMs: ``"daimler"`` (48x96 window, trained
+            on the Daimler pedestrian set; the person is about 80 % of the window height, so
+            people from about 77 / upscale px tall are found) or ``"inria"`` (64x128 window,
+            ``getDefaultPeopleDetector``, INRIA set; person about 75 % of the window, found
+            from about 96 / upscale px). On the vtest ground truth (people >= 80 px, one full
+            frame each) daimler at 1.0x finds 0.83 of the people in about 54 ms and inria at
+            1.5x 0.84 in about 213 ms (grey input, one thread; docs/stage1.md).
+        upscale: the frame is resized by this factor first (small people need it with the
+            larger window).
         win_stride: window stride in px of the upscaled image.
         scale: pyramid scale step.
         hit_threshold: SVM margin threshold (higher: fewer false positives).
         min_height: drop boxes shorter than this (original px).
         border: the frame is padded by this many px (edge pixels repeated) so that people cut
             by the image border still fit HOG's window.
+        gray: run on the grey image (one gradient channel instead of the max over three:
+            about a quarter cheaper, as many people found on vtest).
     """
 
-    upscale: float = 1.5
+    window: str = "daimler"
+    upscale: float = 1.0
     win_stride: int = 8
-    scale: float = 1.1
-    hit_threshold: float = 0.0
+    scale: float = 1.15
+    hit_threshold: float = 1.0
     min_height: float = 50.0
     border: int = 24
+    gray: bool = True
+
+    def __post_init__(self) -> None:
+        if self.window not in ("daimler", "inria"):
+            raise ConfigError(f"HogConfig.window must be 'daimler' or 'inria', got {self.window!r}")
+
+    @property
+    def person_fraction(self) -> float:
+        """Height of the person / height of a detection box (the window has a margin)."""
+        return 0.8 if self.window == "daimler" else 0.75
 
 
 class HogPeopleDetector:
@@ -202,15 +223,19 @@ class HogPeopleDetector:
 
     def __init__(self, config: HogConfig | None = None) -> None:
         self.config = HogConfig() if config is None else config
-        self._hog = cv2.HOGDescriptor()
-        self._hog.setSVMDetector(
-            np.asarray(cv2.HOGDescriptor.getDefaultPeopleDetector(), dtype=np.float32)
-        )
+        if self.config.window == "daimler":
+            self._hog = cv2.HOGDescriptor((48, 96), (16, 16), (8, 8), (8, 8), 9)
+            svm = cv2.HOGDescriptor.getDaimlerPeopleDetector()
+        else:
+            self._hog = cv2.HOGDescriptor()
+            svm = cv2.HOGDescriptor.getDefaultPeopleDetector()
+        self._hog.setSVMDetector(np.asarray(svm, dtype=np.float32))
 
     def detect(
         self, image: np.ndarray, columns: tuple[int, int] | None = None
     ) -> tuple[FloatArray, FloatArray]:
-        """Boxes (N, 4) xmin, ymin, xmax, ymax and SVM weights (N,) on an (H, W, 3) image;
+        """Boxes (N, 4) xmin, ymin, xmax, ymax and SVM weights (N,) on an (H, W, 3) BGR image
+        (or an (H, W) grey one);
         ``columns`` (x0, x1): only that vertical strip (boxes in full-image pixels)."""
         c = self.config
         pad = int(c.border)
@@ -219,11 +244,19 @@ class HogPeopleDetector:
         # real neighbouring pixels inside the image, repeated edge pixels outside it
         a, b = max(0, x0 - pad), min(w, x1 + pad)
         part = image[:, a:b]
+        if c.gray and part.ndim == 3:
+            part = cv2.cvtColor(part, cv2.COLOR_BGR2GRAY)
         padded = cv2.copyMakeBorder(
             part, pad, pad, pad - (x0 - a), pad - (b - x1), cv2.BORDER_REPLICATE
         )
         x_off = x0
-        im = cv2.resize(padded, None, fx=c.upscale, fy=c.upscale, interpolation=cv2.INTER_LINEAR)
+        im = (
+            padded
+            if c.upscale == 1.0
+            else cv2.resize(
+                padded, None, fx=c.upscale, fy=c.upscale, interpolation=cv2.INTER_LINEAR
+            )
+        )
         rects, weights = self._hog.detectMultiScale(
             im, hitThreshold=c.hit_threshold, winStride=(c.win_stride, c.win_stride),
             padding=(8, 8), scale=c.scale,

@@ -46,7 +46,9 @@ def seed(frames: list[int], video: Path) -> dict[str, Any]:
     from glamr_core.perception.stage1 import Stage1, person_box
 
     stage = Stage1()
-    hog = HogPeopleDetector(HogConfig(upscale=2.0, win_stride=8, scale=1.05))
+    hog = HogPeopleDetector(
+        HogConfig(window="inria", upscale=2.0, scale=1.05, hit_threshold=0.0, gray=False)
+    )
     wanted = set(frames)
     out: dict[str, Any] = {"video": video.name, "frames": {}}
     for i, bgr in enumerate(iter_frames(video, max(frames) + 1)):

@@ -27,6 +27,7 @@ the licensed SMPL files. Rotations here are numpy / OpenCV (batch 1 is far faste
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -91,13 +92,26 @@ class JointModel:
         return JointModel(jr @ v_template, np.einsum("jv,vcb->jcb", jr, shapedirs))
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a x b for two 3-vectors (np.cross costs ~10 us of axis handling per call)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
 def _rodrigues(v: FloatArray) -> FloatArray:
-    th = float(np.linalg.norm(v))
+    x, y, z = float(v[0]), float(v[1]), float(v[2])
+    th = math.sqrt(x * x + y * y + z * z)
     if th < 1e-12:
         return np.eye(3)
-    k = v / th
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.asarray(np.eye(3) + np.sin(th) * kx + (1 - np.cos(th)) * kx @ kx)
+    x, y, z = x / th, y / th, z / th
+    s, c = math.sin(th), math.cos(th)
+    t = 1.0 - c
+    return np.array(
+        [[c + t * x * x, t * x * y - s * z, t * x * z + s * y],
+         [t * x * y + s * z, c + t * y * y, t * y * z - s * x],
+         [t * x * z - s * y, t * y * z + s * x, c + t * z * z]]
+    )  # fmt: skip
 
 
 def _log(r: FloatArray) -> FloatArray:
@@ -109,12 +123,12 @@ def _swing(a: FloatArray, b: FloatArray) -> FloatArray:
     """Minimal rotation taking direction a (3,) to direction b (3,)."""
     a = a / max(float(np.linalg.norm(a)), 1e-12)
     b = b / max(float(np.linalg.norm(b)), 1e-12)
-    axis = np.cross(a, b)
+    axis = _cross(a, b)
     s, c = float(np.linalg.norm(axis)), float(np.dot(a, b))
     if s < 1e-9:
         if c > 0:
             return np.eye(3)
-        perp = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        perp = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
         return _rodrigues(perp / np.linalg.norm(perp) * np.pi)
     return _rodrigues(axis / s * np.arctan2(s, c))
 
@@ -202,7 +216,7 @@ def _hinge_twist(
     hv = np.asarray(axis)
     d = d * (np.linalg.norm(r) / max(float(np.linalg.norm(d)), 1e-12))
     bd = float(b @ d)
-    bxd = np.cross(b, d)
+    bxd = _cross(b, d)
 
     def d_of(psi: float) -> FloatArray:
         return np.asarray(d * np.cos(psi) - bxd * np.sin(psi) + b * bd * (1 - np.cos(psi)))
@@ -214,10 +228,10 @@ def _hinge_twist(
         off = float(np.arccos(-c1 / amp))
         cands = [base + off, base - off]
     else:  # no exact hinge solution: bend as much as possible about h
-        a2 = float(hv @ np.cross(r, d - b * bd))
-        b2 = float(hv @ np.cross(r, -bxd))
+        a2 = float(hv @ _cross(r, d - b * bd))
+        b2 = float(hv @ _cross(r, -bxd))
         cands = [float(np.arctan2(b2, a2))]
-    best = max(cands, key=lambda psi: float(hv @ np.cross(r, d_of(psi))))
+    best = max(cands, key=lambda psi: float(hv @ _cross(r, d_of(psi))))
     return np.asarray(gj @ _rodrigues(b * best))
 
 
@@ -310,8 +324,8 @@ class CameraFrameHmr:
         track's average and refit betas (NUM_BETAS,)."""
         c = self.config
         st = self._shape.setdefault(track_id, _ShapeState())
-        lengths = np.array([np.linalg.norm(targets[a] - targets[b]) for a, b in SHAPE_BONES])
-        w = np.array([min(conf[a], conf[b]) for a, b in SHAPE_BONES])
+        lengths = np.linalg.norm(targets[_BONE_A] - targets[_BONE_B], axis=1)
+        w = np.minimum(conf[_BONE_A], conf[_BONE_B])
         m = np.where(st.weights > 0, c.shape_momentum, 0.0) * np.ones(len(w))
         st.lengths = np.where(
             w > 0,
@@ -323,20 +337,18 @@ class CameraFrameHmr:
         nb = self.model.shapedirs.shape[2]
         beta = st.betas[:nb].copy()
         s = self.model.shapedirs
+        used = st.weights > 0
+        if not used.any():
+            return st.betas.copy()
+        ia, ib = _BONE_A[used], _BONE_B[used]
+        ds = s[ia] - s[ib]  # (K, 3, nb)
+        wk = np.sqrt(st.weights[used]) / np.maximum(st.lengths[used], 1e-3)  # relative residuals
         for _ in range(6):
             rest = self.model.rest_joints(beta)
-            rows, res = [], []
-            for k, (a, b) in enumerate(SHAPE_BONES):
-                if st.weights[k] <= 0:
-                    continue
-                v = rest[a] - rest[b]
-                n = max(float(np.linalg.norm(v)), 1e-9)
-                wk = np.sqrt(st.weights[k]) / max(st.lengths[k], 1e-3)  # relative residuals
-                rows.append(wk * (v / n) @ (s[a] - s[b]))
-                res.append(wk * (st.lengths[k] - n))
-            if not rows:
-                break
-            a_mat, r_vec = np.array(rows), np.array(res)
+            v = rest[ia] - rest[ib]
+            n = np.maximum(np.linalg.norm(v, axis=1), 1e-9)
+            a_mat = wk[:, None] * np.einsum("kc,kcb->kb", v / n[:, None], ds)
+            r_vec = wk * (st.lengths[used] - n)
             step = np.linalg.solve(
                 a_mat.T @ a_mat + c.shape_ridge * np.eye(nb), a_mat.T @ r_vec - c.shape_ridge * beta
             )
@@ -428,19 +440,23 @@ class CameraFrameHmr:
             z = np.maximum(pc[:, 2], 1e-6)
             uv = np.stack([k.fx * pc[:, 0] / z + k.cx, k.fy * pc[:, 1] / z + k.cy], axis=1)
             r = ((uv - kp) * sw[:, None]).reshape(-1)
-            jac = np.zeros((2 * len(limbs), n_p))
-            for i, jn in enumerate(limbs):
-                dproj = np.array(
-                    [[k.fx / z[i], 0.0, -k.fx * pc[i, 0] / z[i] ** 2],
-                     [0.0, k.fy / z[i], -k.fy * pc[i, 1] / z[i] ** 2]]
-                ) * sw[i]  # fmt: skip
-                dp = np.zeros((3, n_p))
-                dp[:, 0:3] = -_skew(jts[jn])
-                dp[:, 3:6] = np.eye(3)
-                for m, jr in enumerate(REFINE_JOINTS):
-                    if _is_ancestor(jr, jn):
-                        dp[:, 6 + 3 * m : 9 + 3 * m] = -_skew(jts[jn] - jts[jr]) @ g[jr]
-                jac[2 * i : 2 * i + 2] = dproj @ dp
+            # d(projection)/d(point) (L, 2, 3), weighted
+            dproj = np.zeros((len(limbs), 2, 3))
+            dproj[:, 0, 0] = k.fx / z
+            dproj[:, 0, 2] = -k.fx * pc[:, 0] / z**2
+            dproj[:, 1, 1] = k.fy / z
+            dproj[:, 1, 2] = -k.fy * pc[:, 1] / z**2
+            dproj *= sw[:, None, None]
+            # d(point)/d(params) (L, 3, P): root rotation, translation, refined joints
+            dp = np.zeros((len(limbs), 3, n_p))
+            dp[:, :, 0:3] = -_skew_many(jts[limbs])
+            dp[:, :, 3:6] = np.eye(3)
+            rel = jts[limbs][:, None, :] - jts[list(REFINE_JOINTS)][None, :, :]  # (L, M, 3)
+            blocks = -_skew_many(rel.reshape(-1, 3)).reshape(len(limbs), -1, 3, 3)
+            blocks = blocks @ g[list(REFINE_JOINTS)][None]  # (L, M, 3, 3)
+            blocks *= _REFINE_ANCESTOR[:, :, None, None]
+            dp[:, :, 6:] = blocks.transpose(0, 2, 1, 3).reshape(len(limbs), 3, -1)
+            jac = (dproj @ dp).reshape(2 * len(limbs), n_p)
             prior_j = np.zeros((n_p - 6, n_p))
             prior_j[:, 6:] = c.refine_prior * np.eye(n_p - 6)
             jj = np.concatenate([jac, prior_j])
@@ -455,8 +471,12 @@ class CameraFrameHmr:
         return loc, tt
 
 
-def _skew(v: FloatArray) -> FloatArray:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+def _skew_many(v: FloatArray) -> FloatArray:
+    """Skew matrices (N, 3, 3) of vectors v (N, 3)."""
+    out = np.zeros((len(v), 3, 3))
+    out[:, 0, 1], out[:, 0, 2], out[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    out[:, 1, 0], out[:, 2, 0], out[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
+    return out
 
 
 def _is_ancestor(a: int, j: int) -> bool:
@@ -466,3 +486,11 @@ def _is_ancestor(a: int, j: int) -> bool:
             return True
         j = SMPL_PARENTS[j]
     return False
+
+
+# (limb joint, refined joint): 1 where the refined joint moves the limb joint
+_REFINE_ANCESTOR = np.array(
+    [[float(_is_ancestor(jr, jn)) for jr in REFINE_JOINTS] for jn in LIMB_JOINTS]
+)
+_BONE_A = np.array([a for a, _ in SHAPE_BONES])
+_BONE_B = np.array([b for _, b in SHAPE_BONES])

@@ -134,19 +134,29 @@ def refine_from_heatmap(
     out = uv.copy()
     conf = np.zeros(n)
     off = (kernel - 1) // 2
-    for i in range(n):
-        col, row = int(uv[i, 0] * wh), int(uv[i, 1] * hh)
-        if col < 0 or col >= wh or row < 0 or row >= hh:
-            continue
-        r0, r1 = max(0, row - off), min(hh, row + off + 1)
-        c0, c1 = max(0, col - off), min(wh, col + off + 1)
-        w = _sigmoid(heatmap[r0:r1, c0:c1, i])
-        s = w.sum()
-        conf[i] = w.max()
-        if conf[i] >= min_confidence and s > 0:
-            rows, cols = np.mgrid[r0:r1, c0:c1]
-            out[i, 0] = (w * cols).sum() / s / wh
-            out[i, 1] = (w * rows).sum() / s / hh
+    col = (uv[:, 0] * wh).astype(np.int64)  # truncation, as int() in mediapipe
+    row = (uv[:, 1] * hh).astype(np.int64)
+    inside = np.flatnonzero((col >= 0) & (col < wh) & (row >= 0) & (row < hh))
+    if inside.size == 0:
+        return out, conf
+    # all windows at once: rows (m, k, 1), cols (m, 1, k); cells outside the map weigh 0
+    d = np.arange(-off, off + 1)
+    rows = row[inside, None] + d[None, :]
+    cols = col[inside, None] + d[None, :]
+    rv, cv = (rows >= 0) & (rows < hh), (cols >= 0) & (cols < wh)
+    vals = heatmap[
+        np.clip(rows, 0, hh - 1)[:, :, None], np.clip(cols, 0, wh - 1)[:, None, :],
+        inside[:, None, None],
+    ].astype(np.float64)  # fmt: skip
+    w = _sigmoid(vals) * (rv[:, :, None] & cv[:, None, :])
+    s = w.sum(axis=(1, 2))
+    conf[inside] = w.max(axis=(1, 2))
+    ok = (conf[inside] >= min_confidence) & (s > 0)
+    s_safe = np.where(s > 0, s, 1.0)
+    mean_col = (w * cols[:, None, :]).sum(axis=(1, 2)) / s_safe
+    mean_row = (w * rows[:, :, None]).sum(axis=(1, 2)) / s_safe
+    out[inside[ok], 0] = mean_col[ok] / wh
+    out[inside[ok], 1] = mean_row[ok] / hh
     return out, conf
 
 
@@ -187,7 +197,7 @@ class BlazePoseLandmarker:
         world = self._interp.get_tensor(self._world).reshape(NUM_LANDMARKS, 3).astype(np.float64)
         uv = raw[:, :2] / LANDMARK_INPUT
         if self.refine_with_heatmap:
-            hm = self._interp.get_tensor(self._hm)[0].astype(np.float64)
+            hm = self._interp.get_tensor(self._hm)[0]
             uv, _ = refine_from_heatmap(uv, hm)
         img_uv = (uv * LANDMARK_INPUT) @ a[:, :2].T + a[:, 2]
         z = raw[:, 2] / LANDMARK_INPUT * roi.side

@@ -80,16 +80,21 @@ class Stage1Config:
         search_lost_s: a lost track is searched for around its predicted box (detector crop)
             for this long (s); after that only the coarse detector can bring it back.
         box_pad: person box = landmark extent padded by (left/right, top, bottom) x height.
+        split_aspect: a person box at least this wide (x its height) may hold two people side
+            by side (one person walking is up to about 0.45); the landmark model is then tried
+            on its two ends.
+        split_every: that split is tried every this many frames (0: never); it costs two
+            landmark runs per wide box.
         model_dir: BlazePose model folder (None: the default cache).
         hog: coarse detector settings.
         tracker: association settings.
         hmr: camera-frame SMPL settings.
     """
 
-    coarse_every: int = 12
+    coarse_every: int = 6
     strip_overlap: int = 56
     reject_memory: int = 2
-    box_roi_s: float = 0.25
+    box_roi_s: float = 0.5
     duplicate_distance: float = 0.1
     crop_scale: float = 1.3
     crop_scale_retry: float = 1.8
@@ -99,6 +104,8 @@ class Stage1Config:
     max_people: int = 20
     search_lost_s: float = 0.5
     box_pad: tuple[float, float, float] = (0.03, 0.12, 0.04)
+    split_aspect: float = 0.5
+    split_every: int = 2
     model_dir: Path | None = None
     hog: HogConfig = field(default_factory=HogConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -167,25 +174,42 @@ class Stage1:
         return lm if lm.pose_score >= self.config.min_pose_score else None
 
     def _detect_then_landmarks(
-        self, rgb: np.ndarray, cx: float, cy: float, side: float, box: FloatArray | None = None
+        self,
+        rgb: np.ndarray,
+        cx: float,
+        cy: float,
+        side: float,
+        box: FloatArray | None = None,
+        known: list[PoseLandmarks] | None = None,
     ) -> PoseLandmarks | None:
         """BlazePose's detector on the square crop around (cx, cy), then the landmark model on
         the detection nearest the centre. With ``box`` (4,), only a detection whose hip centre
         lies inside the box counts (the crop is larger than the person and may hold someone
-        else), and the landmarks must overlap the box."""
+        else), and the landmarks must overlap the box. ``known``: people already found in this
+        frame; a detection whose hip centre lies on one of theirs is skipped (the crop around a
+        lost person or a loose coarse box often holds a found neighbour, who would win and
+        then be dropped as a duplicate, hiding the person looked for), and so is a landmark
+        result that is the same person as a known one."""
         dets = self.detector.detect_crop(rgb, cx, cy, side)
         if box is not None:
             dets = [
                 d for d in dets
                 if box[0] <= d.keypoints[0][0] <= box[2] and box[1] <= d.keypoints[0][1] <= box[3]
             ]  # fmt: skip
+        if known:
+            dets = [d for d in dets if not _hip_on_known(d.keypoints[0], known)]
         if not dets:
             return None
         best = min(dets, key=lambda d: float(np.hypot(*(d.keypoints[0] - (cx, cy)))))
         lm = self._landmarks_at(rgb, roi_from_detection(best))
         if lm is not None and box is not None and not _overlaps(lm, box):
             return None
+        if lm is not None and known and self._is_known(lm, known):
+            return None
         return lm
+
+    def _is_known(self, lm: PoseLandmarks, known: list[PoseLandmarks]) -> bool:
+        return any(_same_person(lm, k, self.config.duplicate_distance) for k in known)
 
     def _coarse_strip(self, width: int) -> tuple[int, int]:
         """Columns [x0, x1) of this frame's coarse-detector strip (the whole frame is
@@ -213,10 +237,11 @@ class Stage1:
         """Last resort when the detector does not fire (it keys on the face, so people seen
         from behind are often missed): the landmark model on an upright ROI built from the box
         itself, its pose flag deciding. ``loose``: a coarse-detector box (the person fills
-        about 75 % of its height) rather than a person box."""
+        ``HogConfig.person_fraction`` of its height) rather than a person box."""
         h = float(box[3] - box[1])
-        person_h = 0.75 * h if loose else h
-        top = float(box[1]) + (0.125 * h if loose else 0.0)
+        frac = self.config.hog.person_fraction if loose else 1.0
+        person_h = frac * h
+        top = float(box[1]) + (1.0 - frac) / 2.0 * h
         roi = PoseRoi(float(box[0] + box[2]) / 2, top + 0.55 * person_h, 1.35 * person_h, 0.0)
         return self._landmarks_at(rgb, roi)
 
@@ -225,8 +250,9 @@ class Stage1:
     ) -> list[PoseLandmarks]:
         c = self.config
         cands: list[PoseLandmarks] = []
-        # 1. known people: carried-over ROI, else the detector around the predicted box
+        # 1a. known people: the ROI carried over from the last landmarks (mediapipe's tracking)
         time_s = self._time_s
+        search: list[tuple[Track, FloatArray]] = []
         for track, pred in self.tracker.predicted_boxes():
             st = self._state.get(_uid(track))
             if st is None:
@@ -239,14 +265,21 @@ class Stage1:
                 lm = self._landmarks_at(rgb, roi)
             elif time_s - track.last_seen_s > c.search_lost_s:
                 continue
-            if lm is None:
-                cx, cy = (pred[0] + pred[2]) / 2, (pred[1] + pred[3]) / 2
-                h = max(pred[3] - pred[1], track.height)
-                guess = np.array([cx - 0.3 * h, cy - 0.6 * h, cx + 0.3 * h, cy + 0.6 * h])
-                lm = self._detect_then_landmarks(rgb, cx, cy, c.track_crop_scale * h, guess)
-                if lm is None and time_s - track.last_seen_s <= c.box_roi_s:
-                    box = np.array([cx - 0.2 * h, cy - h / 2, cx + 0.2 * h, cy + h / 2])
-                    lm = self._landmarks_in_box(rgb, box, loose=False)
+            if lm is None or self._is_known(lm, cands):
+                search.append((track, pred))  # lost, or its ROI slid onto someone found
+            else:
+                cands.append(lm)
+        # 1b. the others: the detector around the predicted box, skipping people found in 1a
+        for track, pred in search:
+            cx, cy = (pred[0] + pred[2]) / 2, (pred[1] + pred[3]) / 2
+            h = max(pred[3] - pred[1], track.height)
+            guess = np.array([cx - 0.3 * h, cy - 0.6 * h, cx + 0.3 * h, cy + 0.6 * h])
+            lm = self._detect_then_landmarks(rgb, cx, cy, c.track_crop_scale * h, guess, cands)
+            if lm is None and time_s - track.last_seen_s <= c.box_roi_s:
+                box = np.array([cx - 0.2 * h, cy - h / 2, cx + 0.2 * h, cy + h / 2])
+                lm = self._landmarks_in_box(rgb, box, loose=False)
+                if lm is not None and self._is_known(lm, cands):
+                    lm = None
             if lm is not None:
                 cands.append(lm)
         # 2. new people: the coarse detector on one vertical strip of the frame per frame,
@@ -264,12 +297,12 @@ class Stage1:
                 continue  # nobody there at the last pass: skip (the memory expires)
             h = b[3] - b[1]
             cx, cy = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2
-            lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale * h, b)
+            lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale * h, b, cands)
             if lm is None:  # the person may be smaller or larger than the loose box says
-                lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale_retry * h, b)
+                lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale_retry * h, b, cands)
             if lm is None:
                 lm = self._landmarks_in_box(rgb, b, loose=True)
-                if lm is not None and not _overlaps(lm, b):
+                if lm is not None and (not _overlaps(lm, b) or self._is_known(lm, cands)):
                     lm = None
             if lm is None:
                 rejected.append(b)
@@ -285,7 +318,37 @@ class Stage1:
             if any(_same_person(lm, other, c.duplicate_distance) for other in kept):
                 continue
             kept.append(lm)
+        if c.split_every > 0 and self._frames % c.split_every == 0:
+            kept = self._split_pairs(rgb, kept)
         return kept[: c.max_people]
+
+    def _split_pairs(self, rgb: np.ndarray, people: list[PoseLandmarks]) -> list[PoseLandmarks]:
+        """Two people side by side often give one skeleton over both (a box too wide for one
+        person). For such a box the landmark model is run on an upright ROI at its left and at
+        its right end; when both hold a person, and they are two different people, they
+        replace the wide one (the other of the pair then gets a track of its own)."""
+        c = self.config
+        out: list[PoseLandmarks] = []
+        for i, lm in enumerate(people):
+            b = person_box(lm, c.box_pad)
+            h = float(b[3] - b[1])
+            if (b[2] - b[0]) < c.split_aspect * h:
+                out.append(lm)
+                continue
+            others = out + people[i + 1 :]
+            halves = []
+            for cx in (float(b[0]) + 0.2 * h, float(b[2]) - 0.2 * h):
+                box = np.array([cx - 0.2 * h, b[1], cx + 0.2 * h, b[3]])
+                half = self._landmarks_in_box(rgb, box, loose=False)
+                if half is not None and _overlaps(half, box) and not self._is_known(half, others):
+                    halves.append(half)
+            if len(halves) == 2 and not _same_person(
+                halves[0], halves[1], 2 * c.duplicate_distance
+            ):
+                out += halves
+            else:
+                out.append(lm)
+        return out
 
     # ----------------------------------------------------------------------------- step
     def step(
@@ -377,6 +440,16 @@ def _same_person(a: PoseLandmarks, b: PoseLandmarks, frac: float) -> bool:
     d = np.linalg.norm(a.image_xyz[idx, :2] - b.image_xyz[idx, :2], axis=1)
     box = a.body_box()
     return bool(np.median(d) < frac * max(float(box[3] - box[1]), 1.0))
+
+
+def _hip_on_known(hip: FloatArray, known: list[PoseLandmarks], frac: float = 0.15) -> bool:
+    """A detection's hip centre (2,) lies within ``frac`` x height of a known person's."""
+    for k in known:
+        b = k.body_box()
+        kh = k.image_xyz[[23, 24], :2].mean(0)
+        if float(np.hypot(*(hip - kh))) < frac * max(float(b[3] - b[1]), 1.0):
+            return True
+    return False
 
 
 def _overlaps(lm: PoseLandmarks, box: FloatArray) -> bool:

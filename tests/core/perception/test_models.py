@@ -95,6 +95,40 @@ def test_heatmap_refinement_moves_to_the_peak() -> None:
     assert conf[0] > 0.99 and conf[1] < 0.01
 
 
+def _refine_one_by_one(
+    uv: np.ndarray, hm: np.ndarray, kernel: int = 7, thr: float = 0.5
+) -> tuple[np.ndarray, np.ndarray]:
+    """mediapipe's loop, landmark by landmark (int() truncation, clipped windows)."""
+    hh, wh, n = hm.shape
+    out, conf, off = uv.copy(), np.zeros(n), (kernel - 1) // 2
+    for i in range(n):
+        col, row = int(uv[i, 0] * wh), int(uv[i, 1] * hh)
+        if not (0 <= col < wh and 0 <= row < hh):
+            continue
+        r0, r1, c0, c1 = (
+            max(0, row - off),
+            min(hh, row + off + 1),
+            max(0, col - off),
+            min(wh, col + off + 1),
+        )
+        w = 1.0 / (1.0 + np.exp(-hm[r0:r1, c0:c1, i].astype(np.float64)))
+        conf[i] = w.max()
+        if conf[i] >= thr:
+            rows, cols = np.mgrid[r0:r1, c0:c1]
+            out[i] = [(w * cols).sum() / w.sum() / wh, (w * rows).sum() / w.sum() / hh]
+    return out, conf
+
+
+def test_vectorised_heatmap_refinement_equals_the_loop() -> None:
+    rng = np.random.default_rng(0)
+    for _ in range(50):  # landmarks near and beyond the borders, peaks of all strengths
+        hm = (3.0 * rng.normal(size=(64, 64, 39))).astype(np.float32)
+        uv = rng.uniform(-0.1, 1.1, size=(39, 2))
+        out, conf = refine_from_heatmap(uv, hm)
+        ref_out, ref_conf = _refine_one_by_one(uv, hm)
+        assert np.allclose(out, ref_out, atol=1e-12) and np.allclose(conf, ref_conf, atol=1e-12)
+
+
 @pytest.mark.skipif(
     not (default_model_dir() / POSE_DETECTOR.name).exists(),
     reason=f"BlazePose files not fetched ({FETCH_COMMAND})",
