@@ -14,7 +14,8 @@ in one batched call (see :func:`block_linearise`). Terms (the window: problem.Wi
   w_t |R_cam^T (p - c) - p_hmr|^2``: the world root seen through the camera vs stage I's
   camera-frame root (paper; w_t = 0 by default).
 - E_reg (egocentric, the paper): ``sum_t |fps * sqrt(w_psi) * (psi_t - psi_hat_t)|^2`` with
-  ``psi_t = GlobalToEgo`` of the root poses at t-1, t, psi_hat = stage III; at each person's
+  ``psi_t = GlobalToEgo`` of the root poses at t-1, t, psi_hat = stage III's psi made
+  well-formed (:func:`well_formed_psi`: unit (cos, sin), heading-free eta); at each person's
   first frame only z and eta are regularised (start xy and heading are free). The "global"
   ablation instead penalises the world root velocity and absolute rotation against stage III's
   trajectory aligned at the start.
@@ -42,7 +43,14 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from glamr_core.geometry import axis_angle_to_matrix, heading, matrix_to_rot6d, rotation_z
+from glamr_core.geometry import (
+    axis_angle_to_matrix,
+    heading,
+    matrix_to_rot6d,
+    remove_heading,
+    rot6d_to_matrix,
+    rotation_z,
+)
 from glamr_core.optimizer.config import EnergyWeights
 from glamr_core.optimizer.problem import Window
 
@@ -98,6 +106,22 @@ def _ego_step(R0: Tensor, p0: Tensor, R1: Tensor, p1: Tensor) -> Tensor:
     return torch.cat(
         [dxy, p1[..., 2:3], eta, torch.cos(dh)[..., None], torch.sin(dh)[..., None]], -1
     )
+
+
+def well_formed_psi(psi: Tensor) -> Tensor:
+    """Stage III's psi (..., 11) made reachable by GlobalToEgo: the heading change (cos, sin)
+    scaled to unit length ((1, 0) where it is ~0) and eta projected onto a heading-free
+    rotation. EgoToGlobal reads the heading change through atan2, so a trajectory network is
+    free to output any length there (the trained stage III net outputs about 1.9); compared
+    as is with the unit (cos, sin) of the solved roots, that length left a residual no pose
+    can remove (about 2.3e8 of energy on a 600-frame person), which swamped the solver's
+    relative stopping test and its Gauss-Newton model (docs/optimizer.md)."""
+    cs = psi[..., 9:11]
+    n = cs.norm(dim=-1, keepdim=True)
+    unit = torch.tensor([1.0, 0.0], dtype=psi.dtype).expand_as(cs)
+    cs = torch.where(n > 1e-9, cs / n.clamp(min=1e-9), unit)
+    eta = matrix_to_rot6d(remove_heading(rot6d_to_matrix(psi[..., 3:9])))
+    return torch.cat([psi[..., :3], eta, cs], -1)
 
 
 def res_reg_ego(Rs: Tensor, ts: Tensor, psi: Tensor) -> Tensor:
@@ -635,6 +659,7 @@ def build_blocks(
     ps, ts_ = torch.nonzero(w.is_start & w.present & free_t[None], as_tuple=True)
     if cfg.lambda_reg > 0:
         if cfg.trajectory_space == "egocentric":
+            psi_hat = well_formed_psi(w.ego)
             s = torch.tensor([wdx, wdy, wz] + [weta] * 6 + [wdh] * 2, dtype=dt)
             add(
                 "reg",
@@ -642,7 +667,7 @@ def build_blocks(
                 (False, False),
                 torch.stack([pr, pr], 1),
                 torch.stack([tr - 1, tr], 1),
-                (w.ego[pr, tr],),
+                (psi_hat[pr, tr],),
                 s.expand(pr.numel(), 11),
             )
             s0 = torch.tensor([wz] + [weta] * 6, dtype=dt)
@@ -652,7 +677,7 @@ def build_blocks(
                 (False,),
                 ps[:, None],
                 ts_[:, None],
-                (w.ego[ps, ts_],),
+                (psi_hat[ps, ts_],),
                 s0.expand(ps.numel(), 7),
             )
         else:

@@ -64,6 +64,24 @@ def test_batch_recovers_camera_and_trajectory_from_clean_2d() -> None:
     assert errors(init.T_world_cam, [p.root_p for p in init.persons], gt)[1] > 3 * e_cam
 
 
+def test_batch_solution_ignores_the_length_of_stage_III_heading_change() -> None:
+    """The trained stage III net's (cos, sin) of the heading change have length about 1.9
+    (EgoToGlobal reads them through atan2): the batch solution must be the one of unit
+    (cos, sin). Before E_reg normalised them, the irreducible residual stalled LM (issue 5:
+    pan_1p G-MPJPE 2544 mm, 1505 mm after)."""
+    seq, gt = make_scene(T=60, kp_noise=1.0, ego_noise=0.01)
+    ref = solve_batch(seq)
+    for s in seq.persons:
+        s.ego = s.ego.copy()
+        s.ego[:, 9:11] *= 1.9
+    sol = solve_batch(seq)
+    assert ref.stats is not None and sol.stats is not None
+    assert sol.stats.energy_final == pytest.approx(ref.stats.energy_final, rel=1e-6)
+    e_ref = errors(ref.T_world_cam, [p.root_p for p in ref.persons], gt)
+    e_sol = errors(sol.T_world_cam, [p.root_p for p in sol.persons], gt)
+    assert np.allclose(e_sol, e_ref, rtol=1e-4, atol=1e-6), (e_sol, e_ref)
+
+
 def test_lm_beats_adam_at_equal_time() -> None:
     seq, _ = make_scene(T=30, kp_noise=1.0, rot_noise=0.03)
     lm = solve_batch(seq).stats

@@ -97,6 +97,31 @@ def test_egocentric_reg_zero_on_prior_and_weighted_steps() -> None:
     assert energy(w, cfg) == pytest.approx(100.0 * 3.0 * (30 * 0.01) ** 2, rel=1e-6)
 
 
+def test_egocentric_reg_reads_the_heading_change_as_a_direction() -> None:
+    """Stage III nets output the heading change (cos, sin) at any length (EgoToGlobal takes
+    atan2; the trained net gives about 1.9) and eta slightly off a rotation: E_reg must still
+    be zero on the trajectory that psi integrates to, and weigh a heading error as with unit
+    (cos, sin)."""
+    w = one_person_window(T=3)
+    R = axis_angle_to_matrix(np.array([[1.2, 0.1, 0.4], [1.1, 0.2, 0.5], [1.2, 0.0, 0.6]]))
+    p = np.array([[0.0, 0.0, 0.9], [0.05, 0.02, 0.91], [0.1, 0.05, 0.9]])
+    w.root_R[0] = torch.from_numpy(R)
+    w.root_p[0] = torch.from_numpy(p)
+    psi = torch.from_numpy(global_to_ego(p, R))
+    cfg = only(EnergyWeights(), lambda_reg=100.0)
+    w.ego[0] = psi
+    w.root_R[0, 2] = torch.from_numpy(rotation_z(np.asarray(0.02))) @ w.root_R[0, 2]
+    e_unit = energy(w, cfg)
+    assert e_unit > 1.0
+    scaled = psi.clone()
+    scaled[:, 9:11] *= 1.9
+    scaled[:, 3:9] *= 1.05
+    w.ego[0] = scaled
+    assert energy(w, cfg) == pytest.approx(e_unit, rel=1e-9)
+    w.root_R[0] = torch.from_numpy(R)
+    assert energy(w, cfg) == pytest.approx(0.0, abs=1e-9)
+
+
 def test_camera_uprightness_and_acceleration() -> None:
     w = one_person_window(T=3)
     w.present[:] = False
