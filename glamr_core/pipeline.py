@@ -357,8 +357,11 @@ class PipelineConfig:
     """Stage IV fixed-lag smoother."""
     weights: EnergyWeights = field(default_factory=EnergyWeights)
     """Stage IV energy weights."""
-    batch_solver: SolverConfig = field(default_factory=SolverConfig)
-    """Solver of the batch pipeline."""
+    batch_solver: SolverConfig = field(default_factory=lambda: SolverConfig(max_iters=200))
+    """Solver of the batch pipeline. 200 LM iterations (it stops earlier at ``rel_tol``): from
+    the per-frame camera initialisation (E_cam about 3e11 on 600 frames) 15 were not enough;
+    measured on the suite (5 x 600 frames, learned stage III) G-MPJPE 3067 mm at 15,
+    2712 at 50, 2502 at 200; 9 -> 27 s for the 3000 frames (docs/optimizer.md)."""
 
 
 def stage_configs(cfg: PipelineConfig) -> ChainConfig:
