@@ -200,7 +200,7 @@ class HogConfig:
     """
 
     window: str = "daimler"
-    upscale: float = 1.0
+    upscale: float = 1.2
     win_stride: int = 8
     scale: float = 1.15
     hit_threshold: float = 1.0

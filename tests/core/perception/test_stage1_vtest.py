@@ -52,13 +52,14 @@ def test_first_frames_people_keypoints_and_smpl() -> None:
 
 @pytest.mark.slow
 def test_whole_video_recall_and_identities_do_not_regress() -> None:
-    """Guards the measured level (docs/results/stage1_vtest.md: recall 0.80 for people
-    >= 80 px, 4 switches within the re-id window); the issue's target is recall 0.9."""
+    """Guards the measured level (docs/results/stage1_vtest.md: recall 0.855 for people
+    >= 80 px, precision 0.947, 2 switches within the re-id window); the issue's target is
+    recall 0.9."""
     gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
     res = score(run_video(VIDEO, 10.0), gt, 80.0)
-    assert res["recall_tall"] >= 0.75
-    assert res["precision"] >= 0.9
-    assert res["id_switches_within_reid_window"] <= 6
+    assert res["recall_tall"] >= 0.83
+    assert res["precision"] >= 0.92
+    assert res["id_switches_within_reid_window"] <= 4
 
 
 def test_bag_run_uses_camera_info(tmp_path: Path) -> None:
