@@ -21,6 +21,15 @@ minutes of CPU training this project has (the paper trained for days on GPUs) th
 network start from the linear-interpolation baseline and learn the motion on top of it. The
 network still generates freely without an end anchor (the base then only holds the last pose).
 
+Two more deviations, both measured (docs/model_card.md): the pose inputs are normalised per
+dimension and the token MLP outputs are multiplied by ``sqrt(d_model)`` before the time encoding
+is added (without this the pose content of a token was ~1 % of the encoding and a few thousand
+steps learned nothing: ratio 1.00 to linear interpolation); and the decoder queries carry the
+gap geometry of their frame (:func:`gap_features`: interpolation base, the velocities at the
+gap's edges, the position in the gap), so that the decoder does not have to find the gap edges
+by attention first. Weight files from before these options load as the network they were
+(:data:`LEGACY_OPTIONS`).
+
 Inference (all take and return numpy ``(T, 23, 3)`` body poses; observed frames are returned
 unchanged, only invisible frames are filled):
 
