@@ -65,6 +65,10 @@ from glamr_ros.sigsafe import (
     release_signal_handlers,
 )
 
+DISCOVERY_SETTLE_S = 1.5
+"""A best-effort recorder publishes its final /diagnostics status no earlier than this many
+seconds after it started, so that subscribers started around the same time are matched."""
+
 # Never recorded when recording "all topics" (name them explicitly to record them).
 INTERNAL_TOPICS = (
     "/rosout",
@@ -149,6 +153,7 @@ class Recorder(Node):
         self._ready = self._acker.ready if self._acker else lockstep.ReadyDeclarer(self)
         self.create_subscription(String, lockstep.DONE_TOPIC, self._on_done, lockstep.done_qos())
         self.create_subscription(String, lockstep.PLAN_TOPIC, self._on_plan, lockstep.ready_qos())
+        self._t_created = time.monotonic()
         self._diag_pub = (
             self.create_publisher(DiagnosticArray, "/diagnostics", 10)
             if self.config.qos == "best_effort"
@@ -339,8 +344,15 @@ class Recorder(Node):
         )
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.get_clock().now().to_msg()
+        if final:
+            # The process ends next. A short-lived recorder may not have matched the
+            # /diagnostics subscribers yet, so give discovery DISCOVERY_SETTLE_S from the
+            # node's creation, then wait for the matched subscribers' acknowledgements. (The
+            # lost final statuses seen in tests were fixed by the faster announcements in
+            # config/fastdds_profile.xml; this covers recordings shorter than discovery.)
+            time.sleep(max(0.0, DISCOVERY_SETTLE_S - (time.monotonic() - self._t_created)))
         self._diag_pub.publish(array)
-        if final:  # the process ends next: let the subscribers have it
+        if final:
             self._diag_pub.wait_for_all_acked(Duration(seconds=1.0))
 
     def summary(self) -> str:

@@ -29,6 +29,24 @@
         <transport_id>glamr_udp_loopback</transport_id>
       </userTransports>
       <useBuiltinTransports>false</useBuiltinTransports>
+      <!-- Discovery of processes that start at the same moment: with the defaults (5 initial
+           announcements 100 ms apart, then one every 3 s) a participant whose first
+           announcements were sent before the other's receiver was up stayed unmatched for up to
+           3 s; measured, a recorder started right after a /diagnostics listener never matched it
+           in 1 of 3 manual runs and 5 of 6 test runs. 20 x 100 ms, then every 1 s. -->
+      <builtin>
+        <discovery_config>
+          <leaseAnnouncement>
+            <sec>1</sec>
+          </leaseAnnouncement>
+          <initialAnnouncements>
+            <count>20</count>
+            <period>
+              <nanosec>100000000</nanosec>
+            </period>
+          </initialAnnouncements>
+        </discovery_config>
+      </builtin>
     </rtps>
   </participant>
 </profiles>
