@@ -212,21 +212,30 @@ def test_live_slow_consumer_drops_are_counted_and_the_queue_stays_bounded(ros_gr
     del out
 
 
-@pytest.mark.slow
-def test_stage_node_killed_mid_run_rejoins_and_the_gap_is_reported(tmp_path: Path) -> None:
+def _start_run_playing(
+    tmp_path: Path, out: Path, *extra: str, start_new_session: bool = False
+) -> subprocess.Popen[str]:
+    """``glamr run`` of an 8 s, 240-frame one-person synthetic bag at rate 1 in a subprocess,
+    returned once the player has matched its subscribers (frames are flowing)."""
     bag = _synth_bag(tmp_path / "seq", seconds=8.0, people=1)
-    out = tmp_path / "run"
     cmd = [sys.executable, "-m", "glamr_ros.cli", "run", str(bag), "--out", str(out),
-           "--quiet", "--no-video", "--respawn", "--param", "bag_player.rate:=1.0"]  # fmt: skip
+           "--quiet", "--no-video", *extra, "--param", "bag_player.rate:=1.0"]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)  # fmt: skip
-    marker = out / "run_state" / "infiller.started"
+                            text=True, start_new_session=start_new_session)  # fmt: skip
     player_log = out / "logs" / "player" / "bag_player.log"
     deadline = time.monotonic() + 120
     while not (player_log.exists() and "matched" in player_log.read_text()):
         assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
         assert time.monotonic() < deadline
         time.sleep(0.1)
+    return proc
+
+
+@pytest.mark.slow
+def test_stage_node_killed_mid_run_rejoins_and_the_gap_is_reported(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    proc = _start_run_playing(tmp_path, out, "--respawn")
+    marker = out / "run_state" / "infiller.started"
     time.sleep(3.0)  # about 90 of 240 frames played
     os.kill(int(marker.read_text()), signal.SIGKILL)
     text, _ = proc.communicate(timeout=240)
@@ -244,18 +253,8 @@ def test_stage_node_killed_mid_run_rejoins_and_the_gap_is_reported(tmp_path: Pat
 def test_ctrl_c_stops_the_graph_and_keeps_the_committed_frames(tmp_path: Path) -> None:
     """SIGINT to the whole process group (what a terminal's Ctrl-C does) mid-run: exit 130
     within seconds, no node left behind, and the frames committed so far are summarised."""
-    bag = _synth_bag(tmp_path / "seq", seconds=8.0, people=1)
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "glamr_ros.cli", "run", str(bag), "--out", str(out),
-           "--quiet", "--no-video", "--param", "bag_player.rate:=1.0"]  # fmt: skip
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)  # fmt: skip
-    player_log = out / "logs" / "player" / "bag_player.log"
-    deadline = time.monotonic() + 120
-    while not (player_log.exists() and "matched" in player_log.read_text()):
-        assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
-        assert time.monotonic() < deadline
-        time.sleep(0.1)
+    proc = _start_run_playing(tmp_path, out, start_new_session=True)
     time.sleep(4.0)  # about 120 of 240 frames played at rate 1
     os.killpg(proc.pid, signal.SIGINT)
     text, _ = proc.communicate(timeout=60)
