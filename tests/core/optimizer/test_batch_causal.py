@@ -13,12 +13,11 @@ from glamr_core.optimizer import (
     CausalConfig,
     CausalOptimizer,
     CommittedFrame,
-    PersonFrameInput,
     SequenceInput,
     SolverConfig,
     solve_batch,
 )
-from tests.core.optimizer.synthetic import GroundTruth, make_scene, to_gauge_frame
+from tests.core.optimizer.synthetic import GroundTruth, frame_inputs, make_scene, to_gauge_frame
 
 
 def errors(T_wc: np.ndarray, roots: list[np.ndarray], gt: GroundTruth) -> tuple[float, ...]:
@@ -35,12 +34,7 @@ def run_causal(seq: SequenceInput, cfg: CausalConfig, upto: int | None = None
     out: list[CommittedFrame] = []
     T = seq.num_frames if upto is None else upto
     for t in range(T):
-        people = [
-            PersonFrameInput(s.track_id, s.points_local[k], s.kp2d[k], s.kp_conf[k],
-                             bool(s.visible[k]), s.cam_rot[k], s.cam_pos[k], s.ego[k],
-                             s.spheres_local[k])
-            for s in seq.persons if 0 <= (k := t - s.start) < s.n
-        ]  # fmt: skip
+        people = frame_inputs(seq, t)
         out += copy.deepcopy(opt.step(t, t, people))
     if upto is None:
         out += opt.finish()

@@ -12,7 +12,7 @@ import torch
 
 from glamr_core.geometry import axis_angle_to_matrix
 from glamr_core.optimizer.batch import SequenceInput
-from glamr_core.optimizer.causal import CausalOptimizer, PersonFrameInput
+from glamr_core.optimizer.causal import CausalOptimizer
 from glamr_core.optimizer.config import CausalConfig, EnergyWeights
 from glamr_core.optimizer.energy import (
     ANALYTIC,
@@ -25,7 +25,7 @@ from glamr_core.optimizer.energy import (
 from glamr_core.optimizer.init import pose
 from glamr_core.optimizer.problem import Window, empty_window
 from glamr_core.report import camera_rotation_errors
-from tests.core.optimizer.synthetic import GroundTruth, make_scene
+from tests.core.optimizer.synthetic import GroundTruth, frame_inputs, make_scene
 from tests.core.optimizer.test_energy import INTR, LEVEL, only
 
 
@@ -117,12 +117,7 @@ def _causal_rotation_error(seq: SequenceInput, gt: GroundTruth, use_vo: bool) ->
     R_gt = gt.T_world_cam[:, :3, :3]
     out = []
     for t in range(seq.num_frames):
-        people = [
-            PersonFrameInput(s.track_id, s.points_local[k], s.kp2d[k], s.kp_conf[k],
-                             bool(s.visible[k]), s.cam_rot[k], s.cam_pos[k], s.ego[k],
-                             s.spheres_local[k])
-            for s in seq.persons if 0 <= (k := t - s.start) < s.n
-        ]  # fmt: skip
+        people = frame_inputs(seq, t)
         D = R_gt[t - 1].T @ R_gt[t] if use_vo and t > 0 else None
         out += opt.step(t, t, people, D)
     out += opt.finish()
