@@ -56,7 +56,13 @@ from glamr_core.pipeline import (
     TrajectoryTrackStream,
 )
 from glamr_core.synth.bags import SequenceBag, read_sequence_bag
-from glamr_core.synth.suite import SUITE_VERSION, build_suite, default_suite_dir, suite_specs
+from glamr_core.synth.suite import (
+    SUITE_VERSION,
+    SUITE_VERSIONS,
+    build_suite,
+    default_suite_dir,
+    suite_specs,
+)
 from glamr_core.types import BodyMotion, FrameObservations, FrameWorldPoses, PersonObservation
 
 FloatArray = npt.NDArray[np.float64]
@@ -192,9 +198,11 @@ def methods(args: argparse.Namespace) -> list[tuple[str, Callable[[SequenceBag],
 
 
 def accuracy(args: argparse.Namespace) -> dict[str, Any]:
-    suite_dir = args.suite_dir or default_suite_dir()
-    specs = [s for s in suite_specs() if s.name in set(args.only)]
-    build_suite(suite_dir, specs, force=False, log=lambda s: print(s, file=sys.stderr))
+    suite_dir = args.suite_dir or default_suite_dir(args.suite)
+    specs = [s for s in suite_specs(version=args.suite) if s.name in set(args.only)]
+    build_suite(
+        suite_dir, specs, force=False, log=lambda s: print(s, file=sys.stderr), version=args.suite
+    )
     seqs = []
     for spec in specs:
         seq = read_sequence_bag(suite_dir / spec.name)
@@ -253,14 +261,15 @@ def _looped(obs: list[FrameObservations], n: int) -> list[FrameObservations]:
 
 
 def speed(args: argparse.Namespace) -> dict[str, Any]:
-    suite_dir = args.suite_dir or default_suite_dir()
+    suite_dir = args.suite_dir or default_suite_dir(args.suite)
     res: dict[str, Any] = {}
     causal = CausalConfig(lag=args.lag, stride=args.stride, window=args.window)
     for name, n_frames, key in (
         ("pan_4p", args.speed_frames_4p, "4 people"),
         ("pan_1p", args.memory_frames, "1 person"),
     ):
-        build_suite(suite_dir, [s for s in suite_specs() if s.name == name], force=False)
+        specs = [s for s in suite_specs(version=args.suite) if s.name == name]
+        build_suite(suite_dir, specs, force=False, version=args.suite)
         seq = read_sequence_bag(suite_dir / name)
         obs = _looped(seq.observations, n_frames)
         src = (
@@ -305,7 +314,7 @@ def speed(args: argparse.Namespace) -> dict[str, Any]:
 def solvers(args: argparse.Namespace) -> list[dict[str, Any]]:
     """LM vs Adam on the same problems: the batch energy of the first ``--solver-frames``
     frames of a few sequences (oracle stage III), and the causal windows of a stream."""
-    suite_dir = args.suite_dir or default_suite_dir()
+    suite_dir = args.suite_dir or default_suite_dir(args.suite)
     rows: list[dict[str, Any]] = []
     for name in args.solver_sequences:
         seq = read_sequence_bag(suite_dir / name)
@@ -384,6 +393,13 @@ def _opt_path(s: str) -> Path | None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", nargs="+", default=list(DEFAULT_SEQUENCES), metavar="NAME")
     parser.add_argument("--frames", type=int, default=0, help="truncate sequences (0 = all)")
+    parser.add_argument(
+        "--suite",
+        choices=SUITE_VERSIONS,
+        default=SUITE_VERSION,
+        help="synthetic suite version (v2: people steered by clip choice, turns visible in the "
+        "body pose; see docs/optimizer.md)",
+    )
     parser.add_argument("--suite-dir", type=Path, default=None)
     parser.add_argument("--lag", type=int, default=10)
     parser.add_argument("--window", type=int, default=45)
@@ -414,7 +430,7 @@ def run(args: argparse.Namespace) -> int:
     torch.set_num_threads(1)
     report: dict[str, Any] = {
         "command": "glamr bench-pipeline " + " ".join(sys.argv[2:]),
-        "suite_version": SUITE_VERSION,
+        "suite_version": args.suite,
         "machine": platform.processor() or platform.machine(),
         "load_average_at_start": os.getloadavg(),
         "infiller": args.infiller_weights or "linear interpolation",
@@ -428,7 +444,7 @@ def run(args: argparse.Namespace) -> int:
         t = table(acc)
         print(t)
         md += [
-            f"Suite `{SUITE_VERSION}`, sequences {', '.join(acc['sequences'])} "
+            f"Suite `{args.suite}`, sequences {', '.join(acc['sequences'])} "
             f"({acc['frames']} frames), mm unless noted; load average at start "
             f"{report['load_average_at_start'][0]:.1f} on {os.cpu_count()} cores.",
             "",

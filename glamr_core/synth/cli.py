@@ -34,6 +34,7 @@ from glamr_core.synth.scene import SequenceSpec
 from glamr_core.synth.stats import observation_stats
 from glamr_core.synth.suite import (
     SUITE_VERSION,
+    SUITE_VERSIONS,
     build_suite,
     bvh_pool,
     default_suite_dir,
@@ -48,6 +49,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--only", nargs="+", default=None, metavar="NAME",
                         help="suite mode: only these sequences")  # fmt: skip
     parser.add_argument("--list", action="store_true", help="list the suite's sequences")
+    parser.add_argument("--suite", choices=SUITE_VERSIONS, default=SUITE_VERSION,
+                        help="suite version (v2: steering by clip choice, every turn visible "
+                        "in the body pose)")
     parser.add_argument("--stats", action="store_true",
                         help="suite mode: print the measured stage I noise statistics")  # fmt: skip
     parser.add_argument("--bvh", nargs="+", type=Path, default=None,
@@ -123,16 +127,16 @@ def run(args: argparse.Namespace) -> int:
                   f"detected {p.detected.mean():.0%}")  # fmt: skip
         print(f"wrote {bag} ({seq.num_frames} frames, generator {SUITE_VERSION})")
         return 0
-    specs = suite_specs()
+    specs = suite_specs(version=args.suite)
     if args.only:
         names = {s.name for s in specs}
         unknown = sorted(set(args.only) - names)
         if unknown:
             raise ConfigError(f"unknown sequences {unknown}; the suite has {sorted(names)}")
         specs = [s for s in specs if s.name in set(args.only)]
-    out = args.out or default_suite_dir()
-    print(f"building suite {SUITE_VERSION} into {out}")
-    paths = build_suite(out, specs, force=args.force)
+    out = args.out or default_suite_dir(args.suite)
+    print(f"building suite {args.suite} into {out}")
+    paths = build_suite(out, specs, force=args.force, version=args.suite)
     print(f"{len(paths)} sequence bags in {out}")
     if args.stats:
         stats = observation_stats([read_sequence_bag(p) for p in paths])

@@ -8,8 +8,11 @@ generator seeded from the spec's seed, so that changing one part leaves the othe
 1. **People**: each person plays clips from the pool back to back until the sequence is long
    enough. A clip is placed so that it starts where the previous one ended (root xy continuous,
    the previous step carried over) and keeps the heading; if it would then end further than
-   ``area_radius`` from the scene centre, it is turned about its start so that its
-   displacement points at a random goal in the inner area (people stay around the scene).
+   ``area_radius`` from the scene centre, it is steered back towards a random goal in the
+   inner area (people stay around the scene): ``steering="rotate"`` (suite v1) turns the clip
+   about its start so that its displacement points at the goal, a heading change the body
+   pose does not show; ``steering="choose"`` (suite v2) plays instead a pool clip, placed
+   without any turn, that ends near the goal, so every turn is one the mocap performed.
    The first frames of a clip cross-fade from the previous clip's last pose (spherical
    linear interpolation of every joint and the root) over ``blend_frames`` or longer, so
    that a steering turn is no faster than ``turn_rate_deg_s``. Each person gets a start
@@ -105,6 +108,10 @@ def check_clip(clip: MotionClip) -> None:
         )
 
 
+STEERING_MODES = ("rotate", "choose")
+"""Values of :attr:`SceneConfig.steering`."""
+
+
 @dataclass(frozen=True)
 class SceneConfig:
     """Where people are and how they become invisible (see the module docstring)."""
@@ -115,6 +122,15 @@ class SceneConfig:
     """Shortest cross-fade between consecutive clips, frames."""
     turn_rate_deg_s: float = 180.0
     """Steering turns are spread over the cross-fade at this rate at most, degrees / s."""
+    steering: str = "rotate"
+    """How a person who would leave the area is brought back: ``"rotate"`` (suite v1) turns
+    the drawn clip about its start towards a goal, a turn the body pose does not show;
+    ``"choose"`` (suite v2) keeps every clip's own trajectory and instead plays, of all clips
+    in the pool placed where the person stands and as they face, one of the
+    ``steer_candidates`` whose end lies nearest the goal (turns then come from the mocap
+    itself: walk-turn clips, sidesteps, standing still)."""
+    steer_candidates: int = 5
+    """``"choose"`` steering draws uniformly among this many best clips (variety)."""
     min_separation: float = 1.0
     """Minimum distance between people's start positions, metres."""
     betas_sigma: float = 1.0
@@ -147,6 +163,14 @@ class SceneConfig:
         if unknown:
             raise ConfigError(f"unknown scene keys {unknown}; valid keys: {sorted(names)}")
         return SceneConfig(**d)
+
+    def __post_init__(self) -> None:
+        if self.steering not in STEERING_MODES:
+            raise ConfigError(
+                f"scene steering must be one of {STEERING_MODES}, got {self.steering!r}"
+            )
+        if self.steer_candidates < 1:
+            raise ConfigError(f"steer_candidates must be >= 1, got {self.steer_candidates}")
 
     def to_dict(self) -> dict[str, Any]:
         """Plain mapping."""
@@ -360,6 +384,46 @@ def place_clip(
     return np.asarray(Rz @ R), np.asarray(pos)
 
 
+def _goal(centre: FloatArray, cfg: SceneConfig, rng: np.random.Generator) -> FloatArray:
+    """A random point of the inner area (0.7 x ``area_radius``), uniform over the disc."""
+    r = 0.7 * cfg.area_radius * np.sqrt(rng.random())
+    a = rng.uniform(-np.pi, np.pi)
+    return np.asarray(centre + r * np.array([np.cos(a), np.sin(a)]))
+
+
+def _moves(clip: MotionClip) -> bool:
+    """Whether the clip's root ends more than 0.5 m from where it starts (locomotion)."""
+    p = np.asarray(clip.root_position)
+    return bool(np.linalg.norm(p[-1, :2] - p[0, :2]) > 0.5)
+
+
+def _choose_clip(
+    clips: Sequence[MotionClip],
+    drawn: MotionClip,
+    start_xy: FloatArray,
+    heading: float,
+    centre: FloatArray,
+    cfg: SceneConfig,
+    rng: np.random.Generator,
+) -> tuple[MotionClip, FloatArray, FloatArray]:
+    """``"choose"`` steering: of the pool's clips of the drawn clip's kind (moving or in
+    place, :func:`_moves`, so the sequence's share of locomotion stays as drawn), placed at
+    ``start_xy`` facing ``heading`` (no added turn), one of the ``cfg.steer_candidates``
+    whose last root xy is nearest a random goal.
+
+    Returns:
+        the clip, its placed root rotations (T, 3, 3) and root positions (T, 3).
+    """
+    goal = _goal(centre, cfg, rng)
+    kind = _moves(drawn)
+    pool = [c for c in clips if _moves(c) == kind]
+    placed = [place_clip(c, start_xy, heading) for c in pool]
+    dist = np.array([np.linalg.norm(pos[-1, :2] - goal) for _R, pos in placed])
+    best = np.argsort(dist, kind="stable")[: cfg.steer_candidates]
+    i = int(best[rng.integers(len(best))])
+    return pool[i], placed[i][0], placed[i][1]
+
+
 def stitch_motion(
     clips: Sequence[MotionClip],
     num_frames: int,
@@ -403,13 +467,13 @@ def stitch_motion(
         k += 1
         R, pos = place_clip(clip, xy + step, heading)
         turn = 0.0
-        if np.linalg.norm(pos[-1, :2] - centre) > cfg.area_radius:
+        if np.linalg.norm(pos[-1, :2] - centre) > cfg.area_radius and cfg.steering == "choose":
+            clip, R, pos = _choose_clip(clips, clip, xy + step, heading, centre, cfg, rng)
+        elif np.linalg.norm(pos[-1, :2] - centre) > cfg.area_radius:
             # Steer: turn the clip about its start so that it heads for a random point of the
             # inner area (for in-place clips this changes little, which is fine).
             disp = pos[-1, :2] - pos[0, :2]
-            r = 0.7 * cfg.area_radius * np.sqrt(rng.random())
-            a = rng.uniform(-np.pi, np.pi)
-            goal = centre + r * np.array([np.cos(a), np.sin(a)]) - pos[0, :2]
+            goal = _goal(centre, cfg, rng) - pos[0, :2]
             if np.linalg.norm(disp) > 0.3:
                 turn = float(geo.wrap_angle(np.array(
                     np.arctan2(goal[1], goal[0]) - np.arctan2(disp[1], disp[0]))))  # fmt: skip

@@ -40,19 +40,34 @@ from glamr_core.synth.camera import CameraPathConfig
 from glamr_core.synth.scene import SceneConfig, SequenceSpec, SynthSequence, generate_sequence
 
 SUITE_VERSION = "glamr-synth-v1"
-"""Version of the suite definition and generator."""
+"""Version of the suite definition and generator used by default (all figures before
+2026-12-12's session 3 are on it)."""
+SUITE_VERSIONS = ("glamr-synth-v1", "glamr-synth-v2")
+"""The suites that can be generated. v2 = v1's sequences, seeds, cameras and noise with
+``SceneConfig.steering="choose"``: people who would leave the area are steered by choosing a
+clip that ends near the goal instead of rotating the clip (v1's turns are invisible in the
+body pose, so no stage III can predict them; see docs/optimizer.md)."""
+
+
+def _check_version(version: str) -> str:
+    if version not in SUITE_VERSIONS:
+        raise ConfigError(f"unknown suite {version!r}; choose one of {', '.join(SUITE_VERSIONS)}")
+    return version
+
+
 SUITE_SEED = 2022
 """Master seed of the suite; sequence i uses SUITE_SEED * 1000 + i."""
 
 
-def default_suite_dir() -> Path:
-    """``<repo>/data_cache/synth/<SUITE_VERSION>`` (or under $GLAMR_CACHE_DIR)."""
+def default_suite_dir(version: str = SUITE_VERSION) -> Path:
+    """``<repo>/data_cache/synth/<version>`` (or under $GLAMR_CACHE_DIR)."""
 
-    return Path(cache_dir()) / "synth" / SUITE_VERSION
+    return Path(cache_dir()) / "synth" / _check_version(version)
 
 
-def suite_specs(seed: int = SUITE_SEED) -> list[SequenceSpec]:
+def suite_specs(seed: int = SUITE_SEED, version: str = SUITE_VERSION) -> list[SequenceSpec]:
     """The suite's sequences (14, 20-60 s each, 1-4 people)."""
+    steering = "rotate" if _check_version(version) == "glamr-synth-v1" else "choose"
     jit = 1.5
     rows: list[tuple[str, float, int, CameraPathConfig, SceneConfig, float]] = [
         ("static_1p", 30, 1, CameraPathConfig("static"), SceneConfig(), 0.8),
@@ -87,7 +102,7 @@ def suite_specs(seed: int = SUITE_SEED) -> list[SequenceSpec]:
     ]  # fmt: skip
     return [
         SequenceSpec(name=n, seed=seed * 1000 + i, duration_s=d, num_people=p, camera=c,
-                     scene=s, locomotion_frac=lf)
+                     scene=replace(s, steering=steering), locomotion_frac=lf)
         for i, (n, d, p, c, s, lf) in enumerate(rows)
     ]  # fmt: skip
 
@@ -149,10 +164,12 @@ def bvh_pool(paths: Sequence[str | Path], skeleton: str) -> MotionPool:
                       + ", ".join(Path(p).name for p in paths))  # fmt: skip
 
 
-def generate(spec: SequenceSpec, pool: MotionPool) -> SynthSequence:
-    """One sequence from ``pool`` with the default body model."""
+def generate(spec: SequenceSpec, pool: MotionPool, version: str = SUITE_VERSION) -> SynthSequence:
+    """One sequence from ``pool`` with the default body model (``version`` is recorded)."""
     loco = pool.locomotion if any(pool.locomotion) else None
-    return generate_sequence(spec, pool.clips, joints_fn(), SUITE_VERSION, locomotion=loco)
+    return generate_sequence(
+        spec, pool.clips, joints_fn(), _check_version(version), locomotion=loco
+    )
 
 
 def build_suite(
@@ -161,18 +178,20 @@ def build_suite(
     pool: MotionPool | None = None,
     force: bool = False,
     log: Callable[[str], None] = print,
+    version: str = SUITE_VERSION,
 ) -> list[Path]:
     """Generate the suite's bags into ``out_dir`` (one bag folder per sequence) plus
     ``suite.json`` (version, seed, sequences, statistics). Existing bags are kept unless
     ``force`` (their ``suite.json`` must name the same version). Returns the bag paths."""
-    specs = list(suite_specs() if specs is None else specs)
+    _check_version(version)
+    specs = list(suite_specs(version=version) if specs is None else specs)
     out_dir.mkdir(parents=True, exist_ok=True)
     index_path = out_dir / "suite.json"
     if index_path.is_file() and not force:
         old = json.loads(index_path.read_text())
-        if old.get("suite_version") != SUITE_VERSION:
+        if old.get("suite_version") != version:
             raise ConfigError(
-                f"{out_dir} holds suite {old.get('suite_version')!r}, not {SUITE_VERSION!r}; "
+                f"{out_dir} holds suite {old.get('suite_version')!r}, not {version!r}; "
                 "pass --force to regenerate or choose another --out"
             )
     pool = pool or corpus_pool()
@@ -186,7 +205,7 @@ def build_suite(
             if bag.exists():
                 shutil.rmtree(bag)
             t0 = time.perf_counter()
-            seq = generate(spec, pool)
+            seq = generate(spec, pool, version)
             write_sequence_bag(seq, bag)
             vis = [float(p.detected.mean()) for p in seq.people]
             rates = ", ".join(f"{v:.0%}" for v in vis)
@@ -194,7 +213,7 @@ def build_suite(
                 f"detected {rates} ({time.perf_counter() - t0:.1f} s)")  # fmt: skip
         paths.append(bag)
         entries.append({"name": spec.name, "spec": spec.to_dict()})
-    index = {"suite_version": SUITE_VERSION, "pool": pool.source, "sequences": entries}
+    index = {"suite_version": version, "pool": pool.source, "sequences": entries}
     index_path.write_text(json.dumps(index, indent=1, sort_keys=True))
     return paths
 

@@ -66,6 +66,22 @@ def walk_clip(name: str, T: int = 120, speed: float = 1.2, fps: float = 30.0) ->
     return MotionClip(name, {}, fps, pose.astype(f32), aa.astype(f32), pos.astype(f32), REST)
 
 
+def arc_clip(
+    name: str, turn_deg: float, T: int = 120, speed: float = 1.2, fps: float = 30.0
+) -> MotionClip:
+    """:func:`walk_clip`'s gait walked along a circular arc: the heading turns by
+    ``turn_deg`` over the clip and the pelvis always moves the way it faces."""
+    straight = walk_clip(name, T, speed, fps)
+    h = np.radians(turn_deg) * np.arange(T) / (T - 1)
+    step = speed / fps * np.stack([np.cos(h), np.sin(h)], -1)
+    xy = np.concatenate([np.zeros((1, 2)), np.cumsum(step[:-1], axis=0)])
+    pos = np.concatenate([xy, np.asarray(straight.root_position)[:, 2:]], -1)
+    R = geo.rotation_z(h) @ geo.SMPL_CANONICAL_ROT
+    aa = np.asarray(geo.matrix_to_axis_angle(R))
+    f32 = np.float32
+    return MotionClip(name, {}, fps, straight.body_pose, aa.astype(f32), pos.astype(f32), REST)
+
+
 def stand_clip(name: str, T: int = 90, fps: float = 30.0) -> MotionClip:
     """A procedural standing sway in place facing +x."""
     t = np.arange(T) / fps

@@ -10,6 +10,7 @@ import pytest
 
 from glamr_core import geometry as geo
 from glamr_core import metrics as M
+from glamr_core.errors import ConfigError
 from glamr_core.synth.bags import read_sequence_bag, write_sequence_bag
 from glamr_core.synth.bodyfns import joints_fn
 from glamr_core.synth.camera import CameraPathConfig
@@ -22,7 +23,7 @@ from glamr_core.synth.scene import (
     generate_sequence,
     stitch_motion,
 )
-from tests.core.synth.helpers import pool, walk_clip
+from tests.core.synth.helpers import arc_clip, pool, walk_clip
 
 W, H = 1280, 720
 
@@ -85,6 +86,41 @@ def test_stitch_is_continuous_and_turns_back() -> None:
     R = geo.axis_angle_to_matrix(root_aa)
     dh = np.abs(geo.wrap_angle(np.diff(geo.heading(R))))
     assert dh.max() < np.radians(180.0) / 30.0 + 1e-6  # turns no faster than 180 deg/s
+
+
+def _heading_vs_velocity_deg(root_aa: np.ndarray, pos: np.ndarray) -> np.ndarray:
+    """Per moving frame, the angle between where the body faces and where the pelvis goes."""
+    h = geo.heading(geo.axis_angle_to_matrix(root_aa))[:-1]
+    v = np.diff(pos[:, :2], axis=0)
+    moving = np.linalg.norm(v, axis=1) > 0.2 / 30.0
+    dv = np.arctan2(v[:, 1], v[:, 0])
+    return np.asarray(np.degrees(np.abs(geo.wrap_angle(dv - h)))[moving])
+
+
+@pytest.mark.parametrize("steering", ["rotate", "choose"])
+def test_choose_steering_keeps_every_turn_in_the_motion(steering: str) -> None:
+    # Suite v2's rule: a walker who would leave the area plays a clip that brings them back
+    # (here arcs turning 90 deg either way) placed without any added turn, so the body always
+    # faces where it goes; v1's rule rotates the clip, so the path changes direction while the
+    # body's heading only catches up during the cross-fade.
+    clips = [walk_clip("w", T=90, speed=1.5), arc_clip("l", 90.0), arc_clip("r", -90.0)]
+    cfg = SceneConfig(area_radius=3.0, steering=steering, steer_candidates=1)
+    _body, root_aa, pos, names = stitch_motion(
+        clips, 900, lambda k: 0, np.zeros(2), 0.0, np.zeros(2), cfg, np.random.default_rng(0), 30.0
+    )
+    off = _heading_vs_velocity_deg(root_aa, pos)
+    dist = np.linalg.norm(pos[:, :2], axis=1)
+    assert dist.max() < 3.0 + 4.0  # both keep the walker around the scene
+    if steering == "choose":
+        assert {"l", "r"} & set(names)  # it turned by playing the arcs
+        assert off.max() < 3.0
+    else:
+        assert off.max() > 30.0
+
+
+def test_unknown_steering_is_a_config_error() -> None:
+    with pytest.raises(ConfigError, match="steering"):
+        SceneConfig(steering="teleport")
 
 
 def _spec(**kw: object) -> SequenceSpec:

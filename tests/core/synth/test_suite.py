@@ -3,11 +3,20 @@
 from __future__ import annotations
 
 import hashlib
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
 
-from glamr_core.synth.suite import SUITE_VERSION, build_suite, corpus_pool, suite_specs
+from glamr_core.errors import ConfigError
+from glamr_core.synth.suite import (
+    SUITE_VERSION,
+    SUITE_VERSIONS,
+    build_suite,
+    corpus_pool,
+    default_suite_dir,
+    suite_specs,
+)
 
 
 def test_suite_definition() -> None:
@@ -19,6 +28,17 @@ def test_suite_definition() -> None:
     assert any(s.camera.jitter_deg > 0 for s in specs)
     assert [s.seed for s in specs] == [s.seed for s in suite_specs()]
     assert SUITE_VERSION.startswith("glamr-synth-v")
+
+
+def test_suite_v2_is_v1_with_clip_choice_steering() -> None:
+    v1, v2 = (suite_specs(version=v) for v in SUITE_VERSIONS)
+    assert [s.name for s in v1] == [s.name for s in v2]
+    for a, b in zip(v1, v2, strict=True):
+        assert a.scene.steering == "rotate" and b.scene.steering == "choose"
+        assert replace(b, scene=replace(b.scene, steering="rotate")) == a
+    assert default_suite_dir(SUITE_VERSIONS[1]).name == SUITE_VERSIONS[1]
+    with pytest.raises(ConfigError, match="glamr-synth-v2"):
+        suite_specs(version="glamr-synth-v9")
 
 
 @pytest.mark.slow
