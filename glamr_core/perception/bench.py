@@ -42,6 +42,10 @@ def summarise(run: dict[str, Any], gt: dict[str, Any] | None) -> dict[str, Any]:
     total_cpu = sum(r["cpu_ms"] for r in run["records"])
     person_frames = sum(1 for r in run["records"] for p in r["people"] if p["visible"])
     rp = np.array(reproj)
+    phases: dict[str, float] = {}
+    for r in run["records"]:
+        for k, v in r.get("phase_cpu_ms", {}).items():
+            phases[k] = phases.get(k, 0.0) + v
     return {
         "detection": None if det is None else {k: v for k, v in det.items() if k != "switches"},
         "switches": None if det is None else det["switches"],
@@ -53,6 +57,8 @@ def summarise(run: dict[str, Any], gt: dict[str, Any] | None) -> dict[str, Any]:
             "wall_p95": float(np.percentile(wall, 95)),
             "frames_with_people": len(cpu),
             "person_frames": person_frames,
+            # Stage1.timings summed over the run / person-frames (empty for older runs)
+            "phases": {k: v / max(person_frames, 1) for k, v in phases.items()},
         },
         "reprojection_px": {
             "median": float(np.median(rp)),
@@ -78,6 +84,13 @@ def table(s: dict[str, Any]) -> str:
         ("CPU ms per person per frame, median / p95",
          f"{c['cpu_median']:.1f} / {c['cpu_p95']:.1f}"),
         ("CPU ms per person-frame, amortised", f"{c['cpu_amortised']:.1f}"),
+    ]  # fmt: skip
+    if c.get("phases"):
+        rows.append(
+            ("  of which (per person-frame)",
+             ", ".join(f"{k} {v:.1f}" for k, v in c["phases"].items())),
+        )  # fmt: skip
+    rows += [
         ("wall ms per person per frame, median / p95",
          f"{c['wall_median']:.1f} / {c['wall_p95']:.1f}"),
         ("SMPL limb joints -> keypoints, median / p90 px",

@@ -193,8 +193,12 @@ class HogConfig:
         scale: pyramid scale step.
         hit_threshold: SVM margin threshold (higher: fewer false positives).
         min_height: drop boxes shorter than this (original px).
-        border: the frame is padded by this many px (edge pixels repeated) so that people cut
-            by the image border still fit HOG's window.
+        border: a strip is searched with this many px of its neighbouring columns on each side.
+        edge_border: where the search area meets the image border, the image is padded by this
+            many px (edge pixels repeated), so that windows centred on people at (or cut by) the
+            border fit: a Daimler window's margin is about 10 px at its smallest scale and
+            grows with the scale (on vtest, 48 px instead of 24 found the people walking in
+            at the right edge one frame earlier, at about 8 % more HOG area).
         gray: run on the grey image (one gradient channel instead of the max over three:
             about a quarter cheaper, as many people found on vtest).
     """
@@ -206,6 +210,7 @@ class HogConfig:
     hit_threshold: float = 1.0
     min_height: float = 50.0
     border: int = 24
+    edge_border: int = 48
     gray: bool = True
 
     def __post_init__(self) -> None:
@@ -238,18 +243,18 @@ class HogPeopleDetector:
         (or an (H, W) grey one);
         ``columns`` (x0, x1): only that vertical strip (boxes in full-image pixels)."""
         c = self.config
-        pad = int(c.border)
+        pad, edge = int(c.border), int(c.edge_border)
         w = image.shape[1]
         x0, x1 = (0, w) if columns is None else (max(0, columns[0]), min(w, columns[1]))
-        # real neighbouring pixels inside the image, repeated edge pixels outside it
-        a, b = max(0, x0 - pad), min(w, x1 + pad)
+        # real neighbouring pixels inside the image, ``edge`` repeated edge pixels beyond it:
+        # the padded area spans columns [left, right) and rows [-edge, H + edge)
+        left = x0 - pad if x0 - pad >= 0 else -max(edge, pad - x0)
+        right = x1 + pad if x1 + pad <= w else w + max(edge, x1 + pad - w)
+        a, b = max(0, left), min(w, right)
         part = image[:, a:b]
         if c.gray and part.ndim == 3:
             part = cv2.cvtColor(part, cv2.COLOR_BGR2GRAY)
-        padded = cv2.copyMakeBorder(
-            part, pad, pad, pad - (x0 - a), pad - (b - x1), cv2.BORDER_REPLICATE
-        )
-        x_off = x0
+        padded = cv2.copyMakeBorder(part, edge, edge, a - left, right - b, cv2.BORDER_REPLICATE)
         im = (
             padded
             if c.upscale == 1.0
@@ -264,8 +269,8 @@ class HogPeopleDetector:
         if len(rects) == 0:
             return np.zeros((0, 4)), np.zeros(0)
         r = np.asarray(rects, dtype=np.float64) / c.upscale
-        r[:, :2] -= pad
-        r[:, 0] += x_off
+        r[:, 0] += left
+        r[:, 1] -= edge
         boxes = np.stack([r[:, 0], r[:, 1], r[:, 0] + r[:, 2], r[:, 1] + r[:, 3]], axis=1)
         w = np.asarray(weights, dtype=np.float64).reshape(-1)
         keep = (boxes[:, 3] - boxes[:, 1]) >= c.min_height

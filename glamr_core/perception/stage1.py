@@ -7,10 +7,11 @@ Per frame:
    landmarks (mediapipe's tracking), moved by the track's Kalman velocity. If the pose flag
    says nobody is there, BlazePose's detector runs on a square crop around the tracker's
    predicted box and the landmark model on the detection's ROI.
-2. New people: every ``coarse_every`` frames (and on the first), the coarse HOG detector runs
-   on the frame; its boxes not covered by a known person are checked by BlazePose's detector on
-   a square crop and then given to the landmark model.
-3. Candidates are de-duplicated (box IoU), turned into :class:`Detection` (box, score =
+2. New people: the coarse HOG detector runs on one vertical strip of the frame per frame (the
+   border strips more often; the whole frame on the first frame and while nobody is tracked);
+   its boxes not covered by a known person are checked by BlazePose's detector on a square
+   crop and then given to the landmark model.
+3. Candidates are de-duplicated (landmark distance), turned into :class:`Detection` (box, score =
    pose flag, colour histogram), and associated by :class:`Tracker`.
 4. Every track with an id yields a :class:`PersonObservation`: visible ones with keypoints and
    camera-frame SMPL from :class:`~glamr_core.perception.hmr.CameraFrameHmr`, invisible (lost)
@@ -20,6 +21,7 @@ Per frame:
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -62,11 +64,18 @@ class Stage1Config:
 
     Attributes:
         coarse_every: the coarse (HOG) detector covers the frame in this many vertical strips,
-            one per frame, so each place is searched every ``coarse_every`` frames and every
-            frame costs about the same.
+            one per frame, so that every frame costs about the same; each place is searched
+            every ``len(strip_order(coarse_every, border_visits))`` frames or, at the two
+            border strips, ``border_visits`` times as often.
+        border_visits: the two border strips (where people enter the view) are visited this
+            many times per cycle, the others once (see ``strip_order``).
         strip_overlap: strips overlap their neighbours by this many px on each side (people
             up to twice this wide always lie inside one strip).
-        reject_memory: a coarse box in which nobody was found is skipped for this many passes.
+        reject_memory: a coarse box in which nobody was found is skipped for this many cycles
+            of the strips.
+        covered_height_tol: a coarse box whose centre lies in a person already found, whose
+            height matches within this factor, is that person and is not checked (0: only
+            boxes with IoU > 0.5 count as found).
         box_roi_s: for this long after a person is lost, the landmark model is also tried on
             an ROI built from the predicted box (when the detector does not fire).
         duplicate_distance: two candidates are the same person when their limb landmarks lie
@@ -92,8 +101,10 @@ class Stage1Config:
     """
 
     coarse_every: int = 6
+    border_visits: int = 2
     strip_overlap: int = 56
     reject_memory: int = 2
+    covered_height_tol: float = 1.3
     box_roi_s: float = 0.5
     duplicate_distance: float = 0.1
     crop_scale: float = 1.3
@@ -110,6 +121,21 @@ class Stage1Config:
     hog: HogConfig = field(default_factory=HogConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     hmr: HmrConfig = field(default_factory=HmrConfig)
+
+
+def strip_order(n: int, border_visits: int) -> list[int]:
+    """One cycle of the coarse detector's strips 0..n-1 (left to right): the two border strips
+    ``border_visits`` times each, evenly spaced, the others once. n=6, 2 visits:
+    [0, 1, 5, 2, 0, 3, 5, 4] (borders every 4 frames, the centre every 8)."""
+    if n < 3 or border_visits <= 1:
+        return list(range(n))
+    length = n - 2 + 2 * border_visits
+    slots: list[int | None] = [None] * length
+    for j in range(border_visits):
+        slots[j * length // border_visits] = 0
+        slots[(2 * j + 1) * length // (2 * border_visits)] = n - 1
+    centre = iter(range(1, n - 1))
+    return [next(centre) if s is None else s for s in slots]
 
 
 def person_box(lm: PoseLandmarks, pad: tuple[float, float, float]) -> FloatArray:
@@ -164,9 +190,15 @@ class Stage1:
         self.last_coarse = False
         self._rejected: list[FloatArray] = []
         self._rejected_at: list[tuple[FloatArray, int]] = []
+        self._strip_k = 0  # next entry of the strip schedule
         self.last_reprojection: dict[str, float] = {}
         self.last_joints_uv: dict[str, FloatArray] = {}
+        # CPU seconds of the last step's phases: tracked (landmarks on carried-over ROIs),
+        # search (lost tracks), hog, coarse_check, split, observe (appearance, tracker, HMR)
         self.timings: dict[str, float] = {}
+        # the last frame's coarse boxes (4,) and what became of each: covered (by a person
+        # found), remembered (nobody there last time), or _check_coarse_box's verdict
+        self.coarse_outcomes: list[tuple[FloatArray, str]] = []
 
     # ----------------------------------------------------------------------------- helpers
     def _landmarks_at(self, rgb: np.ndarray, roi: PoseRoi) -> PoseLandmarks | None:
@@ -215,7 +247,8 @@ class Stage1:
         """Columns [x0, x1) of this frame's coarse-detector strip (the whole frame is
         searched on the first frame and whenever nobody is tracked)."""
         c = self.config
-        k = self._frames % c.coarse_every
+        order = strip_order(c.coarse_every, c.border_visits)
+        k = order[self._strip_k % len(order)]
         step = width / c.coarse_every
         x0 = max(0, int(k * step) - c.strip_overlap)
         x1 = min(width, int((k + 1) * step) + c.strip_overlap)
@@ -227,7 +260,9 @@ class Stage1:
         c = self.config
         now = self._frames
         self._rejected_at = [
-            (b, f) for b, f in self._rejected_at if now - f < c.reject_memory * c.coarse_every
+            (b, f)
+            for b, f in self._rejected_at
+            if now - f < c.reject_memory * len(strip_order(c.coarse_every, c.border_visits))
         ] + [(b, now) for b in boxes]
         self._rejected = [b for b, _ in self._rejected_at]
 
@@ -245,11 +280,57 @@ class Stage1:
         roi = PoseRoi(float(box[0] + box[2]) / 2, top + 0.55 * person_h, 1.35 * person_h, 0.0)
         return self._landmarks_at(rgb, roi)
 
+    def _search_track(
+        self, rgb: np.ndarray, track: Track, pred: FloatArray, cands: list[PoseLandmarks]
+    ) -> PoseLandmarks | None:
+        """Look for a lost (or slid) track around its predicted box ``pred`` (4,): BlazePose's
+        detector on a crop of ``track_crop_scale`` x its height and, for ``box_roi_s`` after
+        the loss (when the detector finds nobody), the landmark model on an upright ROI built
+        from the box. People in ``cands`` (found this frame) are skipped. (Trying the box first,
+        which finds the person far more often than the detector, saved 0.4 ms per person-frame
+        on vtest but gave 5 instead of 2 identity switches within the re-id window.)"""
+        c = self.config
+        cx, cy = (pred[0] + pred[2]) / 2, (pred[1] + pred[3]) / 2
+        h = max(pred[3] - pred[1], track.height)
+        guess = np.array([cx - 0.3 * h, cy - 0.6 * h, cx + 0.3 * h, cy + 0.6 * h])
+        lm = self._detect_then_landmarks(rgb, cx, cy, c.track_crop_scale * h, guess, cands)
+        if lm is None and self._time_s - track.last_seen_s <= c.box_roi_s:
+            box = np.array([cx - 0.2 * h, cy - h / 2, cx + 0.2 * h, cy + h / 2])
+            lm = self._landmarks_in_box(rgb, box, loose=False)
+            if lm is not None and self._is_known(lm, cands):
+                lm = None
+        return lm
+
+    def _check_coarse_box(
+        self, rgb: np.ndarray, b: FloatArray, cands: list[PoseLandmarks]
+    ) -> tuple[PoseLandmarks | None, str]:
+        """Is there a new person in the coarse box ``b`` (4,)? BlazePose's detector on a crop
+        of ``crop_scale`` (then ``crop_scale_retry``) x its height, else the landmark model on
+        the box. ``cands``: people found so far this frame. Returns the landmarks or None and
+        which step decided ("detector", "detector_retry", "box", "known", "nobody")."""
+        c = self.config
+        h = b[3] - b[1]
+        cx, cy = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2
+        lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale * h, b, cands)
+        if lm is not None:
+            return lm, "detector"
+        # the person may be smaller or larger than the loose box says
+        lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale_retry * h, b, cands)
+        if lm is not None:
+            return lm, "detector_retry"
+        lm = self._landmarks_in_box(rgb, b, loose=True)
+        if lm is None:
+            return None, "nobody"
+        if not _overlaps(lm, b) or self._is_known(lm, cands):
+            return None, "known"
+        return lm, "box"
+
     def _candidates(
         self, rgb: np.ndarray, bgr: np.ndarray, frame_index: int
     ) -> list[PoseLandmarks]:
         c = self.config
         cands: list[PoseLandmarks] = []
+        t0 = time.process_time()
         # 1a. known people: the ROI carried over from the last landmarks (mediapipe's tracking)
         time_s = self._time_s
         search: list[tuple[Track, FloatArray]] = []
@@ -269,47 +350,46 @@ class Stage1:
                 search.append((track, pred))  # lost, or its ROI slid onto someone found
             else:
                 cands.append(lm)
+        t1 = time.process_time()
+        first = self._frames == 0 or not self.tracker.tracks
         # 1b. the others: the detector around the predicted box, skipping people found in 1a
+        hgt, wid = rgb.shape[:2]
         for track, pred in search:
             cx, cy = (pred[0] + pred[2]) / 2, (pred[1] + pred[3]) / 2
-            h = max(pred[3] - pred[1], track.height)
-            guess = np.array([cx - 0.3 * h, cy - 0.6 * h, cx + 0.3 * h, cy + 0.6 * h])
-            lm = self._detect_then_landmarks(rgb, cx, cy, c.track_crop_scale * h, guess, cands)
-            if lm is None and time_s - track.last_seen_s <= c.box_roi_s:
-                box = np.array([cx - 0.2 * h, cy - h / 2, cx + 0.2 * h, cy + h / 2])
-                lm = self._landmarks_in_box(rgb, box, loose=False)
-                if lm is not None and self._is_known(lm, cands):
-                    lm = None
+            if not (0.0 <= cx <= wid and 0.0 <= cy <= hgt):
+                continue  # predicted to have left the view: nobody to find there
+            lm = self._search_track(rgb, track, pred, cands)
             if lm is not None:
                 cands.append(lm)
+        t2 = time.process_time()
         # 2. new people: the coarse detector on one vertical strip of the frame per frame,
         # round robin (every part of the frame is searched every ``coarse_every`` frames)
-        first = self._frames == 0 or not self.tracker.tracks
-        strip = None if first else self._coarse_strip(bgr.shape[1])
         self.last_coarse = first
-        boxes, _ = self.coarse.detect(bgr, strip)
+        if first:
+            boxes, _ = self.coarse.detect(bgr, None)
+        else:
+            boxes, _ = self.coarse.detect(bgr, self._coarse_strip(bgr.shape[1]))
+            self._strip_k += 1
+        t3 = time.process_time()
         known = np.array([person_box(lm, c.box_pad) for lm in cands]).reshape(-1, 4)
         rejected: list[FloatArray] = []
+        self.coarse_outcomes = []
         for b in boxes:
-            if len(known) and _covered(b, known):
+            if len(known) and _covered(b, known, c.hog.person_fraction, c.covered_height_tol):
+                self.coarse_outcomes.append((b, "covered"))
                 continue
             if any(iou_matrix(b[None], r[None])[0, 0] > 0.8 for r in self._rejected):
+                self.coarse_outcomes.append((b, "remembered"))
                 continue  # nobody there at the last pass: skip (the memory expires)
-            h = b[3] - b[1]
-            cx, cy = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2
-            lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale * h, b, cands)
-            if lm is None:  # the person may be smaller or larger than the loose box says
-                lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale_retry * h, b, cands)
-            if lm is None:
-                lm = self._landmarks_in_box(rgb, b, loose=True)
-                if lm is not None and (not _overlaps(lm, b) or self._is_known(lm, cands)):
-                    lm = None
+            lm, how = self._check_coarse_box(rgb, b, cands)
+            self.coarse_outcomes.append((b, how))
             if lm is None:
                 rejected.append(b)
                 continue
             cands.append(lm)
             known = np.concatenate([known, person_box(lm, c.box_pad)[None]])
         self._remember_rejected(rejected)
+        t4 = time.process_time()
         # 3. de-duplicate: same person if the limb landmarks coincide (boxes alone would merge
         # two people walking side by side); keep the higher pose score
         cands.sort(key=lambda lm: -lm.pose_score)
@@ -320,6 +400,11 @@ class Stage1:
             kept.append(lm)
         if c.split_every > 0 and self._frames % c.split_every == 0:
             kept = self._split_pairs(rgb, kept)
+        t5 = time.process_time()
+        self.timings = {
+            "tracked": t1 - t0, "search": t2 - t1, "hog": t3 - t2, "coarse_check": t4 - t3,
+            "split": t5 - t4,
+        }  # fmt: skip
         return kept[: c.max_people]
 
     def _split_pairs(self, rgb: np.ndarray, people: list[PoseLandmarks]) -> list[PoseLandmarks]:
@@ -369,6 +454,7 @@ class Stage1:
         bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
         self._time_s = stamp_ns * 1e-9
         cands = self._candidates(image, bgr, frame_index)
+        t_obs = time.process_time()
         dets = []
         for i, lm in enumerate(cands):
             upper, lower = appearance_regions(lm)
@@ -389,6 +475,7 @@ class Stage1:
         out = FrameObservations(stamp_ns, frame_index, k)
         for t in tracks:
             out.people.append(self._observation(t, cands, k))
+        self.timings["observe"] = time.process_time() - t_obs
         self._frames += 1
         return out
 
@@ -458,7 +545,28 @@ def _overlaps(lm: PoseLandmarks, box: FloatArray) -> bool:
     return bool(box[0] <= hip[0] <= box[2] and box[1] <= hip[1] <= box[3])
 
 
-def _covered(box: FloatArray, known: FloatArray) -> bool:
-    """True if the coarse ``box`` (loose) is most likely a person already found: IoU > 0.5
-    with a known (tight) person box."""
-    return bool(iou_matrix(box[None], known).max() > 0.5)
+def _covered(
+    box: FloatArray,
+    known: FloatArray,
+    person_fraction: float,
+    height_tol: float,
+    max_dx: float = 0.12,
+) -> bool:
+    """True if the coarse ``box`` (4,), loose, is most likely a person already found (``known``
+    (K, 4), tight person boxes): IoU > 0.5 with one, or its centre inside one, within
+    ``max_dx`` x that one's height of its centre line, and that one's height within a factor
+    ``height_tol`` of the person height the box implies (``person_fraction`` x its height).
+    A Daimler box on a found person has an IoU of only 0.2-0.5 with the tight box (the
+    window's margins), and checking it costs two detector crops and a landmark run; a box on
+    the partner of a pair found as one skeleton lies off that skeleton's centre line (vtest:
+    the boxes on found people within 0.09 of the height but one, the partners 0.18-0.21)."""
+    if iou_matrix(box[None], known).max() > 0.5:
+        return True
+    if height_tol <= 0:
+        return False
+    cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+    kh = known[:, 3] - known[:, 1]
+    inside = (known[:, 0] <= cx) & (cx <= known[:, 2]) & (known[:, 1] <= cy) & (cy <= known[:, 3])
+    inside &= np.abs(cx - (known[:, 0] + known[:, 2]) / 2) <= max_dx * kh
+    ratio = kh / max(person_fraction * float(box[3] - box[1]), 1.0)
+    return bool(np.any(inside & (ratio <= height_tol) & (ratio >= 1.0 / height_tol)))

@@ -105,6 +105,7 @@ def _record(stage: Stage1, obs: Any, i: int, dt: float, dc: float) -> dict[str, 
         "ms": round(dt * 1000, 2),
         "cpu_ms": round(dc * 1000, 2),
         "coarse": stage.last_coarse,
+        "phase_cpu_ms": {k: round(v * 1000, 2) for k, v in stage.timings.items()},
         "people": people,
     }
 

@@ -80,3 +80,19 @@ def test_bag_run_uses_camera_info(tmp_path: Path) -> None:
     assert all(
         p["reprojection_px"] < 5.0 for r in rec["records"] for p in r["people"] if p["visible"]
     )
+
+
+@pytest.mark.parametrize("edge", [24, 48])
+def test_hog_strip_boxes_are_in_image_pixels_at_the_right_edge(edge: int) -> None:
+    """Frame 117: the woman walking in at the right edge (ground truth [714, 221, 752, 311]) is
+    found by the rightmost strip's HOG, in full-image pixels, with either edge padding; the
+    full-frame search finds her at the same place."""
+    from glamr_core.perception.detector import HogConfig, HogPeopleDetector
+    from glamr_core.perception.tracker import iou_matrix
+
+    bgr = list(iter_frames(VIDEO, 118))[117]
+    hog = HogPeopleDetector(HogConfig(edge_border=edge))
+    woman = np.array([[714.0, 221.0, 752.0, 311.0]])
+    for columns in [(584, 768), None]:
+        boxes, _ = hog.detect(bgr, columns)
+        assert len(boxes) and iou_matrix(woman, boxes).max() >= 0.4, (edge, columns, boxes)

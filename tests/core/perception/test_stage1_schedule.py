@@ -1,0 +1,56 @@
+"""Stage I's coarse-search schedule and its 'already found' test (no model files needed)."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from glamr_core.perception.stage1 import _covered, strip_order
+from glamr_core.perception.tracker import iou_matrix
+
+
+@pytest.mark.parametrize("n", [3, 4, 6, 8])
+@pytest.mark.parametrize("visits", [1, 2, 3])
+def test_strip_order_visits_borders_more_and_every_strip(n: int, visits: int) -> None:
+    order = strip_order(n, visits)
+    count = Counter(order)
+    assert set(count) == set(range(n))
+    v = max(visits, 1)
+    assert count[0] == v and count[n - 1] == v
+    assert all(count[k] == 1 for k in range(1, n - 1))
+    assert len(order) == n - 2 + 2 * v
+
+
+def test_strip_order_spaces_border_visits_evenly() -> None:
+    assert strip_order(6, 1) == [0, 1, 2, 3, 4, 5]
+    order = strip_order(6, 2)
+    assert order == [0, 1, 5, 2, 0, 3, 5, 4]
+    # cyclic gaps between visits of one border strip are equal (4 frames)
+    for k in (0, 5):
+        at = [i for i, s in enumerate(order) if s == k]
+        gaps = np.diff([*at, at[0] + len(order)])
+        assert np.all(gaps == 4)
+
+
+def test_covered_by_centre_and_height_not_only_iou() -> None:
+    known = np.array([[100.0, 100.0, 140.0, 200.0]])  # tight person box, 100 px tall
+    # a Daimler box on that person, 125 px tall (the person fills 80 %), 70 px wide and a
+    # little off-centre, as on vtest: IoU 0.4
+    hog = np.array([84.0, 80.0, 154.0, 205.0])
+    assert iou_matrix(hog[None], known)[0, 0] < 0.5
+    assert _covered(hog, known, 0.8, 0.0) is False  # IoU alone misses it
+    assert _covered(hog, known, 0.8, 1.3) is True
+    # a smaller person standing behind (box centre inside, half the height): not covered
+    behind = np.array([105.0, 120.0, 135.0, 180.0])
+    assert _covered(behind, known, 0.8, 1.3) is False
+    # the partner of a pair found as one skeleton: centre inside the wide box but off its
+    # centre line by 0.2 x its height
+    wide = np.array([[100.0, 100.0, 160.0, 200.0]])
+    partner = np.array([128.0, 87.0, 178.0, 212.0])
+    assert _covered(partner, wide, 0.8, 1.3) is False
+    assert _covered(partner - np.array([20.0, 0, 20.0, 0]), wide, 0.8, 1.3) is True
+    # a box of the right size next to the person (centre outside): not covered
+    beside = hog + np.array([60.0, 0.0, 60.0, 0.0])
+    assert _covered(beside, known, 0.8, 1.3) is False
