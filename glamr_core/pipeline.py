@@ -50,6 +50,7 @@ from glamr_core.infiller import (
 from glamr_core.keypoints import keypoint_weights, smpl_to_keypoints
 from glamr_core.optimizer import (
     SPHERE_JOINTS,
+    BatchInit,
     CausalConfig,
     EnergyWeights,
     PersonFrameInput,
@@ -362,6 +363,15 @@ class PipelineConfig:
     the per-frame camera initialisation (E_cam about 3e11 on 600 frames) 15 were not enough;
     measured on the suite (5 x 600 frames, learned stage III) G-MPJPE 3067 mm at 15,
     2712 at 50, 2502 at 200; 9 -> 27 s for the 3000 frames (docs/optimizer.md)."""
+    batch_init: BatchInit = "best"
+    """Where the batch pipeline's LM starts (glamr_core.optimizer.batch.BatchInit): the
+    paper's initialisation ("paper"), the fixed-lag smoother's result ("causal", with
+    ``causal`` above), or LM from both keeping the lower final energy ("best", the default:
+    from the paper's initialisation alone LM stops in a worse basin on several suite
+    sequences, e.g. orbit_2p with the oracle stage III ends at energy 8.3e6 and 5.9 / 3.3 m
+    root error where LM started at the ground truth reaches 6.0e6 and 0.3 / 0.2 m; chosen on
+    two validation draws of suite v2, seeds 7 and 8: G-MPJPE 2076 -> 1172 and 1073 -> 805 mm;
+    docs/optimizer.md). Costs one causal pass and a second LM."""
 
 
 def stage_configs(cfg: PipelineConfig) -> ChainConfig:
@@ -565,7 +575,8 @@ class BatchPipeline:
         vo = camera_delta_series(frames)
         if vo is not None:  # image input: measured camera rotations (E_vo)
             seq.camera_deltas, seq.camera_delta_ok = vo
-        sol = solve_batch(seq, cfg.weights, cfg.batch_solver)
+        sol = solve_batch(seq, cfg.weights, cfg.batch_solver, init=cfg.batch_init,
+                          causal=cfg.causal)  # fmt: skip
         self.last_stats = sol.stats
         out = []
         for t, f in enumerate(frames):

@@ -33,7 +33,7 @@ from glamr_core.optimizer.init import pose
 from glamr_core.optimizer.problem import Window, empty_window
 from glamr_core.optimizer.solver import solve_window
 from glamr_core.synth.bags import read_sequence_bag
-from glamr_core.synth.suite import default_suite_dir
+from glamr_core.synth.suite import SUITE_VERSION, SUITE_VERSIONS, default_suite_dir
 from glamr_core.types import CameraDelta
 
 
@@ -45,9 +45,10 @@ def main() -> None:
     ap.add_argument("--vo", type=float, default=None, metavar="SIGMA_DEG")
     ap.add_argument("--rotation-only", action="store_true")
     ap.add_argument("--iters", type=int, default=200)
+    ap.add_argument("--suite", choices=SUITE_VERSIONS, default=SUITE_VERSION)
     a = ap.parse_args()
     torch.set_num_threads(1)
-    s = read_sequence_bag(default_suite_dir() / a.sequence)
+    s = read_sequence_bag(default_suite_dir(a.suite) / a.sequence)
     obs, gt = copy.deepcopy(s.observations[: a.frames]), s.ground_truth[: a.frames]
     if a.vo is not None:
         rng = np.random.default_rng(0)

@@ -1,10 +1,13 @@
 """Stage IV: the global optimisation (energy, LM / Adam solvers, batch and causal drivers)."""
 
 from glamr_core.optimizer.batch import (
+    BatchInit,
     BatchSolution,
     PersonSolution,
     SequenceInput,
+    frame_inputs,
     initialise,
+    initialise_causal,
     solve_batch,
 )
 from glamr_core.optimizer.causal import (
@@ -20,6 +23,7 @@ from glamr_core.optimizer.solver import SolveStats
 __all__ = [
     "SPHERE_JOINTS",
     "SPHERE_RADII",
+    "BatchInit",
     "BatchSolution",
     "CausalConfig",
     "CausalOptimizer",
@@ -32,6 +36,8 @@ __all__ = [
     "SequenceInput",
     "SolveStats",
     "SolverConfig",
+    "frame_inputs",
     "initialise",
+    "initialise_causal",
     "solve_batch",
 ]

@@ -9,6 +9,7 @@ special case "one window, nothing frozen".
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -16,7 +17,8 @@ import torch
 
 from glamr_core.errors import InputDataError
 from glamr_core.geometry import project_to_so3
-from glamr_core.optimizer.config import EnergyWeights, SolverConfig
+from glamr_core.optimizer.causal import CausalOptimizer, PersonFrameInput
+from glamr_core.optimizer.config import CausalConfig, EnergyWeights, SolverConfig
 from glamr_core.optimizer.init import (
     DEFAULT_T_WORLD_CAM,
     align_to,
@@ -180,19 +182,108 @@ def fill_window(
         w.spheres[i, wa:wb] = torch.from_numpy(s.spheres_local[ka:kb]).to(dt)
 
 
+BatchInit = Literal["paper", "causal", "best"]
+"""How :func:`solve_batch` starts LM: ``"paper"`` = :func:`initialise` (the paper's appendix),
+``"causal"`` = :func:`initialise_causal`, ``"best"`` = LM from both, the lower final energy
+wins (the energy is the same function for both, so no ground truth is involved)."""
+
+
+def frame_inputs(seq: SequenceInput, t: int) -> list[PersonFrameInput]:
+    """The causal optimiser's inputs at frame ``t``: every person of ``seq`` present then."""
+    return [
+        PersonFrameInput(s.track_id, s.points_local[k], s.kp2d[k], s.kp_conf[k],
+                         bool(s.visible[k]), s.cam_rot[k], s.cam_pos[k], s.ego[k],
+                         s.spheres_local[k])
+        for s in seq.persons if 0 <= (k := t - s.start) < s.n
+    ]  # fmt: skip
+
+
+def initialise_causal(
+    seq: SequenceInput, weights: EnergyWeights, causal: CausalConfig | None = None
+) -> BatchSolution:
+    """Initialisation from the fixed-lag smoother run over the sequence with the same inputs
+    (the batch stage III priors, so no information is lost): its committed cameras and roots,
+    turned / shifted about z so that the first person starts where :func:`initialise` puts
+    them (the batch gauge). Where the paper's per-frame camera initialisation jumps (stage I's
+    depth noise) and several people pull it apart, LM from it can stop in a worse basin; the
+    smoother solves short windows from warm starts and gets past that (measured in
+    docs/optimizer.md)."""
+    paper = initialise(seq, weights.lambda_vo > 0)
+    opt = CausalOptimizer(seq.intrinsics, causal or CausalConfig(), weights)
+    vo, vo_ok = seq.camera_deltas, seq.camera_delta_ok
+    committed = []
+    for t in range(seq.num_frames):
+        d = vo[t] if vo is not None and vo_ok is not None and vo_ok[t] else None
+        committed += opt.step(t, t, frame_inputs(seq, t), d)
+    committed += opt.finish()
+    by_t = {f.index: f for f in committed}
+    gi = int(np.argmin([p.start for p in seq.persons]))
+    g = seq.persons[gi]
+    first = next((q for q in by_t[g.start].people if q.track_id == g.track_id), None)
+    if first is None:
+        return paper
+    target = paper.priors[gi]
+    Rz, shift = _z_alignment(first.root_R, first.root_p, target.root_R[0], target.root_p[0])
+    cams = []
+    for t in range(seq.num_frames):
+        f = by_t.get(t)
+        T_wc = paper.T_world_cam[t] if f is None else f.T_world_cam
+        A = np.eye(4)
+        A[:3, :3], A[:3, 3] = Rz, shift
+        cams.append(A @ T_wc if f is not None else T_wc)
+    persons = []
+    for i, p in enumerate(seq.persons):
+        R = paper.priors[i].root_R.copy()
+        P = paper.priors[i].root_p.copy()
+        for k in range(p.n):
+            f = by_t.get(p.start + k)
+            q = None if f is None else next((q for q in f.people if q.track_id == p.track_id), None)
+            if q is not None:
+                R[k], P[k] = Rz @ q.root_R, Rz @ q.root_p + shift
+        persons.append(PersonSolution(p.track_id, p.start, R, P))
+    return BatchSolution(np.stack(cams), persons, None, paper.priors)
+
+
+def _z_alignment(
+    R: FloatArray, p: FloatArray, R_target: FloatArray, p_target: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """(Rz (3, 3), shift (3,)) with Rz R's heading = R_target's and Rz p + shift = p_target
+    in xy (shift z = 0)."""
+    Rz, p_new = align_to(R[None], p[None], R_target, p_target)
+    rot = Rz[0] @ R.T
+    return np.asarray(project_to_so3(rot)), np.asarray(p_new[0] - rot @ p)
+
+
 def solve_batch(
     seq: SequenceInput,
     weights: EnergyWeights | None = None,
     solver: SolverConfig | None = None,
     optimise: bool = True,
+    init: BatchInit = "paper",
+    causal: CausalConfig | None = None,
 ) -> BatchSolution:
-    """Initialise and (if ``optimise``) minimise the energy over the whole sequence."""
+    """Initialise (``init``, see :data:`BatchInit`; ``causal`` configures the smoother of the
+    causal initialisation) and, if ``optimise``, minimise the energy over the whole
+    sequence."""
     seq.validate()
     weights = weights or EnergyWeights()
     solver = solver or SolverConfig()
-    init = initialise(seq, weights.lambda_vo > 0)
+    if init not in ("paper", "causal", "best"):
+        raise InputDataError(f"batch init must be 'paper', 'causal' or 'best', got {init!r}")
+    paper = initialise(seq, weights.lambda_vo > 0)
     if not optimise or not seq.persons or seq.num_frames == 0:
-        return init
+        return paper
+    starts = [] if init == "causal" else [paper]
+    if init != "paper":
+        starts.append(initialise_causal(seq, weights, causal))
+    sols = [_solve_from(seq, weights, solver, s) for s in starts]
+    return min(sols, key=lambda s: s.stats.energy_final if s.stats else float("inf"))
+
+
+def _solve_from(
+    seq: SequenceInput, weights: EnergyWeights, solver: SolverConfig, init: BatchSolution
+) -> BatchSolution:
+    """LM over the whole sequence from ``init`` (its priors are stage III's trajectories)."""
     K = seq.persons[0].points_local.shape[1]
     w = empty_window(len(seq.persons), seq.num_frames, K)
     fill_window(w, seq.persons, 0, seq.intrinsics, weights)
@@ -202,12 +293,12 @@ def solve_batch(
         w.vo_ok[0] = False
     w.cam_R = torch.from_numpy(init.T_world_cam[:, :3, :3].copy())
     w.cam_t = torch.from_numpy(init.T_world_cam[:, :3, 3].copy())
-    for i, pr in enumerate(init.persons):
+    for i, (pr, prior) in enumerate(zip(init.persons, init.priors, strict=True)):
         sl = slice(pr.start, pr.start + len(pr.root_p))
-        w.root_R[i, sl] = torch.from_numpy(pr.root_R)
-        w.root_p[i, sl] = torch.from_numpy(pr.root_p)
-        w.prior_R[i, sl] = torch.from_numpy(pr.root_R)
-        w.prior_p[i, sl] = torch.from_numpy(pr.root_p)
+        w.root_R[i, sl] = torch.from_numpy(pr.root_R.copy())
+        w.root_p[i, sl] = torch.from_numpy(pr.root_p.copy())
+        w.prior_R[i, sl] = torch.from_numpy(prior.root_R)
+        w.prior_p[i, sl] = torch.from_numpy(prior.root_p)
     w.gauge[int(np.argmin([p.start for p in seq.persons]))] = True
     stats = solve_window(w, weights, solver)
     T_wc = pose(w.cam_R.numpy(), w.cam_t.numpy())
@@ -223,11 +314,14 @@ def solve_batch(
 
 
 __all__ = [
+    "BatchInit",
     "BatchSolution",
     "PersonSolution",
     "SequenceInput",
     "extend_root",
     "fill_window",
+    "frame_inputs",
     "initialise",
+    "initialise_causal",
     "solve_batch",
 ]

@@ -19,7 +19,6 @@ from glamr_core.geometry import (
     rotation_z,
 )
 from glamr_core.optimizer.batch import SequenceInput
-from glamr_core.optimizer.causal import PersonFrameInput
 from glamr_core.optimizer.init import inv_pose, pose
 from glamr_core.optimizer.problem import SPHERE_JOINTS, PersonSeries
 from glamr_core.types import CameraIntrinsics
@@ -148,13 +147,3 @@ def to_gauge_frame(gt: GroundTruth, person: int = 0) -> GroundTruth:
     A[:3, 3] = -(A[:3, :3] @ np.array([p[0, 0], p[0, 1], 0.0]))
     roots = [(A[:3, :3] @ Rr, pr @ A[:3, :3].T + A[:3, 3]) for Rr, pr in gt.roots]
     return GroundTruth(A @ gt.T_world_cam, roots)
-
-
-def frame_inputs(seq: SequenceInput, t: int) -> list[PersonFrameInput]:
-    """The causal optimiser's inputs at frame ``t``: every person of ``seq`` present then."""
-    return [
-        PersonFrameInput(s.track_id, s.points_local[k], s.kp2d[k], s.kp_conf[k],
-                         bool(s.visible[k]), s.cam_rot[k], s.cam_pos[k], s.ego[k],
-                         s.spheres_local[k])
-        for s in seq.persons if 0 <= (k := t - s.start) < s.n
-    ]  # fmt: skip

@@ -13,11 +13,15 @@ from glamr_core.optimizer import (
     CausalConfig,
     CausalOptimizer,
     CommittedFrame,
+    EnergyWeights,
     SequenceInput,
     SolverConfig,
+    frame_inputs,
+    initialise,
+    initialise_causal,
     solve_batch,
 )
-from tests.core.optimizer.synthetic import GroundTruth, frame_inputs, make_scene, to_gauge_frame
+from tests.core.optimizer.synthetic import GroundTruth, make_scene, to_gauge_frame
 
 
 def errors(T_wc: np.ndarray, roots: list[np.ndarray], gt: GroundTruth) -> tuple[float, ...]:
@@ -56,6 +60,30 @@ def test_batch_recovers_camera_and_trajectory_from_clean_2d() -> None:
     assert e_root < 0.03 and e_cam < 0.10 and e_rot < 1.0, (e_root, e_cam, e_rot)
     init = solve_batch(seq, optimise=False)
     assert errors(init.T_world_cam, [p.root_p for p in init.persons], gt)[1] > 3 * e_cam
+
+
+def test_batch_init_from_the_smoother_or_the_lower_energy_of_both() -> None:
+    seq, gt = make_scene(T=60, n_people=2)
+    for s in seq.persons:
+        s.cam_pos = s.cam_pos * 1.15
+    paper = initialise(seq)
+    start = initialise_causal(seq, EnergyWeights(), CausalConfig(lag=5, stride=5, window=30))
+    # the smoother's result sits in the batch gauge: the first person starts where the
+    # paper's initialisation puts them, and it is already close to the truth
+    np.testing.assert_allclose(start.persons[0].root_p[0, :2], paper.persons[0].root_p[0, :2],
+                               atol=1e-9)  # fmt: skip
+    e_start = errors(start.T_world_cam, [p.root_p for p in start.persons], gt)
+    e_paper = errors(paper.T_world_cam, [p.root_p for p in paper.persons], gt)
+    assert e_start[1] < e_paper[1], (e_start, e_paper)
+    sols = {i: solve_batch(seq, init=i, causal=CausalConfig(lag=5, stride=5, window=30))
+            for i in ("paper", "causal", "best")}  # fmt: skip
+    energy = {i: s.stats.energy_final for i, s in sols.items() if s.stats is not None}
+    assert energy["best"] == min(energy["paper"], energy["causal"])
+    c = sols["causal"]
+    e_root, e_cam, _ = errors(c.T_world_cam, [p.root_p for p in c.persons], gt)
+    assert e_root < 0.03 and e_cam < 0.10
+    with pytest.raises(InputDataError, match="batch init"):
+        solve_batch(seq, init="random")  # type: ignore[arg-type]
 
 
 def test_batch_solution_ignores_the_length_of_stage_III_heading_change() -> None:

@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from glamr_core.geometry import axis_angle_to_matrix
-from glamr_core.optimizer.batch import SequenceInput
+from glamr_core.optimizer.batch import SequenceInput, frame_inputs
 from glamr_core.optimizer.causal import CausalOptimizer
 from glamr_core.optimizer.config import CausalConfig, EnergyWeights
 from glamr_core.optimizer.energy import (
@@ -25,7 +25,7 @@ from glamr_core.optimizer.energy import (
 from glamr_core.optimizer.init import pose
 from glamr_core.optimizer.problem import Window, empty_window
 from glamr_core.report import camera_rotation_errors
-from tests.core.optimizer.synthetic import GroundTruth, frame_inputs, make_scene
+from tests.core.optimizer.synthetic import GroundTruth, make_scene
 from tests.core.optimizer.test_energy import INTR, LEVEL, only
 
 
