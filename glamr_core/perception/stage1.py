@@ -88,6 +88,8 @@ class Stage1Config:
         max_people: at most this many people are processed per frame.
         search_lost_s: a lost track is searched for around its predicted box (detector crop)
             for this long (s); after that only the coarse detector can bring it back.
+        search_with_detector: that search starts with BlazePose's detector (False: only the
+            ROI built from the predicted box, within ``box_roi_s``).
         box_pad: person box = landmark extent padded by (left/right, top, bottom) x height.
         split_aspect: a person box at least this wide (x its height) may hold two people side
             by side (one person walking is up to about 0.45); the landmark model is then tried
@@ -114,6 +116,7 @@ class Stage1Config:
     keypoint_format: KeypointFormat = KeypointFormat.COCO17
     max_people: int = 20
     search_lost_s: float = 0.5
+    search_with_detector: bool = True
     box_pad: tuple[float, float, float] = (0.03, 0.12, 0.04)
     split_aspect: float = 0.5
     split_every: int = 2
@@ -292,8 +295,10 @@ class Stage1:
         c = self.config
         cx, cy = (pred[0] + pred[2]) / 2, (pred[1] + pred[3]) / 2
         h = max(pred[3] - pred[1], track.height)
-        guess = np.array([cx - 0.3 * h, cy - 0.6 * h, cx + 0.3 * h, cy + 0.6 * h])
-        lm = self._detect_then_landmarks(rgb, cx, cy, c.track_crop_scale * h, guess, cands)
+        lm = None
+        if c.search_with_detector:
+            guess = np.array([cx - 0.3 * h, cy - 0.6 * h, cx + 0.3 * h, cy + 0.6 * h])
+            lm = self._detect_then_landmarks(rgb, cx, cy, c.track_crop_scale * h, guess, cands)
         if lm is None and self._time_s - track.last_seen_s <= c.box_roi_s:
             box = np.array([cx - 0.2 * h, cy - h / 2, cx + 0.2 * h, cy + h / 2])
             lm = self._landmarks_in_box(rgb, box, loose=False)

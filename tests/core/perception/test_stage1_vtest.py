@@ -53,8 +53,9 @@ def test_first_frames_people_keypoints_and_smpl() -> None:
 @pytest.mark.slow
 def test_whole_video_recall_and_identities_do_not_regress() -> None:
     """Guards the measured level (docs/results/stage1_vtest.md: recall 0.855 for people
-    >= 80 px, precision 0.947, 2 switches within the re-id window); the issue's target is
-    recall 0.9."""
+    >= 80 px, precision 0.955, 3 switches within the re-id window; the same code with its strip
+    schedule shifted gives 0.855 / 0.991 / 6: identities are the noisiest figure); the
+    issue's target is recall 0.9."""
     gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
     res = score(run_video(VIDEO, 10.0), gt, 80.0)
     assert res["recall_tall"] >= 0.83
