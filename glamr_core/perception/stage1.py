@@ -28,7 +28,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from glamr_core.errors import InputDataError
+from glamr_core.errors import ConfigError, InputDataError
 from glamr_core.perception.detector import BlazePoseDetector, HogConfig, HogPeopleDetector
 from glamr_core.perception.hmr import CameraFrameHmr, HmrConfig, HmrResult, project
 from glamr_core.perception.landmarks import (
@@ -90,6 +90,9 @@ class Stage1Config:
             for this long (s); after that only the coarse detector can bring it back.
         search_with_detector: that search starts with BlazePose's detector (False: only the
             ROI built from the predicted box, within ``box_roi_s``).
+        search_every: after the first frame of a loss, a lost track is searched on every
+            this many frames only (spreads the cost; on vtest 2 gave a 2.6 ms lower p95 and
+            4 fewer boxes of all people found, docs/stage1.md).
         box_pad: person box = landmark extent padded by (left/right, top, bottom) x height.
         split_aspect: a person box at least this wide (x its height) may hold two people side
             by side (one person walking is up to about 0.45); the landmark model is then tried
@@ -117,6 +120,7 @@ class Stage1Config:
     max_people: int = 20
     search_lost_s: float = 0.5
     search_with_detector: bool = True
+    search_every: int = 1
     box_pad: tuple[float, float, float] = (0.03, 0.12, 0.04)
     split_aspect: float = 0.5
     split_every: int = 2
@@ -124,6 +128,13 @@ class Stage1Config:
     hog: HogConfig = field(default_factory=HogConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     hmr: HmrConfig = field(default_factory=HmrConfig)
+
+    def __post_init__(self) -> None:
+        if self.coarse_every < 1 or self.border_visits < 1 or self.search_every < 1:
+            raise ConfigError(
+                "Stage1Config.coarse_every, border_visits and search_every must be >= 1, got "
+                f"{self.coarse_every}, {self.border_visits}, {self.search_every}"
+            )
 
 
 def strip_order(n: int, border_visits: int) -> list[int]:
@@ -363,6 +374,9 @@ class Stage1:
             cx, cy = (pred[0] + pred[2]) / 2, (pred[1] + pred[3]) / 2
             if not (0.0 <= cx <= wid and 0.0 <= cy <= hgt):
                 continue  # predicted to have left the view: nobody to find there
+            gap = self._frames - self._state[_uid(track)].last_frame
+            if gap > 1 and (self._frames + _uid(track)) % c.search_every:
+                continue  # lost for more than a frame: searched every ``search_every`` frames
             lm = self._search_track(rgb, track, pred, cands)
             if lm is not None:
                 cands.append(lm)

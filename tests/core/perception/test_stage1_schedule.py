@@ -54,3 +54,13 @@ def test_covered_by_centre_and_height_not_only_iou() -> None:
     # a box of the right size next to the person (centre outside): not covered
     beside = hog + np.array([60.0, 0.0, 60.0, 0.0])
     assert _covered(beside, known, 0.8, 1.3) is False
+
+
+def test_config_rejects_schedules_that_never_search() -> None:
+    from glamr_core.errors import ConfigError
+    from glamr_core.perception.stage1 import Stage1Config
+
+    for bad in ({"coarse_every": 0}, {"border_visits": 0}, {"search_every": 0}):
+        with pytest.raises(ConfigError, match=">= 1"):
+            Stage1Config(**bad)  # type: ignore[arg-type]
+    assert Stage1Config().border_visits == 2
