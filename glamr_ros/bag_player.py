@@ -333,7 +333,7 @@ class BagPlayer(Node):
                 self.exit_code = 130
                 return
             self._wait_all_acked()
-            self._done_pub.publish(String(data=lockstep.encode_done(self.counts)))
+            self._publish_done()
             self.exit_code = 0
         except GlamrError as err:
             self.get_logger().error(str(err))
@@ -346,6 +346,28 @@ class BagPlayer(Node):
             self.get_logger().error(f"player failed: {err!r}")
             self.exit_code = 1
             raise
+
+    def _publish_done(self) -> None:
+        """Publish the done message once the consumers that declared ready have matched the
+        done topic, and wait until they acknowledged it. Transient local only serves late
+        subscribers while the publisher lives, and the player exits right after: a recorder
+        whose done subscription was still unmatched then never heard the end and waited
+        forever (seen once in a fresh-clone demo run)."""
+        from rclpy.duration import Duration
+
+        need = self.ready_needed
+        deadline = time.monotonic() + float(self.config.wait_timeout)
+        while self._done_pub.get_subscription_count() < need and time.monotonic() < deadline:
+            if self._stop.wait(0.01):
+                return
+        if self._done_pub.get_subscription_count() < need:
+            self.get_logger().warning(
+                f"{lockstep.DONE_TOPIC}: {self._done_pub.get_subscription_count()} of {need} "
+                f"consumers matched after {self.config.wait_timeout} s; publishing anyway"
+            )
+        self._done_pub.publish(String(data=lockstep.encode_done(self.counts)))
+        if not self._done_pub.wait_for_all_acked(Duration(seconds=float(self.config.wait_timeout))):
+            self.get_logger().warning(f"{lockstep.DONE_TOPIC}: not acknowledged by every consumer")
 
     def _wait_all_acked(self) -> None:
         """Reliable QoS: wait until every matched subscriber has acknowledged every published

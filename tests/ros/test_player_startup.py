@@ -217,3 +217,22 @@ def test_headerless_only_topic_in_header_mode_without_lockstep(
     with bagio.BagReader(tmp_path / "out") as bag:
         got = [bag.deserialize(m).data for m in bag.messages(["/notes"])]
     assert got == ["note 0", "note 1", "note 2"]
+
+
+def test_done_message_reaches_a_consumer_that_subscribes_to_it_late(
+    tmp_path: Path, env: dict[str, str]
+) -> None:
+    """A consumer that declared ready but matches the done topic only 3 s later (a loaded
+    machine's late discovery) still gets the done message: the player waits for the ready
+    consumers on the done topic before it publishes and exits. Before, a 5-frame bag was
+    played and the player gone before the subscription existed, and a recorder in that state
+    waited forever (seen in a fresh-clone demo run)."""
+    write_image_bag(tmp_path / "in", 5)
+    listener = _start(["-m", "tests.ros.late_done_listener", IMAGE_TOPIC, "3.0", "10.0"], env)
+    player = _start(
+        _glamr("play", str(tmp_path / "in"), "--rate", "0", "--ready-consumers", "1"), env
+    )
+    code, _out, err = _finish(player, 60)
+    assert code == 0, err
+    lcode, lout, lerr = _finish(listener, 60)
+    assert lcode == 0 and "done" in lout, lout + lerr
