@@ -199,7 +199,10 @@ def frame_inputs(seq: SequenceInput, t: int) -> list[PersonFrameInput]:
 
 
 def initialise_causal(
-    seq: SequenceInput, weights: EnergyWeights, causal: CausalConfig | None = None
+    seq: SequenceInput,
+    weights: EnergyWeights,
+    causal: CausalConfig | None = None,
+    paper: BatchSolution | None = None,
 ) -> BatchSolution:
     """Initialisation from the fixed-lag smoother run over the sequence with the same inputs
     (the batch stage III priors, so no information is lost): its committed cameras and roots,
@@ -207,8 +210,9 @@ def initialise_causal(
     them (the batch gauge). Where the paper's per-frame camera initialisation jumps (stage I's
     depth noise) and several people pull it apart, LM from it can stop in a worse basin; the
     smoother solves short windows from warm starts and gets past that (measured in
-    docs/optimizer.md)."""
-    paper = initialise(seq, weights.lambda_vo > 0)
+    docs/optimizer.md). ``paper``: :func:`initialise`'s result when the caller has it (its
+    priors and gauge are reused; computed here otherwise)."""
+    paper = paper or initialise(seq, weights.lambda_vo > 0)
     opt = CausalOptimizer(seq.intrinsics, causal or CausalConfig(), weights)
     vo, vo_ok = seq.camera_deltas, seq.camera_delta_ok
     committed = []
@@ -224,13 +228,10 @@ def initialise_causal(
         return paper
     target = paper.priors[gi]
     Rz, shift = _z_alignment(first.root_R, first.root_p, target.root_R[0], target.root_p[0])
-    cams = []
-    for t in range(seq.num_frames):
-        f = by_t.get(t)
-        T_wc = paper.T_world_cam[t] if f is None else f.T_world_cam
-        A = np.eye(4)
-        A[:3, :3], A[:3, 3] = Rz, shift
-        cams.append(A @ T_wc if f is not None else T_wc)
+    A = np.eye(4)
+    A[:3, :3], A[:3, 3] = Rz, shift
+    cams = [A @ by_t[t].T_world_cam if t in by_t else paper.T_world_cam[t]
+            for t in range(seq.num_frames)]  # fmt: skip
     persons = []
     for i, p in enumerate(seq.persons):
         R = paper.priors[i].root_R.copy()
@@ -275,7 +276,7 @@ def solve_batch(
         return paper
     starts = [] if init == "causal" else [paper]
     if init != "paper":
-        starts.append(initialise_causal(seq, weights, causal))
+        starts.append(initialise_causal(seq, weights, causal, paper))
     sols = [_solve_from(seq, weights, solver, s) for s in starts]
     return min(sols, key=lambda s: s.stats.energy_final if s.stats else float("inf"))
 
