@@ -51,7 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--list", action="store_true", help="list the suite's sequences")
     parser.add_argument("--suite", choices=SUITE_VERSIONS, default=SUITE_VERSION,
                         help="suite version (v2: steering by clip choice, every turn visible "
-                        "in the body pose)")
+                        "in the body pose)")  # fmt: skip
     parser.add_argument("--stats", action="store_true",
                         help="suite mode: print the measured stage I noise statistics")  # fmt: skip
     parser.add_argument("--bvh", nargs="+", type=Path, default=None,

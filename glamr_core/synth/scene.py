@@ -467,9 +467,10 @@ def stitch_motion(
         k += 1
         R, pos = place_clip(clip, xy + step, heading)
         turn = 0.0
-        if np.linalg.norm(pos[-1, :2] - centre) > cfg.area_radius and cfg.steering == "choose":
+        leaving = bool(np.linalg.norm(pos[-1, :2] - centre) > cfg.area_radius)
+        if leaving and cfg.steering == "choose":
             clip, R, pos = _choose_clip(clips, clip, xy + step, heading, centre, cfg, rng)
-        elif np.linalg.norm(pos[-1, :2] - centre) > cfg.area_radius:
+        elif leaving:
             # Steer: turn the clip about its start so that it heads for a random point of the
             # inner area (for in-place clips this changes little, which is fine).
             disp = pos[-1, :2] - pos[0, :2]
