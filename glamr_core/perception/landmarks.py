@@ -1,4 +1,5 @@
-"""BlazePose landmark model (pose_landmark_full.tflite) on rotated square regions of interest.
+"""BlazePose landmark model (pose_landmark_full.tflite, by default without its segmentation
+output: ``models.POSE_LANDMARK_FULL_NOSEG``) on rotated square regions of interest.
 
 The ROI is mediapipe's: centre at the hip centre, rotation from the hip centre to the full-body
 scale point (target angle 90 degrees, i.e. the person is made upright), side = 2 x that distance
@@ -22,7 +23,12 @@ import numpy as np
 from glamr_core.errors import InputDataError
 from glamr_core.keypoints import BLAZEPOSE33_NAMES
 from glamr_core.perception.detector import PoseDetection
-from glamr_core.perception.models import POSE_LANDMARK_FULL, load_interpreter
+from glamr_core.perception.models import (
+    POSE_LANDMARK_FULL_NOSEG,
+    DerivedModelFile,
+    ModelFile,
+    load_interpreter,
+)
 from glamr_core.types import FloatArray
 
 LANDMARK_INPUT = 256
@@ -167,12 +173,19 @@ class BlazePoseLandmarker:
         model_dir: folder with the model files.
         refine_with_heatmap: refine the 2D landmarks with the heatmap (mediapipe does).
         num_threads: litert threads.
+        model: which file: by default the full landmark model without its segmentation output
+            (the other outputs are the same numbers, at about 10 instead of 16 ms per run);
+            ``models.POSE_LANDMARK_FULL`` runs the file as shipped.
     """
 
     def __init__(
-        self, model_dir: Path | None = None, refine_with_heatmap: bool = True, num_threads: int = 1
+        self,
+        model_dir: Path | None = None,
+        refine_with_heatmap: bool = True,
+        num_threads: int = 1,
+        model: ModelFile | DerivedModelFile = POSE_LANDMARK_FULL_NOSEG,
     ) -> None:
-        self._interp: Any = load_interpreter(POSE_LANDMARK_FULL, model_dir, num_threads)
+        self._interp: Any = load_interpreter(model, model_dir, num_threads)
         self._in = self._interp.get_input_details()[0]["index"]
         idx = {int(np.prod(d["shape"])): d["index"] for d in self._interp.get_output_details()}
         self._lm = idx[NUM_LANDMARKS * 5]

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import hashlib
 import zipfile
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -21,10 +23,12 @@ from glamr_core.perception.models import (
     FETCH_COMMAND,
     POSE_DETECTOR,
     POSE_LANDMARK_FULL,
+    POSE_LANDMARK_FULL_NOSEG,
     default_model_dir,
     extract_from_wheel,
     load_interpreter,
     model_path,
+    prune_outputs,
 )
 
 
@@ -139,3 +143,52 @@ def test_real_models_load_with_expected_signatures() -> None:
     lm = load_interpreter(POSE_LANDMARK_FULL)
     sizes = sorted(int(np.prod(d["shape"])) for d in lm.get_output_details())
     assert sizes == [1, 117, 195, 256 * 256, 64 * 64 * 39]
+    pruned = load_interpreter(POSE_LANDMARK_FULL_NOSEG)
+    sizes = sorted(int(np.prod(d["shape"])) for d in pruned.get_output_details())
+    assert sizes == [1, 117, 195, 64 * 64 * 39]
+
+
+_needs_models = pytest.mark.skipif(
+    not (default_model_dir() / POSE_LANDMARK_FULL.name).exists(),
+    reason=f"BlazePose files not fetched ({FETCH_COMMAND})",
+)
+
+
+def _outputs(interp: object, x: np.ndarray) -> dict[str, np.ndarray]:
+    it: Any = interp
+    it.set_tensor(it.get_input_details()[0]["index"], x)
+    it.invoke()
+    return {d["name"]: it.get_tensor(d["index"]).copy() for d in it.get_output_details()}
+
+
+@_needs_models
+def test_pruned_landmark_model_gives_the_same_outputs_without_the_mask() -> None:
+    full = load_interpreter(POSE_LANDMARK_FULL)
+    pruned = load_interpreter(POSE_LANDMARK_FULL_NOSEG)
+    assert len(pruned._get_ops_details()) < len(full._get_ops_details())
+    rng = np.random.default_rng(3)
+    for _ in range(2):
+        x = rng.random((1, 256, 256, 3), dtype=np.float32)
+        a, b = _outputs(full, x), _outputs(pruned, x)
+        assert sorted(a) == ["Identity", "Identity_1", "Identity_2", "Identity_3", "Identity_4"]
+        assert sorted(b) == ["Identity", "Identity_1", "Identity_3", "Identity_4"]
+        for name, value in b.items():
+            assert np.array_equal(value, a[name]), name
+
+
+@_needs_models
+def test_pruned_file_is_made_from_the_source_when_missing(tmp_path: Path) -> None:
+    src = default_model_dir() / POSE_LANDMARK_FULL.name
+    (tmp_path / POSE_LANDMARK_FULL.name).write_bytes(src.read_bytes())
+    path = model_path(POSE_LANDMARK_FULL_NOSEG, tmp_path)
+    data = path.read_bytes()
+    assert len(data) == POSE_LANDMARK_FULL_NOSEG.size
+    assert hashlib.sha256(data).hexdigest() == POSE_LANDMARK_FULL_NOSEG.sha256
+    with pytest.raises(ModelError, match="not in the model"):
+        prune_outputs(src.read_bytes(), ("no_such_output",))
+
+
+def test_pruned_file_without_source_names_the_fetch_command(tmp_path: Path) -> None:
+    with pytest.raises(ModelError) as err:
+        model_path(POSE_LANDMARK_FULL_NOSEG, tmp_path)
+    assert POSE_LANDMARK_FULL.name in str(err.value) and FETCH_COMMAND in str(err.value)
