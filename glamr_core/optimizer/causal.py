@@ -26,7 +26,7 @@ for the initial value); the first person ever seen defines the world frame.
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -134,7 +134,9 @@ class CausalOptimizer:
     ) -> None:
         self.intrinsics = intrinsics
         self.config = config or CausalConfig()
-        self.weights = weights or EnergyWeights()
+        self.weights = replace(
+            weights or EnergyWeights(), reg_hidden_factor=self.config.reg_hidden_factor
+        )
         self.frames: deque[_Frame] = deque()
         self.last_committed = -1
         self.newest = -1

@@ -42,6 +42,13 @@ class EnergyWeights:
 
     w_psi: tuple[float, float, float, float, float] = (3.0, 10.0, 1e4, 5.0, 1e4)
     """E_reg weights for (dx, dy, z, dphi, eta); the residuals are scaled by ``fps_scale``."""
+    reg_hidden_factor: float = 0.03
+    """Multiplier of the E_reg weights at frames where the person is not visible: stage II
+    invented the body motion there, so stage III's path through a gap is a weak guess, and a
+    low weight lets the observations at both ends of the gap bend it (1 = the paper). The
+    causal smoother uses its own value (CausalConfig.reg_hidden_factor): it commits a gap's
+    frames before the gap's end is seen. Chosen on validation draws of suite v2
+    (docs/optimizer.md "Session 4")."""
     fps_scale: float = 30.0
     """Egocentric residuals are multiplied by this (per-frame steps -> per-second), as in the
     reference code."""
@@ -61,11 +68,13 @@ class EnergyWeights:
     cam_w_trans_vel: float = 0.0
     """Optional first-order camera-centre smoothness, times fps; 0 by default (see above)."""
 
-    cam_gap_factor: float = 1e-4
+    cam_gap_factor: float = 1.0
     """Multiplier of the camera acceleration weights at frames where nobody is visible
     (< 1 lets the camera re-lock with a bend inside an unobserved stretch instead of dragging
-    the people). Measured (oracle stage III, 20 s): causal G-MPJPE orbit_1p 473 -> 177,
-    pan_2p 679 -> 244 mm; batch 347 -> 289 and 248 -> 347 mm."""
+    the people). 1 since session 4: with the learned stage III, whose path through a long gap
+    reads invented motion, a camera that stays smooth through the gap is the better guess
+    (validation draws of suite v2, docs/optimizer.md "Session 4"). With the oracle stage III,
+    1e-4 was better (causal G-MPJPE orbit_1p 473 -> 177, pan_2p 679 -> 244 mm, 20 s)."""
     cam_w_hold: float = 0.0
     """First-difference penalty (times fps) on the camera at frames where nobody is visible:
     the paper's "hold the last value when nobody is visible" as a prior, so that a gap without
@@ -114,6 +123,7 @@ class EnergyWeights:
             "lambda_2d",
             "lambda_traj",
             "lambda_reg",
+            "reg_hidden_factor",
             "lambda_cam",
             "lambda_pen",
             "traj_w_rot",
@@ -200,6 +210,11 @@ class CausalConfig:
     its committed camera / root (6D rotation and metres, squared). 0 by default: measured on
     the synthetic scene, any stiffness re-introduces the drift of freezing (docs/optimizer.md),
     and it does not reduce the frame-to-frame jumps of the committed stream."""
+    reg_hidden_factor: float = 1.0
+    """Replaces EnergyWeights.reg_hidden_factor in the causal windows. 1 (the paper's uniform
+    E_reg): the window commits frames of a gap before the gap's end is observed, so a cheap
+    path there only lets the last ``lag`` frames of the gap kink when the person reappears
+    (validation draws of suite v2: mean causal G-MPJPE 835 mm with 1, 900 mm with 0.03)."""
     solver: SolverConfig = field(default_factory=lambda: SolverConfig(max_iters=10, rel_tol=1e-4))
     """Solver for each window: warm-started LM; measured on the suite, stopping at a relative
     decrease of 1e-3 (2-4 iterations) costs 2-6x in G-MPJPE, 1e-4 (about 5) does not."""
@@ -211,6 +226,10 @@ class CausalConfig:
             raise ConfigError(
                 f"CausalConfig.window ({self.window}) must be >= lag + stride "
                 f"({self.lag + self.stride}): every frame must be solved before it is committed"
+            )
+        if self.reg_hidden_factor < 0:
+            raise ConfigError(
+                f"CausalConfig.reg_hidden_factor must be >= 0, got {self.reg_hidden_factor}"
             )
         if self.anchor_weight < 0:
             raise ConfigError(f"CausalConfig.anchor_weight must be >= 0, got {self.anchor_weight}")

@@ -661,6 +661,11 @@ def build_blocks(
         if cfg.trajectory_space == "egocentric":
             psi_hat = well_formed_psi(w.ego)
             s = torch.tensor([wdx, wdy, wz] + [weta] * 6 + [wdh] * 2, dtype=dt)
+            s_hid = torch.where(
+                w.visible[pr, tr],
+                torch.ones((), dtype=dt),
+                torch.full((), math.sqrt(cfg.reg_hidden_factor), dtype=dt),
+            )
             add(
                 "reg",
                 res_reg_ego,
@@ -668,7 +673,7 @@ def build_blocks(
                 torch.stack([pr, pr], 1),
                 torch.stack([tr - 1, tr], 1),
                 (psi_hat[pr, tr],),
-                s.expand(pr.numel(), 11),
+                s.expand(pr.numel(), 11) * s_hid[:, None],
             )
             s0 = torch.tensor([wz] + [weta] * 6, dtype=dt)
             add(

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import torch
 
+from glamr_core.errors import ConfigError
 from glamr_core.geometry import axis_angle_to_matrix, global_to_ego, rotation_z
 from glamr_core.optimizer.config import EnergyWeights, SolverConfig
 from glamr_core.optimizer.energy import (
@@ -85,6 +86,7 @@ def test_egocentric_reg_zero_on_prior_and_weighted_steps() -> None:
     w.root_R[0] = torch.from_numpy(R)
     w.root_p[0] = torch.from_numpy(p)
     w.ego[0] = torch.from_numpy(global_to_ego(p, R))
+    w.visible[:] = True  # (hidden frames are scaled by reg_hidden_factor, tested below)
     cfg = only(EnergyWeights(), lambda_reg=100.0)
     assert energy(w, cfg) == pytest.approx(0.0, abs=1e-12)
     # start xy / heading are free
@@ -95,6 +97,26 @@ def test_egocentric_reg_zero_on_prior_and_weighted_steps() -> None:
     # a step error d along the previous heading costs lambda * (fps d)^2 * w_dx
     w.ego[0, 2, 0] += 0.01
     assert energy(w, cfg) == pytest.approx(100.0 * 3.0 * (30 * 0.01) ** 2, rel=1e-6)
+
+
+def test_egocentric_reg_is_scaled_at_frames_where_the_person_is_hidden() -> None:
+    w = one_person_window(T=4)
+    R = axis_angle_to_matrix(np.array([[1.2, 0.1, 0.4]] * 4))
+    p = np.array([[0.0, 0.0, 0.9], [0.05, 0.0, 0.9], [0.1, 0.0, 0.9], [0.15, 0.0, 0.9]])
+    w.root_R[0] = torch.from_numpy(R)
+    w.root_p[0] = torch.from_numpy(p)
+    w.ego[0] = torch.from_numpy(global_to_ego(p, R))
+    w.ego[0, 2, 0] += 0.01  # a step error at frame 2
+    w.ego[0, 3, 0] += 0.02  # and at frame 3
+    w.visible[0] = torch.tensor([True, True, False, True])
+    full = 100.0 * 3.0 * 900 * (0.01**2 + 0.02**2)
+    cfg = only(EnergyWeights(reg_hidden_factor=1.0), lambda_reg=100.0)
+    assert energy(w, cfg) == pytest.approx(full, rel=1e-6)
+    # only frame 2's step, the hidden one, is scaled
+    hid = EnergyWeights(**{**cfg.__dict__, "reg_hidden_factor": 0.25})
+    assert energy(w, hid) == pytest.approx(100.0 * 3.0 * 900 * (0.25 * 0.01**2 + 0.02**2), rel=1e-6)
+    with pytest.raises(ConfigError):
+        EnergyWeights(reg_hidden_factor=-1.0)
 
 
 def test_egocentric_reg_reads_the_heading_change_as_a_direction() -> None:
