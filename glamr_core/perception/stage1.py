@@ -5,12 +5,13 @@ Per frame:
 
 1. Known people: the landmark model runs on each track's ROI carried over from its previous
    landmarks (mediapipe's tracking), moved by the track's Kalman velocity. If the pose flag
-   says nobody is there, BlazePose's detector runs on a square crop around the tracker's
-   predicted box and the landmark model on the detection's ROI.
+   says nobody is there, the landmark model runs on an upright ROI built from the tracker's
+   predicted box (for up to ``box_roi_s`` after the loss).
 2. New people: the coarse HOG detector runs on one vertical strip of the frame per frame (the
    border strips more often; the whole frame on the first frame and while nobody is tracked);
    its boxes not covered by a known person are checked by BlazePose's detector on a square
    crop and then given to the landmark model.
+   A person found this way gets an id at once (``confirm_coarse``).
 3. Candidates are de-duplicated (landmark distance), turned into :class:`Detection` (box, score =
    pose flag, colour histogram), and associated by :class:`Tracker`.
 4. Every track with an id yields a :class:`PersonObservation`: visible ones with keypoints and
@@ -81,15 +82,21 @@ class Stage1Config:
         duplicate_distance: two candidates are the same person when their limb landmarks lie
             within this fraction of the person's height of each other (median).
         crop_scale: side of the detector's square crop / coarse box height.
-        crop_scale_retry: second try when the first crop finds nobody.
+        crop_scale_retry: second try when the first crop finds nobody (0: none).
+        coarse_box_first: a coarse box is checked with the landmark model on the box before
+            the detector crops (False: after them).
         track_crop_scale: side of the detector's crop / predicted box height (known people).
         min_pose_score: landmark pose flag needed to accept a person.
         keypoint_format: COCO17 or OPENPOSE18.
         max_people: at most this many people are processed per frame.
-        search_lost_s: a lost track is searched for around its predicted box (detector crop)
-            for this long (s); after that only the coarse detector can bring it back.
-        search_with_detector: that search starts with BlazePose's detector (False: only the
-            ROI built from the predicted box, within ``box_roi_s``).
+        search_lost_s: a lost track is searched for around its predicted box for this long
+            (s), at most ``box_roi_s`` without the detector; after that only the coarse
+            detector can bring it back.
+        search_with_detector: that search starts with BlazePose's detector (False, the
+            default: only the ROI built from the predicted box, within ``box_roi_s``; the
+            detector found the lost person in 11 of 247 tries on vtest frames 0-399 and cost
+            as much as a landmark run; without it the p95 cost was 7 ms lower, with the same
+            recall, docs/stage1.md).
         search_every: after the first frame of a loss, a lost track is searched on every
             this many frames only (spreads the cost; on vtest 2 gave a 2.6 ms lower p95 and
             4 fewer boxes of all people found, docs/stage1.md).
@@ -99,6 +106,9 @@ class Stage1Config:
             on its two ends.
         split_every: that split is tried every this many frames (0: never); it costs two
             landmark runs per wide box.
+        confirm_coarse: a new person found by checking a coarse (HOG) box with BlazePose (two
+            independent detectors agree) gets an id in the frame where it is found, instead of
+            after ``TrackerConfig.min_hits`` frames (other new tracks still wait).
         model_dir: BlazePose model folder (None: the default cache).
         hog: coarse detector settings.
         tracker: association settings.
@@ -114,16 +124,18 @@ class Stage1Config:
     duplicate_distance: float = 0.1
     crop_scale: float = 1.3
     crop_scale_retry: float = 1.8
+    coarse_box_first: bool = False
     track_crop_scale: float = 1.6
     min_pose_score: float = 0.5
     keypoint_format: KeypointFormat = KeypointFormat.COCO17
     max_people: int = 20
     search_lost_s: float = 0.5
-    search_with_detector: bool = True
+    search_with_detector: bool = False
     search_every: int = 1
     box_pad: tuple[float, float, float] = (0.03, 0.12, 0.04)
     split_aspect: float = 0.5
     split_every: int = 2
+    confirm_coarse: bool = True
     model_dir: Path | None = None
     hog: HogConfig = field(default_factory=HogConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -213,6 +225,8 @@ class Stage1:
         # the last frame's coarse boxes (4,) and what became of each: covered (by a person
         # found), remembered (nobody there last time), or _check_coarse_box's verdict
         self.coarse_outcomes: list[tuple[FloatArray, str]] = []
+        # ids (``id()``) of this frame's candidates found by checking a coarse box
+        self._from_coarse: set[int] = set()
 
     # ----------------------------------------------------------------------------- helpers
     def _landmarks_at(self, rgb: np.ndarray, roi: PoseRoi) -> PoseLandmarks | None:
@@ -297,20 +311,19 @@ class Stage1:
     def _search_track(
         self, rgb: np.ndarray, track: Track, pred: FloatArray, cands: list[PoseLandmarks]
     ) -> PoseLandmarks | None:
-        """Look for a lost (or slid) track around its predicted box ``pred`` (4,): BlazePose's
-        detector on a crop of ``track_crop_scale`` x its height and, for ``box_roi_s`` after
-        the loss (when the detector finds nobody), the landmark model on an upright ROI built
-        from the box. People in ``cands`` (found this frame) are skipped. (Trying the box first,
-        which finds the person far more often than the detector, saved 0.4 ms per person-frame
-        on vtest but gave 5 instead of 2 identity switches within the re-id window.)"""
+        """Look for a lost (or slid) track around its predicted box ``pred`` (4,): for
+        ``box_roi_s`` after the loss, the landmark model on an upright ROI built from the box
+        (with ``search_with_detector``, BlazePose's detector on a crop of ``track_crop_scale``
+        x its height first). People in ``cands`` (found this frame) are skipped."""
         c = self.config
         cx, cy = (pred[0] + pred[2]) / 2, (pred[1] + pred[3]) / 2
         h = max(pred[3] - pred[1], track.height)
         lm = None
+        recent = self._time_s - track.last_seen_s <= c.box_roi_s
         if c.search_with_detector:
             guess = np.array([cx - 0.3 * h, cy - 0.6 * h, cx + 0.3 * h, cy + 0.6 * h])
             lm = self._detect_then_landmarks(rgb, cx, cy, c.track_crop_scale * h, guess, cands)
-        if lm is None and self._time_s - track.last_seen_s <= c.box_roi_s:
+        if lm is None and recent:
             box = np.array([cx - 0.2 * h, cy - h / 2, cx + 0.2 * h, cy + h / 2])
             lm = self._landmarks_in_box(rgb, box, loose=False)
             if lm is not None and self._is_known(lm, cands):
@@ -321,25 +334,39 @@ class Stage1:
         self, rgb: np.ndarray, b: FloatArray, cands: list[PoseLandmarks]
     ) -> tuple[PoseLandmarks | None, str]:
         """Is there a new person in the coarse box ``b`` (4,)? BlazePose's detector on a crop
-        of ``crop_scale`` (then ``crop_scale_retry``) x its height, else the landmark model on
-        the box. ``cands``: people found so far this frame. Returns the landmarks or None and
-        which step decided ("detector", "detector_retry", "box", "known", "nobody")."""
+        of ``crop_scale`` (then ``crop_scale_retry``, unless 0) x its height, and the landmark
+        model on the box (first with ``coarse_box_first``). ``cands``: people found so far this
+        frame. Returns the landmarks or None and which step decided ("detector",
+        "detector_retry", "box", "known", "nobody")."""
         c = self.config
         h = b[3] - b[1]
         cx, cy = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2
+        verdict = "nobody"
+
+        def in_box() -> PoseLandmarks | None:
+            nonlocal verdict
+            lm = self._landmarks_in_box(rgb, b, loose=True)
+            if lm is not None and (not _overlaps(lm, b) or self._is_known(lm, cands)):
+                verdict = "known"
+                return None
+            return lm
+
+        if c.coarse_box_first:
+            lm = in_box()
+            if lm is not None:
+                return lm, "box"
         lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale * h, b, cands)
         if lm is not None:
             return lm, "detector"
-        # the person may be smaller or larger than the loose box says
-        lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale_retry * h, b, cands)
-        if lm is not None:
-            return lm, "detector_retry"
-        lm = self._landmarks_in_box(rgb, b, loose=True)
-        if lm is None:
-            return None, "nobody"
-        if not _overlaps(lm, b) or self._is_known(lm, cands):
-            return None, "known"
-        return lm, "box"
+        if c.crop_scale_retry > 0:  # the person may be smaller or larger than the box says
+            lm = self._detect_then_landmarks(rgb, cx, cy, c.crop_scale_retry * h, b, cands)
+            if lm is not None:
+                return lm, "detector_retry"
+        if not c.coarse_box_first:
+            lm = in_box()
+            if lm is not None:
+                return lm, "box"
+        return None, verdict
 
     def _candidates(
         self, rgb: np.ndarray, bgr: np.ndarray, frame_index: int
@@ -393,6 +420,7 @@ class Stage1:
         known = np.array([person_box(lm, c.box_pad) for lm in cands]).reshape(-1, 4)
         rejected: list[FloatArray] = []
         self.coarse_outcomes = []
+        self._from_coarse = set()
         for b in boxes:
             if len(known) and _covered(b, known, c.hog.person_fraction, c.covered_height_tol):
                 self.coarse_outcomes.append((b, "covered"))
@@ -406,6 +434,7 @@ class Stage1:
                 rejected.append(b)
                 continue
             cands.append(lm)
+            self._from_coarse.add(id(lm))
             known = np.concatenate([known, person_box(lm, c.box_pad)[None]])
         self._remember_rejected(rejected)
         t4 = time.process_time()
@@ -478,7 +507,9 @@ class Stage1:
         for i, lm in enumerate(cands):
             upper, lower = appearance_regions(lm)
             feat = appearance_feature(bgr, upper, lower)
-            dets.append(Detection(person_box(lm, self.config.box_pad), lm.pose_score, feat, i))
+            confirmed = self.config.confirm_coarse and id(lm) in self._from_coarse
+            box = person_box(lm, self.config.box_pad)
+            dets.append(Detection(box, lm.pose_score, feat, i, confirmed))
         tracks = self.tracker.update(dets, stamp_ns * 1e-9)
         for t in self.tracker.tracks:
             if _uid(t) not in self._state:

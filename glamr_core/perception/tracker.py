@@ -83,12 +83,16 @@ class Detection:
         score: in [0, 1].
         feature: (F,) L1-normalised appearance histogram, or empty if unknown.
         payload_index: index of the caller's object this detection came from.
+        confirmed: already confirmed by a second, independent detector (e.g. a coarse
+            detector's box checked by the landmark model): a new track started from it gets
+            its id at once instead of after ``TrackerConfig.min_hits`` frames.
     """
 
     box: FloatArray
     score: float
     feature: FloatArray
     payload_index: int
+    confirmed: bool = False
 
 
 def box_to_state(box: FloatArray) -> FloatArray:
@@ -365,7 +369,7 @@ class Tracker:
                 t = Track("", KalmanBox(d.box), d.feature.copy(), d.box.copy(), np.zeros(2), time_s)
                 t.payload_index = d.payload_index
                 t.height = float(d.box[3] - d.box[1])
-                if first:
+                if first or d.confirmed:
                     t.hits = c.min_hits
                 self.tracks.append(t)
         # bookkeeping

@@ -67,6 +67,20 @@ def test_tentative_track_needs_min_hits_and_no_id_burnt() -> None:
     assert sorted(t.track_id for t in out) == ["0", "1"]
 
 
+def test_confirmed_detection_starts_a_track_with_an_id_at_once() -> None:
+    tr = Tracker(TrackerConfig(min_hits=3))
+    tr.update([Detection(_box(500, 100), 0.9, _feat(5), 0)], 0.0)
+    plain = Detection(_box(100, 100), 0.9, _feat(2), 0)
+    sure = Detection(_box(300, 100), 0.9, _feat(7), 1, confirmed=True)
+    out = tr.update([Detection(_box(502, 100), 0.9, _feat(5), 0), plain, sure], 0.1)
+    assert {t.track_id: t.payload_index for t in out if t.visible} == {"0": 0, "1": 1}
+    assert len(tr.tracks) == 3  # the plain one is still tentative (no id)
+    # a confirmed detection next to a lost track that it matches takes that track's id
+    tr.update([Detection(_box(504, 100), 0.9, _feat(5), 0)], 0.2)  # "1" lost
+    out = tr.update([Detection(_box(310, 100), 0.9, _feat(7), 0, confirmed=True)], 1.0)
+    assert "1" in {t.track_id for t in out if t.visible}
+
+
 def test_reid_after_gap_keeps_id_and_reports_invisible() -> None:
     """A person walks, is occluded for 2 s (20 frames), reappears further on: same id."""
     tr = Tracker(TrackerConfig(max_lost_s=5.0))
