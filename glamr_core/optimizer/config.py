@@ -49,6 +49,13 @@ class EnergyWeights:
     causal smoother uses its own value (CausalConfig.reg_hidden_factor): it commits a gap's
     frames before the gap's end is seen. Chosen on validation draws of suite v2
     (docs/optimizer.md "Session 4")."""
+    reg_hidden_ramp: float = 0.0
+    """Frames over which the hidden-frame E_reg weight falls from 1 to ``reg_hidden_factor``
+    with the distance d to the person's nearest visible frame in the window:
+    ``f + (1 - f) exp(-d / ramp)`` (the invented motion is surer near the observations).
+    0 = a step: every hidden frame weighs ``reg_hidden_factor`` (the default: on the validation
+    draws, batch G-MPJPE seed 7 / 8 was 782 / 751 mm with the step, 908 / 652 with a 10-frame
+    ramp, 967 / 702 with 30)."""
     fps_scale: float = 30.0
     """Egocentric residuals are multiplied by this (per-frame steps -> per-second), as in the
     reference code."""
@@ -124,6 +131,7 @@ class EnergyWeights:
             "lambda_traj",
             "lambda_reg",
             "reg_hidden_factor",
+            "reg_hidden_ramp",
             "lambda_cam",
             "lambda_pen",
             "traj_w_rot",

@@ -572,6 +572,26 @@ def assign_variables(w: Window) -> tuple[Tensor, Tensor, int]:
     return ids[:, 0].clone(), ids[:, 1:].T.clone(), int(mask.sum())
 
 
+def hidden_reg_scale(visible: Tensor, factor: float, ramp: float) -> Tensor:
+    """(P, T) residual scale of E_reg (the square root of the energy multiplier): 1 at visible
+    frames, ``sqrt(factor)`` at hidden ones, or with ``ramp`` > 0 the square root of
+    ``factor + (1 - factor) exp(-d / ramp)`` for d frames to the nearest visible frame."""
+    P, T = visible.shape
+    if factor == 1.0:
+        return torch.ones(P, T, dtype=torch.float64)
+    if ramp <= 0:
+        m = torch.full((P, T), factor, dtype=torch.float64)
+    else:
+        t = torch.arange(T, dtype=torch.float64).expand(P, T)
+        big = torch.full_like(t, float("inf"))
+        last = torch.cummax(torch.where(visible, t, -big), 1).values  # last visible <= t
+        nxt = torch.flip(torch.cummin(torch.flip(torch.where(visible, t, big), [1]), 1).values,
+                         [1])  # fmt: skip
+        d = torch.minimum(t - last, nxt - t)  # inf where the person is never visible
+        m = factor + (1.0 - factor) * torch.exp(-d / ramp)
+    return torch.where(visible, torch.ones_like(m), m).sqrt()
+
+
 def build_blocks(
     w: Window, cfg: EnergyWeights, pen_gate_m: float = 1.5, anchor_weight: float = 0.0
 ) -> list[Block]:
@@ -661,11 +681,9 @@ def build_blocks(
         if cfg.trajectory_space == "egocentric":
             psi_hat = well_formed_psi(w.ego)
             s = torch.tensor([wdx, wdy, wz] + [weta] * 6 + [wdh] * 2, dtype=dt)
-            s_hid = torch.where(
-                w.visible[pr, tr],
-                torch.ones((), dtype=dt),
-                torch.full((), math.sqrt(cfg.reg_hidden_factor), dtype=dt),
-            )
+            s_hid = hidden_reg_scale(w.visible, cfg.reg_hidden_factor, cfg.reg_hidden_ramp)[
+                pr, tr
+            ].to(dt)
             add(
                 "reg",
                 res_reg_ego,

@@ -17,6 +17,7 @@ from glamr_core.optimizer.energy import (
     block_energy,
     block_linearise,
     build_blocks,
+    hidden_reg_scale,
     window_energy,
 )
 from glamr_core.optimizer.init import DEFAULT_T_WORLD_CAM
@@ -117,6 +118,18 @@ def test_egocentric_reg_is_scaled_at_frames_where_the_person_is_hidden() -> None
     assert energy(w, hid) == pytest.approx(100.0 * 3.0 * 900 * (0.25 * 0.01**2 + 0.02**2), rel=1e-6)
     with pytest.raises(ConfigError):
         EnergyWeights(reg_hidden_factor=-1.0)
+
+
+def test_hidden_reg_weight_ramps_with_the_distance_to_the_nearest_visible_frame() -> None:
+    vis = torch.tensor([[True, False, False, False, False, True], [False] * 6])
+    step = hidden_reg_scale(vis, 0.03, 0.0) ** 2
+    assert step[0].tolist() == pytest.approx([1, 0.03, 0.03, 0.03, 0.03, 1])
+    ramp = hidden_reg_scale(vis, 0.03, 2.0) ** 2
+    e1, e2 = 0.03 + 0.97 * math.exp(-0.5), 0.03 + 0.97 * math.exp(-1.0)
+    assert ramp[0].tolist() == pytest.approx([1, e1, e2, e2, e1, 1])
+    # a person never visible in the window gets the floor everywhere
+    assert ramp[1].tolist() == pytest.approx([0.03] * 6)
+    assert (hidden_reg_scale(vis, 1.0, 2.0) == 1).all()
 
 
 def test_egocentric_reg_reads_the_heading_change_as_a_direction() -> None:
