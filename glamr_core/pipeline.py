@@ -394,7 +394,8 @@ def stage_configs(cfg: PipelineConfig) -> ChainConfig:
         InfillerStageConfig(method, cfg.infiller_weights or "", cfg.infill_lag, cfg.seed),
         TrajectoryStageConfig("cvae" if learned else "static",
                               cfg.trajectory_weights or "" if learned else "", cfg.seed),
-        OptimizerStageConfig(cfg.causal, cfg.weights),
+        OptimizerStageConfig(cfg.causal, cfg.weights, batch_solver=cfg.batch_solver,
+                             batch_init=cfg.batch_init),
     )  # fmt: skip
 
 

@@ -49,8 +49,9 @@ from glamr_core.infiller import (
     LinearInterpolationInfiller,
 )
 from glamr_core.keypoints import keypoint_names, keypoint_weights, smpl_to_keypoints
+from glamr_core.optimizer.batch import BatchInit
 from glamr_core.optimizer.causal import CausalOptimizer, CommittedFrame, PersonFrameInput
-from glamr_core.optimizer.config import CausalConfig, EnergyWeights
+from glamr_core.optimizer.config import CausalConfig, EnergyWeights, SolverConfig
 from glamr_core.optimizer.problem import SPHERE_JOINTS
 from glamr_core.paths import repo_root
 from glamr_core.trajectory import (
@@ -139,6 +140,10 @@ class OptimizerStageConfig:
     keypoint_weights: bool = True
     """Scale each 2D keypoint's confidence by the reliability weight of its SMPL-derived point
     (glamr_core.keypoints.keypoint_weights: points approximated from joints count less)."""
+    batch_solver: SolverConfig = field(default_factory=lambda: SolverConfig(max_iters=200))
+    """Solver of the batch reference (:func:`run_batch`), as PipelineConfig.batch_solver."""
+    batch_init: BatchInit = "best"
+    """Initialisation of the batch reference, as PipelineConfig.batch_init."""
 
 
 def fk_identity_root(rest: FloatArray, body_pose: FloatArray) -> FloatArray:
@@ -880,7 +885,8 @@ def run_batch(
     vo = camera_delta_series(frames)
     if vo is not None:
         seq.camera_deltas, seq.camera_delta_ok = vo
-    sol = solve_batch(seq, cfg.optimizer.weights)
+    oc = cfg.optimizer
+    sol = solve_batch(seq, oc.weights, oc.batch_solver, init=oc.batch_init, causal=oc.causal)
     out = [FrameWorldPoses(f.stamp_ns, f.frame_index, True, sol.T_world_cam[t].copy(), [])
            for t, f in enumerate(frames)]  # fmt: skip
     for ps, pays, pid in zip(sol.persons, payloads, names, strict=True):
