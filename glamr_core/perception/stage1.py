@@ -84,7 +84,9 @@ class Stage1Config:
         crop_scale: side of the detector's square crop / coarse box height.
         crop_scale_retry: second try when the first crop finds nobody (0: none).
         coarse_box_first: a coarse box is checked with the landmark model on the box before
-            the detector crops (False: after them).
+            the detector crops (False: after them). With ``crop_scale_retry=0`` it halved the
+            cost of the checks on vtest and lowered the p95 by 2-4 ms, but found 1-2 fewer
+            boxes and gave 2 more false positives (docs/stage1.md, runs Fb / F); not default.
         track_crop_scale: side of the detector's crop / predicted box height (known people).
         min_pose_score: landmark pose flag needed to accept a person.
         keypoint_format: COCO17 or OPENPOSE18.
