@@ -36,9 +36,15 @@ import numpy as np
 
 from glamr_core.body_model import load_smpl_arrays, resolve_model_path
 from glamr_core.errors import InputDataError, ModelError
-from glamr_core.keypoints import smpl_targets_from_blazepose
+from glamr_core.keypoints import BLAZEPOSE33_NAMES, BLAZEPOSE_TO_SMPL_DIRECT
 from glamr_core.perception.landmarks import PoseLandmarks
-from glamr_core.types import NUM_BETAS, SMPL_PARENTS, CameraIntrinsics, FloatArray
+from glamr_core.types import (
+    NUM_BETAS,
+    SMPL_JOINT_NAMES,
+    SMPL_PARENTS,
+    CameraIntrinsics,
+    FloatArray,
+)
 
 # SMPL joint -> BlazePose landmark used as its 2D keypoint / direct 3D target.
 LIMB_JOINTS: tuple[int, ...] = (16, 17, 18, 19, 20, 21, 1, 2, 4, 5, 7, 8)
@@ -121,16 +127,21 @@ def _log(r: FloatArray) -> FloatArray:
 
 def _swing(a: FloatArray, b: FloatArray) -> FloatArray:
     """Minimal rotation taking direction a (3,) to direction b (3,)."""
-    a = a / max(float(np.linalg.norm(a)), 1e-12)
-    b = b / max(float(np.linalg.norm(b)), 1e-12)
-    axis = _cross(a, b)
-    s, c = float(np.linalg.norm(axis)), float(np.dot(a, b))
+    ax, ay, az = float(a[0]), float(a[1]), float(a[2])
+    bx, by, bz = float(b[0]), float(b[1]), float(b[2])
+    na = max(math.sqrt(ax * ax + ay * ay + az * az), 1e-12)
+    nb = max(math.sqrt(bx * bx + by * by + bz * bz), 1e-12)
+    ax, ay, az, bx, by, bz = ax / na, ay / na, az / na, bx / nb, by / nb, bz / nb
+    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    s, c = math.sqrt(cx * cx + cy * cy + cz * cz), ax * bx + ay * by + az * bz
     if s < 1e-9:
         if c > 0:
             return np.eye(3)
-        perp = _cross(a, np.array([1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0]))
+        a = np.array([ax, ay, az])
+        perp = _cross(a, np.array([1.0, 0.0, 0.0] if abs(ax) < 0.9 else [0.0, 1.0, 0.0]))
         return _rodrigues(perp / np.linalg.norm(perp) * np.pi)
-    return _rodrigues(axis / s * np.arctan2(s, c))
+    th = math.atan2(s, c) / s
+    return _rodrigues(np.array([cx * th, cy * th, cz * th]))
 
 
 def kabsch(src: FloatArray, dst: FloatArray, w: FloatArray | None = None) -> FloatArray:
@@ -144,39 +155,70 @@ def kabsch(src: FloatArray, dst: FloatArray, w: FloatArray | None = None) -> Flo
 
 def forward_kinematics(local: FloatArray, rest: FloatArray) -> tuple[FloatArray, FloatArray]:
     """local (24, 3, 3) rotations, rest (24, 3) joints -> global rotations (24, 3, 3) and
-    joints (24, 3) with the pelvis at the origin."""
+    joints (24, 3) with the pelvis at the origin.
+
+    Batched over the tree's depth levels (8 for SMPL) instead of joint by joint: the same
+    products, about 3x faster at batch 1.
+    """
     g = np.empty_like(local)
     p = np.empty_like(rest)
     g[0] = local[0]
     p[0] = 0.0
-    for j in range(1, 24):
-        q = SMPL_PARENTS[j]
-        g[j] = g[q] @ local[j]
-        p[j] = p[q] + g[q] @ (rest[j] - rest[q])
+    off = rest - rest[_PARENT0]
+    for idx, par in _FK_LEVELS:
+        gp = g[par]
+        g[idx] = gp @ local[idx]
+        p[idx] = p[par] + (gp @ off[idx][:, :, None])[:, :, 0]
     return g, p
 
 
 def smpl_targets(world: FloatArray, rest: FloatArray) -> FloatArray:
     """SMPL joint targets (24, 3), pelvis at the origin, from BlazePose world landmarks (33+, 3);
-    see :func:`glamr_core.keypoints.smpl_targets_from_blazepose` (rest (24, 3) supplies the
-    offsets that are not landmarks)."""
-    return np.asarray(smpl_targets_from_blazepose(world, rest), dtype=np.float64)
+    the construction of :func:`glamr_core.keypoints.smpl_targets_from_blazepose` (rest (24, 3)
+    supplies the offsets that are not landmarks) written out for one person: the same values
+    (a test compares them) at about a fifth of the cost of the general, batched function."""
+    w = np.asarray(world, dtype=np.float64)
+    r = np.asarray(rest, dtype=np.float64)
+    t = np.zeros((24, 3))
+    t[_DIRECT_J] = (w[_DIRECT_A] + w[_DIRECT_B]) / 2
+    src = r[_TORSO] - r[_TORSO].mean(0)
+    dst = t[_TORSO] - t[_TORSO].mean(0)
+    u, _, vt = np.linalg.svd(src.T @ dst)
+    d = float(np.sign(np.linalg.det(vt.T @ u.T)))
+    r0 = vt.T @ np.diag([1.0, 1.0, 1.0 if d == 0 else d]) @ u.T
+    mid_hip_r = (r[1] + r[2]) / 2
+    mid_sh_r = (r[16] + r[17]) / 2
+    pelvis = (t[1] + t[2]) / 2 + r0 @ (r[0] - mid_hip_r)
+    neck = (t[16] + t[17]) / 2 + r0 @ (r[12] - mid_sh_r)
+    span = max(float(r[12, 1] - r[0, 1]), 1e-3)
+    f = (r[[3, 6, 9], 1] - r[0, 1]) / span
+    t[[3, 6, 9]] = pelvis + f[:, None] * (neck - pelvis)
+    t[0] = pelvis
+    t[12] = neck
+    t[[13, 14]] = neck + (r[[13, 14]] - r[12]) @ r0.T
+    return np.asarray(t - pelvis, dtype=np.float64)
 
 
 def swing_ik(targets: FloatArray, rest: FloatArray) -> FloatArray:
     """Local rotations (24, 3, 3) that point the skeleton ``rest`` (24, 3) at ``targets``
     (24, 3, pelvis-relative). See the module docstring."""
-    children: dict[int, list[int]] = {j: [] for j in range(24)}
-    for j in range(1, 24):
-        children[SMPL_PARENTS[j]].append(j)
+    return _swing_ik(targets, rest)[0]
+
+
+def _swing_ik(targets: FloatArray, rest: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`swing_ik`'s local rotations (24, 3, 3) and the global rotations (24, 3, 3) and
+    posed joints (24, 3, pelvis at the origin) it built them with (= ``forward_kinematics``
+    of the local rotations)."""
+    children = _CHILDREN
+    off = rest - rest[_PARENT0]
     g = np.zeros((24, 3, 3))
     p = np.zeros((24, 3))
     idx = [1, 2, 3]  # the root's children (targets are pelvis-relative)
     g[0] = kabsch(rest[idx] - rest[0], targets[idx])
-    hinge = {h[0]: h for h in HINGES}
+    hinge = _HINGE_OF
     for j in range(1, 24):
         q = SMPL_PARENTS[j]
-        p[j] = p[q] + g[q] @ (rest[j] - rest[q])
+        p[j] = p[q] + g[q] @ off[j]
         if j == 9:
             kids = [12, 16, 17]
             g[j] = kabsch(rest[kids] - rest[j], targets[kids] - p[j])
@@ -184,14 +226,13 @@ def swing_ik(targets: FloatArray, rest: FloatArray) -> FloatArray:
             g[j] = g[q]
         else:
             c = children[j][0]
-            g[j] = _swing(g[q] @ (rest[c] - rest[j]), targets[c] - p[j]) @ g[q]
+            g[j] = _swing(g[q] @ off[c], targets[c] - p[j]) @ g[q]
             if j in hinge:
                 g[j] = _hinge_twist(g[j], p[j], rest, targets, hinge[j])
     local = np.empty_like(g)
     local[0] = g[0]
-    for j in range(1, 24):
-        local[j] = g[SMPL_PARENTS[j]].T @ g[j]
-    return local
+    local[1:] = g[_PARENT0[1:]].transpose(0, 2, 1) @ g[1:]
+    return local, g, p
 
 
 def _hinge_twist(
@@ -242,7 +283,8 @@ class HmrConfig:
     Attributes:
         body_model_path: SMPL-format .npz or official .pkl; None: $GLAMR_SMPL_MODEL, else the
             project's default self-made model.
-        refine_iterations: Gauss-Newton iterations of the 2D refinement (0: none).
+        refine_iterations: Gauss-Newton iterations of the 2D refinement (0: none; 2 by default:
+            on vtest 4 gave the same median limb reprojection to 0.001 px at 0.4 ms more).
         refine_prior: weight (px per radian) of the prior to the IK limb rotations.
         min_keypoint_confidence: keypoints below this are ignored by PnP and refinement.
         shape_momentum: per-track EMA momentum of the bone lengths.
@@ -251,7 +293,7 @@ class HmrConfig:
     """
 
     body_model_path: Path | None = None
-    refine_iterations: int = 4
+    refine_iterations: int = 2
     refine_prior: float = 40.0
     min_keypoint_confidence: float = 0.3
     shape_momentum: float = 0.9
@@ -353,6 +395,8 @@ class CameraFrameHmr:
                 a_mat.T @ a_mat + c.shape_ridge * np.eye(nb), a_mat.T @ r_vec - c.shape_ridge * beta
             )
             beta = np.clip(beta + step, -3.0, 3.0)
+            if float(np.abs(step).max()) < 1e-9:
+                break  # converged (the track's previous betas are the start)
         st.betas[:nb] = beta
         return st.betas.copy()
 
@@ -372,8 +416,7 @@ class CameraFrameHmr:
         betas = self.update_betas(track_id, targets, conf)
         rest = self.model.rest_joints(betas)
         targets = smpl_targets(lm.world, rest)
-        local = swing_ik(targets, rest)
-        _, joints = forward_kinematics(local, rest)
+        local, g_ik, joints = _swing_ik(targets, rest)
 
         kp = lm.image_xyz[list(LIMB_LANDMARKS), :2]
         kc = conf_lm[list(LIMB_LANDMARKS)]
@@ -402,11 +445,13 @@ class CameraFrameHmr:
         # fold the PnP rotation into the root
         local[0] = r_cam @ local[0]
         if c.refine_iterations > 0:
-            local, t_cam = self._refine(local, rest, t_cam, kp, np.where(use, kc, 0.0), k)
+            local, t_cam = self._refine(
+                local, rest, t_cam, kp, np.where(use, kc, 0.0), k, g_ik, joints
+            )
         g, joints = forward_kinematics(local, rest)
         joints_cam = joints + t_cam
         err = np.linalg.norm(project(joints_cam[list(LIMB_JOINTS)], k) - kp, axis=1)
-        body_pose = np.stack([_log(local[j]) for j in range(1, 24)])
+        body_pose = _log_many(local[1:])
         return HmrResult(
             body_pose=body_pose, root_orient=_log(g[0]), root_position=joints_cam[0].copy(),
             betas=betas, joints=joints_cam, reprojection_px=float(np.median(err[use])),
@@ -420,55 +465,103 @@ class CameraFrameHmr:
         kp: FloatArray,
         w: FloatArray,
         k: CameraIntrinsics,
+        g_ik: FloatArray,
+        p_ik: FloatArray,
     ) -> tuple[FloatArray, FloatArray]:
         """Damped Gauss-Newton with the analytic Jacobian of the projected limb joints.
 
         Parameters: root rotation (left increment, camera frame), translation, and right
         increments of the REFINE_JOINTS local rotations; prior on the limb increments.
+        The refined joints move only the four limb chains (hip-knee-ankle, shoulder-elbow-
+        wrist), so each iteration poses just those (batched over the chains) on the torso,
+        which stays fixed relative to the root. ``g_ik`` (24, 3, 3), ``p_ik`` (24, 3): the IK's
+        global rotations and joints (the pose before the PnP rotation was folded into
+        ``local[0]``), which give the torso in the root's frame.
         """
         c = self.config
         loc = local.copy()
         tt = t.copy()
+        n_l = len(LIMB_JOINTS)
         n_p = 6 + 3 * len(REFINE_JOINTS)
         acc = np.zeros(n_p)
         sw = np.sqrt(w)
-        limbs = list(LIMB_JOINTS)
+        prior2 = c.refine_prior**2
+        # chain parents' rotations and chain starts' positions in the root's frame
+        par_rel = g_ik[0].T @ g_ik[_CHAIN_PARENT]  # (4, 3, 3)
+        start_rel = p_ik[_CHAIN_START] @ g_ik[0]  # (4, 3) = root^T p per row
+        off_m = (rest[_CHAIN_MID] - rest[_CHAIN_START])[:, :, None]
+        off_e = (rest[_CHAIN_END] - rest[_CHAIN_MID])[:, :, None]
+        eye_p = np.eye(3)
+        dp = np.zeros((n_l, 3, n_p))
+        dp[:, :, 3:6] = eye_p
+        dproj = np.zeros((n_l, 2, 3))
         lam = 1e-2
         for _ in range(c.refine_iterations):
-            g, jts = forward_kinematics(loc, rest)
-            pc = jts[limbs] + tt
+            g0 = loc[0]
+            gs = g0 @ par_rel @ loc[_CHAIN_START]  # (4, 3, 3)
+            ps = start_rel @ g0.T
+            pm = ps + (gs @ off_m)[:, :, 0]
+            gm = gs @ loc[_CHAIN_MID]
+            pe = pm + (gm @ off_e)[:, :, 0]
+            chain_p = np.concatenate([ps, pm, pe])  # (12, 3): starts, mids, ends
+            limb_p = chain_p[_LIMB_FROM_CHAIN]  # (L, 3) in LIMB_JOINTS order
+            ref_p = chain_p[_REFINE_FROM_CHAIN]  # (M, 3) in REFINE_JOINTS order
+            ref_g = np.concatenate([gs, gm])[_REFINE_FROM_CHAIN]  # (M, 3, 3)
+            pc = limb_p + tt
             z = np.maximum(pc[:, 2], 1e-6)
             uv = np.stack([k.fx * pc[:, 0] / z + k.cx, k.fy * pc[:, 1] / z + k.cy], axis=1)
             r = ((uv - kp) * sw[:, None]).reshape(-1)
             # d(projection)/d(point) (L, 2, 3), weighted
-            dproj = np.zeros((len(limbs), 2, 3))
             dproj[:, 0, 0] = k.fx / z
             dproj[:, 0, 2] = -k.fx * pc[:, 0] / z**2
             dproj[:, 1, 1] = k.fy / z
             dproj[:, 1, 2] = -k.fy * pc[:, 1] / z**2
-            dproj *= sw[:, None, None]
+            dproj_w = dproj * sw[:, None, None]
             # d(point)/d(params) (L, 3, P): root rotation, translation, refined joints
-            dp = np.zeros((len(limbs), 3, n_p))
-            dp[:, :, 0:3] = -_skew_many(jts[limbs])
-            dp[:, :, 3:6] = np.eye(3)
-            rel = jts[limbs][:, None, :] - jts[list(REFINE_JOINTS)][None, :, :]  # (L, M, 3)
-            blocks = -_skew_many(rel.reshape(-1, 3)).reshape(len(limbs), -1, 3, 3)
-            blocks = blocks @ g[list(REFINE_JOINTS)][None]  # (L, M, 3, 3)
+            dp[:, :, 0:3] = -_skew_many(limb_p)
+            rel = limb_p[:, None, :] - ref_p[None, :, :]  # (L, M, 3)
+            blocks = -_skew_many(rel.reshape(-1, 3)).reshape(n_l, -1, 3, 3)
+            blocks = blocks @ ref_g[None]  # (L, M, 3, 3)
             blocks *= _REFINE_ANCESTOR[:, :, None, None]
-            dp[:, :, 6:] = blocks.transpose(0, 2, 1, 3).reshape(len(limbs), 3, -1)
-            jac = (dproj @ dp).reshape(2 * len(limbs), n_p)
-            prior_j = np.zeros((n_p - 6, n_p))
-            prior_j[:, 6:] = c.refine_prior * np.eye(n_p - 6)
-            jj = np.concatenate([jac, prior_j])
-            rr = np.concatenate([r, c.refine_prior * acc[6:]])
-            hmat = jj.T @ jj
-            step = -np.linalg.solve(hmat + lam * np.diag(np.diag(hmat) + 1e-6), jj.T @ rr)
+            dp[:, :, 6:] = blocks.transpose(0, 2, 1, 3).reshape(n_l, 3, -1)
+            jac = (dproj_w @ dp).reshape(2 * n_l, n_p)
+            # normal equations of [jac; prior rows on the limb increments]
+            hmat = jac.T @ jac
+            hmat[_PRIOR_DIAG, _PRIOR_DIAG] += prior2
+            grad = jac.T @ r
+            grad[6:] += prior2 * acc[6:]
+            step = np.asarray(
+                -np.linalg.solve(hmat + lam * np.diag(np.diag(hmat) + 1e-6), grad), np.float64
+            )
             acc += step
             loc[0] = _rodrigues(step[0:3]) @ loc[0]
             tt = tt + step[3:6]
-            for m, jr in enumerate(REFINE_JOINTS):
-                loc[jr] = loc[jr] @ _rodrigues(step[6 + 3 * m : 9 + 3 * m])
+            loc[_REFINE_IDX] = loc[_REFINE_IDX] @ _rodrigues_many(step[6:].reshape(-1, 3))
         return loc, tt
+
+
+def _rodrigues_many(v: FloatArray) -> FloatArray:
+    """Rotation matrices (N, 3, 3) of axis-angle vectors v (N, 3)."""
+    th = np.sqrt((v * v).sum(1))
+    ax = v / np.maximum(th, 1e-300)[:, None]
+    kk = _skew_many(ax)
+    s, c1 = np.sin(th)[:, None, None], (1.0 - np.cos(th))[:, None, None]
+    out = np.eye(3) + s * kk + c1 * (kk @ kk)
+    out[th < 1e-12] = np.eye(3)
+    return np.asarray(out)
+
+
+def _log_many(r: FloatArray) -> FloatArray:
+    """Axis-angle vectors (N, 3) of rotation matrices r (N, 3, 3) (as cv2.Rodrigues; angles
+    within 1e-3 rad of pi go through it, the rest in closed form)."""
+    v = np.stack([r[:, 2, 1] - r[:, 1, 2], r[:, 0, 2] - r[:, 2, 0], r[:, 1, 0] - r[:, 0, 1]], 1)
+    s = 0.5 * np.sqrt((v * v).sum(1))
+    c = 0.5 * (r[:, 0, 0] + r[:, 1, 1] + r[:, 2, 2] - 1.0)
+    th = np.arctan2(s, c)
+    out = v * np.where(s > 1e-12, th / (2.0 * np.maximum(s, 1e-300)), 0.5)[:, None]
+    for i in np.flatnonzero(th > np.pi - 1e-3):
+        out[i] = _log(r[i])
+    return np.asarray(out)
 
 
 def _skew_many(v: FloatArray) -> FloatArray:
@@ -494,3 +587,41 @@ _REFINE_ANCESTOR = np.array(
 )
 _BONE_A = np.array([a for a, _ in SHAPE_BONES])
 _BONE_B = np.array([b for _, b in SHAPE_BONES])
+# parent of each joint, the root its own (forward_kinematics' offsets; row 0 unused)
+_PARENT0 = np.array([max(q, 0) for q in SMPL_PARENTS])
+
+
+def _fk_levels() -> list[tuple[FloatArray, FloatArray]]:
+    """(joints, their parents) per depth of the SMPL tree, root excluded."""
+    depth = [0] * 24
+    for j in range(1, 24):
+        depth[j] = depth[SMPL_PARENTS[j]] + 1
+    levels = []
+    for d in range(1, max(depth) + 1):
+        idx = [j for j in range(24) if depth[j] == d]
+        levels.append((np.array(idx), np.array([SMPL_PARENTS[j] for j in idx])))
+    return levels
+
+
+_FK_LEVELS = _fk_levels()
+_CHILDREN: dict[int, list[int]] = {j: [] for j in range(24)}
+for _j in range(1, 24):
+    _CHILDREN[SMPL_PARENTS[_j]].append(_j)
+_HINGE_OF = {h[0]: h for h in HINGES}
+_SMPL_INDEX = {n: i for i, n in enumerate(SMPL_JOINT_NAMES)}
+_BP_INDEX = {n: i for i, n in enumerate(BLAZEPOSE33_NAMES)}
+# direct targets: SMPL joint <- mean of BlazePose landmarks a and b (a == b for one landmark)
+_DIRECT_J = np.array([_SMPL_INDEX[j] for j in BLAZEPOSE_TO_SMPL_DIRECT])
+_DIRECT_A = np.array([_BP_INDEX[s[0]] for s in BLAZEPOSE_TO_SMPL_DIRECT.values()])
+_DIRECT_B = np.array([_BP_INDEX[s[-1]] for s in BLAZEPOSE_TO_SMPL_DIRECT.values()])
+_TORSO = np.array([1, 2, 16, 17])  # hips and shoulders: the torso rotation's Kabsch fit
+# the refinement's limb chains: parents, starts (hips, shoulders), mids, ends
+_CHAIN_PARENT = np.array([0, 0, 13, 14])
+_CHAIN_START = np.array([1, 2, 16, 17])
+_CHAIN_MID = np.array([4, 5, 18, 19])
+_CHAIN_END = np.array([7, 8, 20, 21])
+_CHAIN_ORDER = [*_CHAIN_START.tolist(), *_CHAIN_MID.tolist(), *_CHAIN_END.tolist()]
+_LIMB_FROM_CHAIN = np.array([_CHAIN_ORDER.index(j) for j in LIMB_JOINTS])
+_REFINE_FROM_CHAIN = np.array([_CHAIN_ORDER.index(j) for j in REFINE_JOINTS])
+_REFINE_IDX = np.array(REFINE_JOINTS)
+_PRIOR_DIAG = np.arange(6, 6 + 3 * len(REFINE_JOINTS))

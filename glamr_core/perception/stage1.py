@@ -22,6 +22,7 @@ Per frame:
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -111,6 +112,12 @@ class Stage1Config:
         confirm_coarse: a new person found by checking a coarse (HOG) box with BlazePose (two
             independent detectors agree) gets an id in the frame where it is found, instead of
             after ``TrackerConfig.min_hits`` frames (other new tracks still wait).
+        edge_tiles_every: BlazePose's detector runs on one square tile along the bottom edge
+            every this many frames, round robin over the tiles (0: never). People walking in
+            from below the image are cut off at first, and HOG, which needs the whole body in
+            its window, does not propose them; the detector keys on the face and upper body.
+        edge_tile_side: side of those tiles / image height (the tiles cover the bottom edge
+            side by side, overlapping evenly).
         model_dir: BlazePose model folder (None: the default cache).
         hog: coarse detector settings.
         tracker: association settings.
@@ -138,12 +145,19 @@ class Stage1Config:
     split_aspect: float = 0.5
     split_every: int = 2
     confirm_coarse: bool = True
+    edge_tiles_every: int = 0
+    edge_tile_side: float = 0.4
     model_dir: Path | None = None
     hog: HogConfig = field(default_factory=HogConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     hmr: HmrConfig = field(default_factory=HmrConfig)
 
     def __post_init__(self) -> None:
+        if self.edge_tiles_every < 0 or not 0.05 <= self.edge_tile_side <= 1.0:
+            raise ConfigError(
+                "Stage1Config.edge_tiles_every must be >= 0 and edge_tile_side in [0.05, 1], "
+                f"got {self.edge_tiles_every}, {self.edge_tile_side}"
+            )
         if self.coarse_every < 1 or self.border_visits < 1 or self.search_every < 1:
             raise ConfigError(
                 "Stage1Config.coarse_every, border_visits and search_every must be >= 1, got "
@@ -164,6 +178,15 @@ def strip_order(n: int, border_visits: int) -> list[int]:
         slots[(2 * j + 1) * length // (2 * border_visits)] = n - 1
     centre = iter(range(1, n - 1))
     return [next(centre) if s is None else s for s in slots]
+
+
+def edge_tiles(width: int, height: int, side_frac: float) -> list[tuple[float, float, float]]:
+    """Square tiles (centre x, centre y, side) px along the bottom edge of a width x height
+    image, side ``side_frac`` x height, as few as cover the width, evenly overlapping."""
+    side = side_frac * height
+    n = max(1, math.ceil(width / side))
+    xs = [side / 2] if n == 1 else [side / 2 + i * (width - side) / (n - 1) for i in range(n)]
+    return [(x, height - side / 2, side) for x in xs]
 
 
 def person_box(lm: PoseLandmarks, pad: tuple[float, float, float]) -> FloatArray:
@@ -440,6 +463,13 @@ class Stage1:
             known = np.concatenate([known, person_box(lm, c.box_pad)[None]])
         self._remember_rejected(rejected)
         t4 = time.process_time()
+        if c.edge_tiles_every > 0 and self._frames % c.edge_tiles_every == 0:
+            tiles = edge_tiles(wid, hgt, c.edge_tile_side)
+            tcx, tcy, side = tiles[(self._frames // c.edge_tiles_every) % len(tiles)]
+            lm = self._detect_then_landmarks(rgb, tcx, tcy, side, None, cands)
+            if lm is not None:
+                cands.append(lm)
+        t4e = time.process_time()
         # 3. de-duplicate: same person if the limb landmarks coincide (boxes alone would merge
         # two people walking side by side); keep the higher pose score
         cands.sort(key=lambda lm: -lm.pose_score)
@@ -453,7 +483,7 @@ class Stage1:
         t5 = time.process_time()
         self.timings = {
             "tracked": t1 - t0, "search": t2 - t1, "hog": t3 - t2, "coarse_check": t4 - t3,
-            "split": t5 - t4,
+            "split": t5 - t4e, "edge": t4e - t4,
         }  # fmt: skip
         return kept[: c.max_people]
 

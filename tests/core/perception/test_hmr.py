@@ -101,3 +101,48 @@ def test_fit_recovers_camera_frame_body() -> None:
         assert np.median(err3d) < 0.15, err3d  # depth from a 1.7 m skeleton at 8-14 m
         assert abs(res.root_position[2] - joints_cam[0, 2]) < 0.5
         assert res.body_pose.shape == (23, 3) and res.betas.shape == (10,)
+
+
+def test_fast_pieces_match_the_general_ones() -> None:
+    """The single-person targets, level-batched FK, batched Rodrigues / log and the IK's own
+    joints equal the general or per-item versions."""
+    import cv2
+
+    from glamr_core.keypoints import smpl_targets_from_blazepose
+    from glamr_core.perception.hmr import (
+        _log_many,
+        _rodrigues_many,
+        _swing_ik,
+        smpl_targets,
+    )
+    from glamr_core.types import SMPL_PARENTS
+
+    rng = np.random.default_rng(3)
+    model = default_joint_model(None)
+    for _ in range(10):
+        rest = model.rest_joints(rng.normal(0, 1, 10))
+        world = rng.normal(0, 0.4, (33, 3))
+        assert (
+            np.abs(smpl_targets(world, rest) - smpl_targets_from_blazepose(world, rest)).max()
+            < 1e-12
+        )
+        loc = _random_pose(rng)
+        g, p = forward_kinematics(loc, rest)
+        g_ref, p_ref = np.empty_like(g), np.zeros_like(p)
+        g_ref[0] = loc[0]
+        for j in range(1, 24):
+            q = SMPL_PARENTS[j]
+            g_ref[j] = g_ref[q] @ loc[j]
+            p_ref[j] = p_ref[q] + g_ref[q] @ (rest[j] - rest[q])
+        assert np.abs(g - g_ref).max() < 1e-12 and np.abs(p - p_ref).max() < 1e-12
+        local, g_ik, joints = _swing_ik(p, rest)
+        g_fk, p_fk = forward_kinematics(local, rest)
+        assert np.abs(p_fk - joints).max() < 1e-12 and np.abs(g_fk - g_ik).max() < 1e-12
+    v = rng.normal(0, 1.0, (50, 3))
+    v[0] = 0.0
+    v[1] = [0.0, 0.0, 1e-9]
+    v[2] = [np.pi - 1e-5, 0.0, 0.0]
+    rots = _rodrigues_many(v)
+    assert np.abs(rots - np.stack([_rodrigues(x) for x in v])).max() < 1e-12
+    ref = np.stack([cv2.Rodrigues(r)[0].reshape(3) for r in rots])
+    assert np.abs(_log_many(rots) - ref).max() < 1e-7

@@ -7,7 +7,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from glamr_core.perception.stage1 import _covered, strip_order
+from glamr_core.perception.stage1 import Stage1Config, _covered, edge_tiles, strip_order
 from glamr_core.perception.tracker import iou_matrix
 
 
@@ -64,3 +64,28 @@ def test_config_rejects_schedules_that_never_search() -> None:
         with pytest.raises(ConfigError, match=">= 1"):
             Stage1Config(**bad)  # type: ignore[arg-type]
     assert Stage1Config().border_visits == 2
+
+
+@pytest.mark.parametrize("size", [(768, 576), (384, 288), (640, 480), (200, 400)])
+@pytest.mark.parametrize("frac", [0.3, 0.4, 1.0])
+def test_edge_tiles_cover_the_bottom_edge(size: tuple[int, int], frac: float) -> None:
+    w, h = size
+    tiles = edge_tiles(w, h, frac)
+    side = frac * h
+    assert all(abs(s - side) < 1e-9 and abs(cy + s / 2 - h) < 1e-9 for _, cy, s in tiles)
+    xs = [cx for cx, _, _ in tiles]
+    assert abs(xs[0] - side / 2) < 1e-9 and (len(xs) == 1 or abs(xs[-1] + side / 2 - w) < 1e-9)
+    covered = np.zeros(w, bool)
+    for cx, _, s in tiles:
+        covered[max(0, int(cx - s / 2)) : int(np.ceil(cx + s / 2))] = True
+    assert covered.all() or side >= w
+    assert len(tiles) == max(1, int(np.ceil(w / side)))
+
+
+def test_config_rejects_bad_edge_tiles() -> None:
+    from glamr_core.errors import ConfigError
+
+    with pytest.raises(ConfigError):
+        Stage1Config(edge_tiles_every=-1)
+    with pytest.raises(ConfigError):
+        Stage1Config(edge_tile_side=0.0)
