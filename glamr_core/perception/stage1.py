@@ -113,7 +113,10 @@ class Stage1Config:
             independent detectors agree) gets an id in the frame where it is found, instead of
             after ``TrackerConfig.min_hits`` frames (other new tracks still wait).
         edge_tiles_every: BlazePose's detector runs on one square tile along the bottom edge
-            every this many frames, round robin over the tiles (0: never). People walking in
+            every this many frames (0: never), the tiles in ``strip_order`` (the two corner
+            tiles ``border_visits`` times per cycle); a find counts only if its landmarks are
+            taller than wide, and where a find was rejected the tile skips the landmark run
+            for ``reject_memory`` cycles. People walking in
             from below the image are cut off at first, and HOG, which needs the whole body in
             its window, does not propose them; the detector keys on the face and upper body.
         edge_tile_side: side of those tiles / image height (the tiles cover the bottom edge
@@ -241,6 +244,7 @@ class Stage1:
         self.last_coarse = False
         self._rejected: list[FloatArray] = []
         self._rejected_at: list[tuple[FloatArray, int]] = []
+        self._tile_rejected: list[tuple[FloatArray, int]] = []  # edge-tile finds rejected
         self._strip_k = 0  # next entry of the strip schedule
         self.last_reprojection: dict[str, float] = {}
         self.last_joints_uv: dict[str, FloatArray] = {}
@@ -290,6 +294,40 @@ class Stage1:
         if lm is not None and box is not None and not _overlaps(lm, box):
             return None
         if lm is not None and known and self._is_known(lm, known):
+            return None
+        return lm
+
+    def _edge_tile(
+        self,
+        rgb: np.ndarray,
+        cx: float,
+        cy: float,
+        side: float,
+        cands: list[PoseLandmarks],
+        cycle: int,
+    ) -> PoseLandmarks | None:
+        """A new person in the square edge tile of ``side`` px at (cx, cy)? BlazePose's
+        detector, then the landmark model on the detection nearest the centre that is not on a
+        person found (``cands``) nor where a find was rejected within ``reject_memory`` x
+        ``cycle`` frames; a find counts only if its landmarks are taller than wide."""
+        now = self._frames
+        keep = self.config.reject_memory * cycle
+        self._tile_rejected = [(b, f) for b, f in self._tile_rejected if now - f < keep]
+        old = [b for b, _ in self._tile_rejected]
+        dets = [
+            d for d in self.detector.detect_crop(rgb, cx, cy, side)
+            if not _hip_on_known(d.keypoints[0], cands)
+            and not any(iou_matrix(d.box[None], b[None])[0, 0] > 0.5 for b in old)
+        ]  # fmt: skip
+        if not dets:
+            return None
+        best = min(dets, key=lambda d: float(np.hypot(*(d.keypoints[0] - (cx, cy)))))
+        lm = self._landmarks_at(rgb, roi_from_detection(best))
+        if lm is not None and self._is_known(lm, cands):
+            return None
+        pb = None if lm is None else lm.body_box()
+        if lm is None or pb is None or pb[3] - pb[1] < pb[2] - pb[0]:
+            self._tile_rejected.append((best.box, now))
             return None
         return lm
 
@@ -465,8 +503,9 @@ class Stage1:
         t4 = time.process_time()
         if c.edge_tiles_every > 0 and self._frames % c.edge_tiles_every == 0:
             tiles = edge_tiles(wid, hgt, c.edge_tile_side)
-            tcx, tcy, side = tiles[(self._frames // c.edge_tiles_every) % len(tiles)]
-            lm = self._detect_then_landmarks(rgb, tcx, tcy, side, None, cands)
+            order = strip_order(len(tiles), c.border_visits)  # the corners more often
+            tcx, tcy, side = tiles[order[(self._frames // c.edge_tiles_every) % len(order)]]
+            lm = self._edge_tile(rgb, tcx, tcy, side, cands, len(order) * c.edge_tiles_every)
             if lm is not None:
                 cands.append(lm)
         t4e = time.process_time()

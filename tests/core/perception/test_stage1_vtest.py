@@ -13,7 +13,7 @@ from glamr_core.errors import InputDataError
 from glamr_core.paths import data_dir, repo_root
 from glamr_core.perception.gt_tool import score
 from glamr_core.perception.models import FETCH_COMMAND, POSE_LANDMARK_FULL, default_model_dir
-from glamr_core.perception.stage1 import Stage1, Stage1Config
+from glamr_core.perception.stage1 import Stage1, Stage1Config, edge_tiles
 from glamr_core.perception.video import iter_frames, run_bag, run_video
 from glamr_core.types import CameraIntrinsics, FrameObservations, KeypointFormat
 
@@ -122,3 +122,25 @@ def test_person_found_in_a_coarse_box_gets_an_id_in_that_frame(confirm: bool) ->
     later = right_side(stage.step(rgb, 200_000_000, 2, k))
     assert len(later) == 1
     assert found == (later if confirm else [])
+
+
+def test_edge_tile_finds_a_person_walking_in_from_below_and_rejects_a_flat_object() -> None:
+    """vtest 505: a man walking in at the bottom-right corner (HOG proposes nobody there until
+    527); the bottom-left tile holds a flat object (about 60 x 25 px) that BlazePose's
+    detector and landmark model take for a person, rejected by the shape test and then
+    remembered (no landmark run on the next visit)."""
+    frames = dict(enumerate(iter_frames(VIDEO, 506)))
+    rgb = cv2.cvtColor(frames[505], cv2.COLOR_BGR2RGB)
+    stage = Stage1(Stage1Config(edge_tiles_every=1))
+    tiles = edge_tiles(768, 576, stage.config.edge_tile_side)
+    lm = stage._edge_tile(rgb, *tiles[-1], [], 6)
+    assert lm is not None
+    x0, y0, x1, y1 = lm.body_box()
+    assert 700 < (x0 + x1) / 2 < 766 and y1 > 540 and y1 - y0 > 80  # the man (GT 705-766)
+    assert stage._edge_tile(rgb, *tiles[-1], [lm], 6) is None  # already found: skipped
+    assert stage._edge_tile(rgb, *tiles[0], [], 6) is None
+    assert len(stage._tile_rejected) == 1  # the flat object at the left
+    runs = []
+    real = stage._landmarks_at
+    stage._landmarks_at = lambda img, roi: runs.append(roi) or real(img, roi)  # type: ignore[method-assign]
+    assert stage._edge_tile(rgb, *tiles[0], [], 6) is None and not runs
