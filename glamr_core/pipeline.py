@@ -59,6 +59,7 @@ from glamr_core.optimizer import (
     SolverConfig,
     solve_batch,
 )
+from glamr_core.optimizer.config import batch_solver_config
 from glamr_core.stages import (
     ChainConfig,
     InfillerMethod,
@@ -358,11 +359,9 @@ class PipelineConfig:
     """Stage IV fixed-lag smoother."""
     weights: EnergyWeights = field(default_factory=EnergyWeights)
     """Stage IV energy weights."""
-    batch_solver: SolverConfig = field(default_factory=lambda: SolverConfig(max_iters=200))
-    """Solver of the batch pipeline. 200 LM iterations (it stops earlier at ``rel_tol``): from
-    the per-frame camera initialisation (E_cam about 3e11 on 600 frames) 15 were not enough;
-    measured on the suite (5 x 600 frames, learned stage III) G-MPJPE 3067 mm at 15,
-    2712 at 50, 2502 at 200; 9 -> 27 s for the 3000 frames (docs/optimizer.md)."""
+    batch_solver: SolverConfig = field(default_factory=batch_solver_config)
+    """Solver of the batch pipeline (glamr_core.optimizer.config.batch_solver_config: 200 LM
+    iterations, and why)."""
     batch_init: BatchInit = "best"
     """Where the batch pipeline's LM starts (glamr_core.optimizer.batch.BatchInit): the
     paper's initialisation ("paper"), the fixed-lag smoother's result ("causal", with

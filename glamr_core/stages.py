@@ -51,7 +51,12 @@ from glamr_core.infiller import (
 from glamr_core.keypoints import keypoint_names, keypoint_weights, smpl_to_keypoints
 from glamr_core.optimizer.batch import BatchInit
 from glamr_core.optimizer.causal import CausalOptimizer, CommittedFrame, PersonFrameInput
-from glamr_core.optimizer.config import CausalConfig, EnergyWeights, SolverConfig
+from glamr_core.optimizer.config import (
+    CausalConfig,
+    EnergyWeights,
+    SolverConfig,
+    batch_solver_config,
+)
 from glamr_core.optimizer.problem import SPHERE_JOINTS
 from glamr_core.paths import repo_root
 from glamr_core.trajectory import (
@@ -140,7 +145,7 @@ class OptimizerStageConfig:
     keypoint_weights: bool = True
     """Scale each 2D keypoint's confidence by the reliability weight of its SMPL-derived point
     (glamr_core.keypoints.keypoint_weights: points approximated from joints count less)."""
-    batch_solver: SolverConfig = field(default_factory=lambda: SolverConfig(max_iters=200))
+    batch_solver: SolverConfig = field(default_factory=batch_solver_config)
     """Solver of the batch reference (:func:`run_batch`), as PipelineConfig.batch_solver."""
     batch_init: BatchInit = "best"
     """Initialisation of the batch reference, as PipelineConfig.batch_init."""

@@ -202,6 +202,14 @@ class SolverConfig:
             )
 
 
+def batch_solver_config() -> SolverConfig:
+    """The whole-sequence (batch) solver: 200 LM iterations (it stops earlier at ``rel_tol``).
+    From the per-frame camera initialisation (E_cam about 3e11 on 600 frames) 15 were not
+    enough; measured on the suite (5 x 600 frames, learned stage III) G-MPJPE 3067 mm at 15,
+    2712 at 50, 2502 at 200; 9 -> 27 s for the 3000 frames (docs/optimizer.md)."""
+    return SolverConfig(max_iters=200)
+
+
 @dataclass(frozen=True)
 class CausalConfig:
     """The fixed-lag smoother (DESIGN.md, causal variant)."""
