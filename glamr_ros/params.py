@@ -165,6 +165,8 @@ def stage1_config(v: dict[str, Any]) -> Any:
 
     return Stage1Config(
         coarse_every=int(v["coarse_every"]), max_people=int(v["max_people"]),
+        edge_tiles_every=int(v["edge_tiles_every"]),
+        edge_tile_budget_ms=float(v["edge_tile_budget_ms"]),
         min_pose_score=float(v["min_pose_score"]), keypoint_format=keypoint_format(v),
         model_dir=Path(v["model_dir"]) if v["model_dir"] else None,
     )  # fmt: skip

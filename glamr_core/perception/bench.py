@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from glamr_core.errors import InputDataError
 from glamr_core.paths import data_file, repo_root
 from glamr_core.perception.gt_tool import score
 from glamr_core.perception.video import run_bag, run_video
@@ -73,6 +74,34 @@ def summarise(run: dict[str, Any], gt: dict[str, Any] | None) -> dict[str, Any]:
             "python": platform.python_version(),
         },
     }
+
+
+def fit_work_costs(runs: list[dict[str, Any]]) -> dict[str, float]:
+    """Least-squares fit of each frame's CPU ms to its work counts (``Stage1.work``, in the
+    records' ``work``) and visible people, over saved runs: the numbers behind
+    ``stage1.WorkCosts``. Returns frame_ms, landmark_ms, detector_ms, hog_ms_per_kpx,
+    person_ms, the median absolute residual (ms per frame) and the frame count."""
+    rows, y = [], []
+    for run in runs:
+        for r in run["records"]:
+            w = r.get("work")
+            if w is None:
+                continue
+            n = sum(1 for p in r["people"] if p["visible"])
+            rows.append([1.0, w["landmark"], w["detector"], w["hog_kpx"], n])
+            y.append(r["cpu_ms"])
+    if len(rows) < 5:
+        raise InputDataError(
+            f"fit_work_costs needs runs with per-frame work counts, got {len(rows)} frames "
+            "(runs saved before the counts were recorded have none)"
+        )
+    a, b = np.asarray(rows), np.asarray(y)
+    coef = np.linalg.lstsq(a, b, rcond=None)[0]
+    names = ("frame_ms", "landmark_ms", "detector_ms", "hog_ms_per_kpx", "person_ms")
+    out = {k: float(v) for k, v in zip(names, coef, strict=True)}
+    out["median_abs_residual_ms"] = float(np.median(np.abs(b - a @ coef)))
+    out["frames"] = float(len(b))
+    return out
 
 
 def table(s: dict[str, Any]) -> str:
@@ -134,7 +163,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--out", type=Path, default=repo_root() / "docs" / "results" / "stage1_vtest"
     )
+    parser.add_argument(
+        "--fit-costs",
+        type=Path,
+        nargs="+",
+        default=None,
+        metavar="RUN",
+        help="fit stage1.WorkCosts to saved runs (frame CPU time against the work counts), "
+        "print it and exit",
+    )
     args = parser.parse_args(argv)
+    if args.fit_costs is not None:
+        fit = fit_work_costs([json.loads(f.read_text()) for f in args.fit_costs])
+        print("\n".join(f"{k:24s} {v:10.3f}" for k, v in fit.items()))
+        return 0
     gt: dict[str, Any] | None = json.loads(args.gt.read_text())
     if args.run is not None:
         run = json.loads(args.run.read_text())

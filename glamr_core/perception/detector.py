@@ -235,6 +235,7 @@ class HogPeopleDetector:
             self._hog = cv2.HOGDescriptor()
             svm = cv2.HOGDescriptor.getDefaultPeopleDetector()
         self._hog.setSVMDetector(np.asarray(svm, dtype=np.float32))
+        self.last_area_px = 0  # px of the last search's padded, resized image (its cost)
 
     def detect(
         self, image: np.ndarray, columns: tuple[int, int] | None = None
@@ -262,6 +263,7 @@ class HogPeopleDetector:
                 padded, None, fx=c.upscale, fy=c.upscale, interpolation=cv2.INTER_LINEAR
             )
         )
+        self.last_area_px = im.shape[0] * im.shape[1]
         rects, weights = self._hog.detectMultiScale(
             im, hitThreshold=c.hit_threshold, winStride=(c.win_stride, c.win_stride),
             padding=(8, 8), scale=c.scale,

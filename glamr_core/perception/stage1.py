@@ -61,6 +61,55 @@ from glamr_core.types import (
 
 
 @dataclass(frozen=True)
+class WorkCosts:
+    """Nominal CPU ms of Stage I's units of work (one thread), for budgeting optional work.
+
+    Least-squares fit of the frame CPU time to the counts in ``Stage1.work`` over vtest.avi
+    (795 frames, edge tiles on every frame) and the demo bag (200 frames) on the 2-core
+    development machine: landmark 12.1, detector 13.9, HOG 0.128 per 1000 px, 1.6 per person,
+    6.1 per frame (median absolute residual 7 ms per frame; docs/stage1.md; refit with
+    ``python -m glamr_core.perception.bench --fit-costs RUN.json ...``). The person term
+    is 3.0 here, between the fits on the two inputs alone (1.3 and 4.0).
+
+    Attributes:
+        frame_ms: per frame (colour conversion, tracker, bookkeeping).
+        landmark_ms: one landmark-model run.
+        detector_ms: one BlazePose detector run.
+        hog_ms_per_kpx: the coarse detector, per 1000 px of its padded, resized image.
+        person_ms: per person reported (appearance feature, tracker, camera-frame SMPL).
+        tile_landmark_share: fraction of tile visits that also run the landmark model.
+    """
+
+    frame_ms: float = 6.0
+    landmark_ms: float = 12.0
+    detector_ms: float = 14.0
+    hog_ms_per_kpx: float = 0.13
+    person_ms: float = 3.0
+    tile_landmark_share: float = 0.3
+
+    def __post_init__(self) -> None:
+        vals = (self.frame_ms, self.landmark_ms, self.detector_ms, self.hog_ms_per_kpx,
+                self.person_ms, self.tile_landmark_share)  # fmt: skip
+        if not all(math.isfinite(v) and v >= 0 for v in vals):
+            raise ConfigError(f"WorkCosts must be finite and >= 0, got {self}")
+
+    def price(self, work: dict[str, float], people: int) -> float:
+        """Nominal ms of ``work`` (``Stage1.work``'s counts) plus ``people`` reported."""
+        return (
+            self.frame_ms
+            + self.landmark_ms * work["landmark"]
+            + self.detector_ms * work["detector"]
+            + self.hog_ms_per_kpx * work["hog_kpx"]
+            + self.person_ms * people
+        )
+
+    @property
+    def tile_ms(self) -> float:
+        """Expected nominal ms of one edge-tile visit."""
+        return self.detector_ms + self.tile_landmark_share * self.landmark_ms
+
+
+@dataclass(frozen=True)
 class Stage1Config:
     """Stage I settings.
 
@@ -121,6 +170,14 @@ class Stage1Config:
             its window, does not propose them; the detector keys on the face and upper body.
         edge_tile_side: side of those tiles / image height (the tiles cover the bottom edge
             side by side, overlapping evenly).
+        edge_tile_budget_ms: a scheduled tile visit runs only when this frame's work so far
+            plus the visit and the people's share of the rest of the frame, priced by
+            ``work_costs``, comes to at most this many ms per person found so far (with
+            nobody found the visit runs); 0: every scheduled visit runs. A tile skipped this
+            way keeps its turn. The
+            price is a model, not a clock, so a run stays reproducible: the same input gives
+            the same visits on any machine.
+        work_costs: nominal CPU cost of each kind of work, for that gate.
         model_dir: BlazePose model folder (None: the default cache).
         hog: coarse detector settings.
         tracker: association settings.
@@ -148,18 +205,25 @@ class Stage1Config:
     split_aspect: float = 0.5
     split_every: int = 2
     confirm_coarse: bool = True
-    edge_tiles_every: int = 0
+    edge_tiles_every: int = 1
     edge_tile_side: float = 0.4
+    edge_tile_budget_ms: float = 45.0
+    work_costs: WorkCosts = field(default_factory=lambda: WorkCosts())
     model_dir: Path | None = None
     hog: HogConfig = field(default_factory=HogConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     hmr: HmrConfig = field(default_factory=HmrConfig)
 
     def __post_init__(self) -> None:
-        if self.edge_tiles_every < 0 or not 0.05 <= self.edge_tile_side <= 1.0:
+        if (
+            self.edge_tiles_every < 0
+            or not 0.05 <= self.edge_tile_side <= 1.0
+            or not self.edge_tile_budget_ms >= 0.0
+        ):
             raise ConfigError(
-                "Stage1Config.edge_tiles_every must be >= 0 and edge_tile_side in [0.05, 1], "
-                f"got {self.edge_tiles_every}, {self.edge_tile_side}"
+                "Stage1Config.edge_tiles_every and edge_tile_budget_ms must be >= 0 and "
+                "edge_tile_side in [0.05, 1], got "
+                f"{self.edge_tiles_every}, {self.edge_tile_budget_ms}, {self.edge_tile_side}"
             )
         if self.coarse_every < 1 or self.border_visits < 1 or self.search_every < 1:
             raise ConfigError(
@@ -246,11 +310,15 @@ class Stage1:
         self._rejected_at: list[tuple[FloatArray, int]] = []
         self._tile_rejected: list[tuple[FloatArray, int]] = []  # edge-tile finds rejected
         self._strip_k = 0  # next entry of the strip schedule
+        self._tile_k = 0  # next entry of the edge-tile schedule
         self.last_reprojection: dict[str, float] = {}
         self.last_joints_uv: dict[str, FloatArray] = {}
         # CPU seconds of the last step's phases: tracked (landmarks on carried-over ROIs),
         # search (lost tracks), hog, coarse_check, split, observe (appearance, tracker, HMR)
         self.timings: dict[str, float] = {}
+        # the last step's work: landmark and detector runs, HOG search area (1000 px of the
+        # padded, upscaled image)
+        self.work: dict[str, float] = {"landmark": 0, "detector": 0, "hog_kpx": 0.0}
         # the last frame's coarse boxes (4,) and what became of each: covered (by a person
         # found), remembered (nobody there last time), or _check_coarse_box's verdict
         self.coarse_outcomes: list[tuple[FloatArray, str]] = []
@@ -259,6 +327,7 @@ class Stage1:
 
     # ----------------------------------------------------------------------------- helpers
     def _landmarks_at(self, rgb: np.ndarray, roi: PoseRoi) -> PoseLandmarks | None:
+        self.work["landmark"] += 1
         lm = self.landmarker.run(rgb, roi)
         return lm if lm.pose_score >= self.config.min_pose_score else None
 
@@ -279,6 +348,7 @@ class Stage1:
         lost person or a loose coarse box often holds a found neighbour, who would win and
         then be dropped as a duplicate, hiding the person looked for), and so is a landmark
         result that is the same person as a known one."""
+        self.work["detector"] += 1
         dets = self.detector.detect_crop(rgb, cx, cy, side)
         if box is not None:
             dets = [
@@ -314,6 +384,7 @@ class Stage1:
         keep = self.config.reject_memory * cycle
         self._tile_rejected = [(b, f) for b, f in self._tile_rejected if now - f < keep]
         old = [b for b, _ in self._tile_rejected]
+        self.work["detector"] += 1
         dets = [
             d for d in self.detector.detect_crop(rgb, cx, cy, side)
             if not _hip_on_known(d.keypoints[0], cands)
@@ -479,6 +550,7 @@ class Stage1:
         else:
             boxes, _ = self.coarse.detect(bgr, self._coarse_strip(bgr.shape[1]))
             self._strip_k += 1
+        self.work["hog_kpx"] += self.coarse.last_area_px / 1000.0
         t3 = time.process_time()
         known = np.array([person_box(lm, c.box_pad) for lm in cands]).reshape(-1, 4)
         rejected: list[FloatArray] = []
@@ -501,10 +573,15 @@ class Stage1:
             known = np.concatenate([known, person_box(lm, c.box_pad)[None]])
         self._remember_rejected(rejected)
         t4 = time.process_time()
-        if c.edge_tiles_every > 0 and self._frames % c.edge_tiles_every == 0:
+        if (
+            c.edge_tiles_every > 0
+            and self._frames % c.edge_tiles_every == 0
+            and self._tile_affordable(len(cands))
+        ):
             tiles = edge_tiles(wid, hgt, c.edge_tile_side)
             order = strip_order(len(tiles), c.border_visits)  # the corners more often
-            tcx, tcy, side = tiles[order[(self._frames // c.edge_tiles_every) % len(order)]]
+            tcx, tcy, side = tiles[order[self._tile_k % len(order)]]
+            self._tile_k += 1
             lm = self._edge_tile(rgb, tcx, tcy, side, cands, len(order) * c.edge_tiles_every)
             if lm is not None:
                 cands.append(lm)
@@ -525,6 +602,17 @@ class Stage1:
             "split": t5 - t4e, "edge": t4e - t4,
         }  # fmt: skip
         return kept[: c.max_people]
+
+    def _tile_affordable(self, people: int) -> bool:
+        """The edge-tile gate (``edge_tile_budget_ms``): with ``people`` found so far, would a
+        tile visit keep this frame's nominal cost (``work_costs``) within budget? With nobody
+        found it always runs: no one's cost rises, and in an empty view a person walking in
+        from below is found by nothing else."""
+        c = self.config
+        if c.edge_tile_budget_ms <= 0 or people == 0:
+            return True
+        w = c.work_costs
+        return w.price(self.work, people) + w.tile_ms <= c.edge_tile_budget_ms * people
 
     def _split_pairs(self, rgb: np.ndarray, people: list[PoseLandmarks]) -> list[PoseLandmarks]:
         """Two people side by side often give one skeleton over both (a box too wide for one
@@ -570,6 +658,7 @@ class Stage1:
             )
         h, w = image.shape[:2]
         k = CameraIntrinsics.default_for(w, h) if intrinsics is None else intrinsics
+        self.work = {"landmark": 0, "detector": 0, "hog_kpx": 0.0}
         bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
         self._time_s = stamp_ns * 1e-9
         cands = self._candidates(image, bgr, frame_index)

@@ -1,8 +1,9 @@
 """Run Stage I over a video file and keep what it saw (for benchmarks and ground-truth tools).
 
 ``python -m glamr_core.perception.video VIDEO --out RUN.json`` writes, per frame, every track's
-id, visibility, box, keypoints, camera-frame root position, the HMR reprojection error and the
-frame's processing time (one thread).
+id, visibility, box, keypoints, camera-frame root position, the HMR reprojection error, the
+frame's processing time (one thread) per phase, and its work (``Stage1.work``: landmark and
+detector runs, HOG area), from which ``WorkCosts`` can be refitted.
 """
 
 from __future__ import annotations
@@ -106,6 +107,7 @@ def _record(stage: Stage1, obs: Any, i: int, dt: float, dc: float) -> dict[str, 
         "cpu_ms": round(dc * 1000, 2),
         "coarse": stage.last_coarse,
         "phase_cpu_ms": {k: round(v * 1000, 2) for k, v in stage.timings.items()},
+        "work": dict(stage.work),
         "people": people,
     }
 

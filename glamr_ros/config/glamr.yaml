@@ -18,6 +18,8 @@ common:  # declared by every stage node
 tracker_hmr:  # stage I: images -> /glamr/observations
   keypoint_format: {default: coco17, description: "2D keypoint set of the observations: coco17 or openpose18"}
   coarse_every: {default: 6, description: "the coarse (HOG) people detector searches one of N vertical strips per frame, the two border strips (where people walk in) twice per cycle: with N = 6 the borders every 4 frames, the others every 8 (new people; docs/stage1.md)"}
+  edge_tiles_every: {default: 1, description: "BlazePose's detector on one bottom-edge tile every N frames, for people walking in from below whom HOG does not propose (0: never; docs/stage1.md)"}
+  edge_tile_budget_ms: {default: 45.0, description: "a tile visit runs only while the frame's nominal cost stays within this many ms per person found (0: always)"}
   max_people: {default: 20, description: "at most this many people processed per frame"}
   min_pose_score: {default: 0.5, description: "landmark model's pose score needed to accept a person"}
   model_dir: {default: "", description: "BlazePose model folder (empty: the default cache)"}

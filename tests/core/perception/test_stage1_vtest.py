@@ -9,11 +9,11 @@ import cv2
 import numpy as np
 import pytest
 
-from glamr_core.errors import InputDataError
+from glamr_core.errors import ConfigError, InputDataError
 from glamr_core.paths import data_dir, repo_root
 from glamr_core.perception.gt_tool import score
 from glamr_core.perception.models import FETCH_COMMAND, POSE_LANDMARK_FULL, default_model_dir
-from glamr_core.perception.stage1 import Stage1, Stage1Config, edge_tiles
+from glamr_core.perception.stage1 import Stage1, Stage1Config, WorkCosts, edge_tiles
 from glamr_core.perception.video import iter_frames, run_bag, run_video
 from glamr_core.types import CameraIntrinsics, FrameObservations, KeypointFormat
 
@@ -144,3 +144,32 @@ def test_edge_tile_finds_a_person_walking_in_from_below_and_rejects_a_flat_objec
     real = stage._landmarks_at
     stage._landmarks_at = lambda img, roi: runs.append(roi) or real(img, roi)  # type: ignore[method-assign]
     assert stage._edge_tile(rgb, *tiles[0], [], 6) is None and not runs
+
+
+def test_edge_tile_gate_skips_visits_over_budget_and_keeps_their_turn() -> None:
+    """``edge_tile_budget_ms``: a frame whose nominal cost so far (plus the tile and the people)
+    per person exceeds the budget gets no tile visit, and the skipped tile is the next one
+    visited; with budget 0 every scheduled visit runs."""
+    frames = list(iter_frames(VIDEO, 3))
+    k = CameraIntrinsics.default_for(768, 576)
+    stage = Stage1(Stage1Config(edge_tiles_every=1, edge_tile_budget_ms=1.0))
+    for i, bgr in enumerate(frames):
+        stage.step(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), i * 100_000_000, i, k)
+        assert stage._tile_k == 0 and stage.timings["edge"] < 1e-4
+        assert stage.work["landmark"] >= 2 and stage.work["hog_kpx"] > 50  # 3 people, a strip
+    stage.config = Stage1Config(edge_tiles_every=1, edge_tile_budget_ms=0.0)
+    stage.step(cv2.cvtColor(frames[0], cv2.COLOR_BGR2RGB), 300_000_000, 3, k)
+    assert stage._tile_k == 1  # the first tile in the schedule, not the fourth
+    assert stage.work["detector"] >= 1  # the tile's detector run is counted
+    # the gate's arithmetic with the nominal costs
+    w = WorkCosts(frame_ms=5, landmark_ms=10, detector_ms=10, hog_ms_per_kpx=0.1, person_ms=2)
+    stage.config = Stage1Config(edge_tiles_every=1, edge_tile_budget_ms=30.0, work_costs=w)
+    stage.work = {"landmark": 3, "detector": 0, "hog_kpx": 200.0}
+    assert w.tile_ms == 13.0
+    # 5 + 30 + 20 + 2 n + 13 = 68 + 2 n against 30 n
+    assert not stage._tile_affordable(2) and stage._tile_affordable(3)
+    assert stage._tile_affordable(0)  # nobody found yet: nobody's cost rises
+    with pytest.raises(ConfigError):
+        Stage1Config(edge_tile_budget_ms=-1.0)
+    with pytest.raises(ConfigError):
+        WorkCosts(landmark_ms=float("nan"))
