@@ -174,9 +174,8 @@ class Stage1Config:
             plus the visit and the people's share of the rest of the frame, priced by
             ``work_costs``, comes to at most this many ms per person found so far (with
             nobody found the visit runs); 0: every scheduled visit runs. A tile skipped this
-            way keeps its turn. The
-            price is a model, not a clock, so a run stays reproducible: the same input gives
-            the same visits on any machine.
+            way keeps its turn. The price is a model, not a clock, so a run stays
+            reproducible: the same input gives the same visits on any machine.
         work_costs: nominal CPU cost of each kind of work, for that gate.
         model_dir: BlazePose model folder (None: the default cache).
         hog: coarse detector settings.
@@ -208,7 +207,7 @@ class Stage1Config:
     edge_tiles_every: int = 1
     edge_tile_side: float = 0.4
     edge_tile_budget_ms: float = 45.0
-    work_costs: WorkCosts = field(default_factory=lambda: WorkCosts())
+    work_costs: WorkCosts = field(default_factory=WorkCosts)
     model_dir: Path | None = None
     hog: HogConfig = field(default_factory=HogConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -318,7 +317,7 @@ class Stage1:
         self.timings: dict[str, float] = {}
         # the last step's work: landmark and detector runs, HOG search area (1000 px of the
         # padded, upscaled image)
-        self.work: dict[str, float] = {"landmark": 0, "detector": 0, "hog_kpx": 0.0}
+        self.work = _no_work()
         # the last frame's coarse boxes (4,) and what became of each: covered (by a person
         # found), remembered (nobody there last time), or _check_coarse_box's verdict
         self.coarse_outcomes: list[tuple[FloatArray, str]] = []
@@ -658,7 +657,7 @@ class Stage1:
             )
         h, w = image.shape[:2]
         k = CameraIntrinsics.default_for(w, h) if intrinsics is None else intrinsics
-        self.work = {"landmark": 0, "detector": 0, "hog_kpx": 0.0}
+        self.work = _no_work()
         bgr = cv2.cvtColor(image, cv2.COLOR_RGB2BGR)
         self._time_s = stamp_ns * 1e-9
         cands = self._candidates(image, bgr, frame_index)
@@ -718,6 +717,11 @@ class Stage1:
             betas=np.zeros(NUM_BETAS) if last is None else last.betas.copy(),
             joints_3d=np.zeros((NUM_JOINTS, 3)) if last is None else last.joints.copy(),
         )  # fmt: skip
+
+
+def _no_work() -> dict[str, float]:
+    """``Stage1.work`` at the start of a step: landmark and detector runs, HOG area (kpx)."""
+    return {"landmark": 0, "detector": 0, "hog_kpx": 0.0}
 
 
 def _unseen_box(t: Track) -> FloatArray:
