@@ -11,7 +11,9 @@ Per frame:
    border strips more often; the whole frame on the first frame and while nobody is tracked);
    its boxes not covered by a known person are checked by BlazePose's detector on a square
    crop and then given to the landmark model.
-   A person found this way gets an id at once (``confirm_coarse``).
+   A person found this way gets an id at once (``confirm_coarse``). BlazePose's detector also
+   runs on one tile along the bottom edge per frame, for people walking in from below, when
+   the frame's nominal cost leaves room (``edge_tile_budget_ms``, priced by :class:`WorkCosts`).
 3. Candidates are de-duplicated (landmark distance), turned into :class:`Detection` (box, score =
    pose flag, colour histogram), and associated by :class:`Tracker`.
 4. Every track with an id yields a :class:`PersonObservation`: visible ones with keypoints and
@@ -165,9 +167,9 @@ class Stage1Config:
             every this many frames (0: never), the tiles in ``strip_order`` (the two corner
             tiles ``border_visits`` times per cycle); a find counts only if its landmarks are
             taller than wide, and where a find was rejected the tile skips the landmark run
-            for ``reject_memory`` cycles. People walking in
-            from below the image are cut off at first, and HOG, which needs the whole body in
-            its window, does not propose them; the detector keys on the face and upper body.
+            for ``reject_memory`` cycles. People walking in from below the image are cut off
+            at first, and HOG, which needs the whole body in its window, does not propose
+            them; the detector keys on the face and upper body.
         edge_tile_side: side of those tiles / image height (the tiles cover the bottom edge
             side by side, overlapping evenly).
         edge_tile_budget_ms: a scheduled tile visit runs only when this frame's work so far
