@@ -168,6 +168,7 @@ def stage1_config(v: dict[str, Any]) -> Any:
         edge_tiles_every=int(v["edge_tiles_every"]),
         edge_tile_budget_ms=float(v["edge_tile_budget_ms"]),
         min_pose_score=float(v["min_pose_score"]), keypoint_format=keypoint_format(v),
+        landmark_model=str(v["landmark_model"]),
         model_dir=Path(v["model_dir"]) if v["model_dir"] else None,
     )  # fmt: skip
 

@@ -10,6 +10,11 @@ table and writes ``docs/results/stage1_vtest.md`` and ``.json``:
   p95, plus the wall-clock figures and the machine's load average during the run;
 - median distance between the camera-frame SMPL's projected limb joints and the detected
   keypoints (the HMR's 2D fit).
+
+``--spread RUN.json ...`` scores several saved runs of the same video (for example made with
+``video --dither-seed N``) and writes one row per run with the spread over them
+(``docs/results/stage1_vtest_spread.md``): how far the figures move under a perturbation the
+size of a decoder's rounding.
 """
 
 from __future__ import annotations
@@ -104,6 +109,64 @@ def fit_work_costs(runs: list[dict[str, Any]]) -> dict[str, float]:
     return out
 
 
+SPREAD_KEYS = ("recall_tall", "precision", "id_switches", "id_switches_within_reid_window")
+
+
+def spread(runs: list[tuple[str, dict[str, Any]]], gt: dict[str, Any]) -> dict[str, Any]:
+    """Each run's detection, identity and cost figures against ``gt``, and the min / median /
+    max of each over the runs. runs: (name, saved run) pairs of the same video."""
+    if not runs:
+        raise InputDataError("--spread needs at least one saved run")
+    videos = {Path(r["video"]).name for _, r in runs}
+    if len(videos) > 1:
+        raise InputDataError(f"--spread runs must be of one video, got {sorted(videos)}")
+    rows = []
+    for name, run in runs:
+        s = summarise(run, gt)
+        d, c = s["detection"], s["cost_ms_per_person_frame"]
+        rows.append(
+            {
+                "run": name,
+                "dither_seed": run.get("dither_seed"),
+                **{k: d[k] for k in SPREAD_KEYS},
+                "tall_found": round(d["recall_tall"] * d["tall_boxes"]),
+                "tall_boxes": d["tall_boxes"],
+                "cpu_median": c["cpu_median"],
+                "cpu_p95": c["cpu_p95"],
+                "load_average_at_end": run["load_average"][0],
+            }
+        )
+    keys = (*SPREAD_KEYS, "cpu_median", "cpu_p95")
+    stats = {
+        k: {f: float(g([r[k] for r in rows])) for f, g in (("min", np.min), ("median", np.median),
+                                                              ("max", np.max))}
+        for k in keys
+    }  # fmt: skip
+    return {"runs": rows, "spread": stats, "video": videos.pop()}
+
+
+def spread_table(sp: dict[str, Any]) -> str:
+    head = ("| run | dither seed | recall >= 80 px | precision | id switches (within window) "
+            "| CPU ms / person-frame, median / p95 | load |")  # fmt: skip
+    lines = [head, "|---|---|---|---|---|---|---|"]
+    for r in sp["runs"]:
+        seed = "none" if r["dither_seed"] is None else str(r["dither_seed"])
+        lines.append(
+            f"| {r['run']} | {seed} | {r['recall_tall']:.3f} ({r['tall_found']}/"
+            f"{r['tall_boxes']}) | {r['precision']:.3f} | {r['id_switches']} "
+            f"({r['id_switches_within_reid_window']}) | {r['cpu_median']:.1f} / "
+            f"{r['cpu_p95']:.1f} | {r['load_average_at_end']:.2f} |"
+        )
+    st = sp["spread"]
+    for f in ("min", "median", "max"):
+        lines.append(
+            f"| **{f}** | | {st['recall_tall'][f]:.3f} | {st['precision'][f]:.3f} | "
+            f"{st['id_switches'][f]:.0f} ({st['id_switches_within_reid_window'][f]:.0f}) | "
+            f"{st['cpu_median'][f]:.1f} / {st['cpu_p95'][f]:.1f} | |"
+        )
+    return "\n".join(lines)
+
+
 def table(s: dict[str, Any]) -> str:
     d, c, r = s["detection"], s["cost_ms_per_person_frame"], s["reprojection_px"]
     rows: list[tuple[str, str]] = []
@@ -161,7 +224,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--gt", type=Path, default=repo_root() / "tests" / "data" / "vtest_gt.json")
     parser.add_argument("--save-run", type=Path, default=None)
     parser.add_argument(
-        "--out", type=Path, default=repo_root() / "docs" / "results" / "stage1_vtest"
+        "--out",
+        type=Path,
+        default=None,
+        help="results path without suffix (.md and .json are written); default "
+        "docs/results/stage1_vtest, or stage1_vtest_spread with --spread",
     )
     parser.add_argument(
         "--fit-costs",
@@ -172,7 +239,27 @@ def main(argv: list[str] | None = None) -> int:
         help="fit stage1.WorkCosts to saved runs (frame CPU time against the work counts), "
         "print it and exit",
     )
+    parser.add_argument(
+        "--spread",
+        type=Path,
+        nargs="+",
+        default=None,
+        metavar="RUN",
+        help="score several saved runs of the video (e.g. video --dither-seed N) against the "
+        "ground truth: one row each and their min / median / max, written to --out (default "
+        "docs/results/stage1_vtest_spread)",
+    )
     args = parser.parse_args(argv)
+    cmd = "python -m glamr_core.perception.bench " + " ".join(
+        sys.argv[1:] if argv is None else argv
+    )
+    if args.spread is not None:
+        gt_s = json.loads(args.gt.read_text())
+        sp = spread([(f.stem, json.loads(f.read_text())) for f in args.spread], gt_s)
+        sp["command"] = cmd.strip()
+        text = spread_table(sp)
+        _write(args.out or "stage1_vtest_spread", sp, f"{sp['video']}: spread over runs", text)
+        return 0
     if args.fit_costs is not None:
         fit = fit_work_costs([json.loads(f.read_text()) for f in args.fit_costs])
         print("\n".join(f"{k:24s} {v:10.3f}" for k, v in fit.items()))
@@ -193,20 +280,25 @@ def main(argv: list[str] | None = None) -> int:
         if args.save_run is not None:
             args.save_run.write_text(json.dumps(run))
     s = summarise(run, gt)
-    cmd = "python -m glamr_core.perception.bench " + " ".join(
-        sys.argv[1:] if argv is None else argv
-    )
     s["command"] = cmd.strip()
-    text = table(s)
-    print(text)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(s, indent=1))
-    args.out.with_suffix(".md").write_text(
-        f"# Stage I on {Path(run['video']).name}\n\nCommand: `{s['command']}`\n\n{text}\n\n"
-        f"Intrinsics from CameraInfo: {s['camera_info_used']}\n\n"
-        f"Load average at the end of the run: {s['run']['load_average_at_end']}\n"
+    text = table(s) + (
+        f"\n\nIntrinsics from CameraInfo: {s['camera_info_used']}\n\n"
+        f"Load average at the end of the run: {s['run']['load_average_at_end']}"
     )
+    _write(args.out or "stage1_vtest", s, Path(run["video"]).name, text)
     return 0
+
+
+def _write(out: Path | str, doc: dict[str, Any], title: str, text: str) -> None:
+    """Print ``text``; write ``doc`` to OUT.json and a page with ``text`` to OUT.md (a bare
+    name: under docs/results)."""
+    print(text)
+    path = repo_root() / "docs" / "results" / out if isinstance(out, str) else out
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.with_suffix(".json").write_text(json.dumps(doc, indent=1))
+    path.with_suffix(".md").write_text(
+        f"# Stage I on {title}\n\nCommand: `{doc['command']}`\n\n{text}\n"
+    )
 
 
 if __name__ == "__main__":

@@ -25,11 +25,18 @@ from glamr_core.keypoints import BLAZEPOSE33_NAMES
 from glamr_core.perception.detector import PoseDetection
 from glamr_core.perception.models import (
     POSE_LANDMARK_FULL_NOSEG,
+    POSE_LANDMARK_INT8MID,
     DerivedModelFile,
     ModelFile,
     load_interpreter,
 )
 from glamr_core.types import FloatArray
+
+# the landmark model files by the name Stage1Config.landmark_model / the node parameter use
+LANDMARK_MODELS: dict[str, DerivedModelFile] = {
+    "float": POSE_LANDMARK_FULL_NOSEG,
+    "int8mid": POSE_LANDMARK_INT8MID,
+}
 
 LANDMARK_INPUT = 256
 NUM_BODY_LANDMARKS = 33
@@ -175,7 +182,8 @@ class BlazePoseLandmarker:
         num_threads: litert threads.
         model: which file: by default the full landmark model without its segmentation output
             (the other outputs are the same numbers, at about 10 instead of 16 ms per run);
-            ``models.POSE_LANDMARK_FULL`` runs the file as shipped.
+            ``models.POSE_LANDMARK_FULL`` runs the file as shipped, and
+            ``models.POSE_LANDMARK_INT8MID`` the part-int8 one (glamr_core.perception.quantize).
     """
 
     def __init__(

@@ -7,7 +7,10 @@ sha256. They run under ``ai-edge-litert`` (the maintained TFLite runtime; works 
 A third file is derived from the landmark model at set-up (:func:`prune_outputs`): the same
 graph without its person-segmentation output and the ops that only feed it (a 256x256 mask this
 project never reads). Every other output is bit-identical; one run costs about 10 instead of
-16 ms on one core. It is written beside the others and sha256-checked like them.
+16 ms on one core. A fourth is that one with its middle stages quantized to int8
+(:data:`POSE_LANDMARK_INT8MID`, glamr_core.perception.quantize, from committed calibration
+ranges): about 30 % less time per run, landmarks a median 0.6 px (256-px ROI) from the float
+ones. Both are written beside the fetched files and sha256-checked like them.
 
 Cache folder: ``$GLAMR_BLAZEPOSE_DIR`` if set, else ``<repo>/data_cache/blazepose``.
 Fetch: ``python scripts/fetch_blazepose.py`` (uses ``pip download``).
@@ -66,15 +69,19 @@ MODEL_FILES = (POSE_DETECTOR, POSE_LANDMARK_FULL)
 
 @dataclass(frozen=True)
 class DerivedModelFile:
-    """A model file made at set-up from a fetched one by :func:`prune_outputs`.
+    """A model file made at set-up from a fetched one by :func:`prune_outputs` and, with
+    ``int8_ops``, :func:`glamr_core.perception.quantize.quantize_ops`.
 
     Attributes:
         name: file name in the cache folder.
         source: the fetched file it is made from.
         drop_outputs: names of the source's graph outputs that are removed, with every op that
             only fed them.
-        sha256: expected digest of the result (deterministic for the pinned ai-edge-litert).
+        sha256: expected digest of the result (deterministic for the pinned ai-edge-litert
+            and ai-edge-quantizer).
         size: expected size in bytes.
+        int8_ops: op index spans (inclusive, in the weight-folded graph) quantized to int8
+            with the committed ranges (``quantize.LANDMARK_RANGES``); empty: all float.
     """
 
     name: str
@@ -82,6 +89,7 @@ class DerivedModelFile:
     drop_outputs: tuple[str, ...]
     sha256: str
     size: int
+    int8_ops: tuple[tuple[int, int], ...] = ()
 
 
 # the landmark model without its segmentation mask (output "Identity_2", (1, 256, 256, 1))
@@ -92,7 +100,17 @@ POSE_LANDMARK_FULL_NOSEG = DerivedModelFile(
     "18994b04bf6401b665e7272e4d58c3cfcda02a5dbf1e646930937935095aa8ad",
     6_430_056,
 )
-DERIVED_FILES = (POSE_LANDMARK_FULL_NOSEG,)
+# the same, with its 32x32, 16x16 and 8x8 stages (ops 15-68) in int8: about 30 % less time per
+# run, landmarks a median 0.6 px (256-px ROI) from the float model's (quantize.py)
+POSE_LANDMARK_INT8MID = DerivedModelFile(
+    "pose_landmark_full_noseg_int8mid.tflite",
+    POSE_LANDMARK_FULL,
+    ("Identity_2",),
+    "dfe6557fe0c913235df20c04de0d782b79f5f8e9fa2100505a5502d34e556664",
+    8_407_824,
+    int8_ops=((15, 68),),
+)
+DERIVED_FILES = (POSE_LANDMARK_FULL_NOSEG, POSE_LANDMARK_INT8MID)
 
 
 def default_model_dir() -> Path:
@@ -157,10 +175,22 @@ def derive_model(model: DerivedModelFile, model_dir: Path | None = None) -> Path
             f"{model.source.sha256}; delete it and run `{FETCH_COMMAND}` again"
         )
     data = prune_outputs(src, model.drop_outputs)
+    if model.int8_ops:
+        from glamr_core.perception import quantize
+
+        spans, ranges = quantize.load_ranges()
+        if tuple(spans) != model.int8_ops:
+            raise ModelError(
+                f"{quantize.LANDMARK_RANGES} holds ranges for ops {spans}, {model.name} needs "
+                f"{list(model.int8_ops)}; recompute them (python -m "
+                "glamr_core.perception.quantize --calibrate VIDEO)"
+            )
+        data = quantize.quantize_ops(quantize.fold_weights(data), spans, ranges)
     if _sha256(data) != model.sha256:
         raise ModelError(
-            f"pruning {model.source.name} gave sha256 {_sha256(data)}, expected {model.sha256}; "
-            "use ai-edge-litert==2.3.0 (requirements.txt), whose flatbuffer writer made it"
+            f"deriving {model.name} from {model.source.name} gave sha256 {_sha256(data)}, "
+            f"expected {model.sha256}; use ai-edge-litert==2.3.0 and ai-edge-quantizer==0.10.0 "
+            "(requirements.txt), whose flatbuffer writer and quantizer made it"
         )
     tmp = folder / (model.name + ".part")
     tmp.write_bytes(data)

@@ -36,6 +36,7 @@ from glamr_core.errors import ConfigError, InputDataError
 from glamr_core.perception.detector import BlazePoseDetector, HogConfig, HogPeopleDetector
 from glamr_core.perception.hmr import CameraFrameHmr, HmrConfig, HmrResult, project
 from glamr_core.perception.landmarks import (
+    LANDMARK_MODELS,
     BlazePoseLandmarker,
     PoseLandmarks,
     PoseRoi,
@@ -141,6 +142,12 @@ class Stage1Config:
             boxes and gave 2 more false positives (docs/stage1.md, runs Fb / F); not default.
         track_crop_scale: side of the detector's crop / predicted box height (known people).
         min_pose_score: landmark pose flag needed to accept a person.
+        landmark_model: which landmark model file (``landmarks.LANDMARK_MODELS``): "int8mid"
+            (the default: the full model without its segmentation output, its middle stages in
+            int8; about 30 % less time per run, landmarks a median 0.6 px of the 256-px ROI
+            from the float ones) or "float" (that model all float). On vtest, over five runs
+            each: the same recall, a p95 cost 5-9 ms lower, a few more identity switches
+            (docs/stage1.md, round 7). ``work_costs`` were fitted with "float".
         keypoint_format: COCO17 or OPENPOSE18.
         max_people: at most this many people are processed per frame.
         search_lost_s: a lost track is searched for around its predicted box for this long
@@ -197,6 +204,7 @@ class Stage1Config:
     coarse_box_first: bool = False
     track_crop_scale: float = 1.6
     min_pose_score: float = 0.5
+    landmark_model: str = "int8mid"
     keypoint_format: KeypointFormat = KeypointFormat.COCO17
     max_people: int = 20
     search_lost_s: float = 0.5
@@ -216,6 +224,11 @@ class Stage1Config:
     hmr: HmrConfig = field(default_factory=HmrConfig)
 
     def __post_init__(self) -> None:
+        if self.landmark_model not in LANDMARK_MODELS:
+            raise ConfigError(
+                f"Stage1Config.landmark_model must be one of {sorted(LANDMARK_MODELS)}, got "
+                f"{self.landmark_model!r}"
+            )
         if (
             self.edge_tiles_every < 0
             or not 0.05 <= self.edge_tile_side <= 1.0
@@ -298,7 +311,9 @@ class Stage1:
         self.config = Stage1Config() if config is None else config
         cv2.setNumThreads(1)
         self.detector = BlazePoseDetector(self.config.model_dir, num_threads=1)
-        self.landmarker = BlazePoseLandmarker(self.config.model_dir, num_threads=1)
+        self.landmarker = BlazePoseLandmarker(
+            self.config.model_dir, num_threads=1, model=LANDMARK_MODELS[self.config.landmark_model]
+        )
         self.coarse = HogPeopleDetector(self.config.hog)
         self.tracker = Tracker(self.config.tracker)
         self.hmr = CameraFrameHmr(self.config.hmr)

@@ -4,6 +4,10 @@
 id, visibility, box, keypoints, camera-frame root position, the HMR reprojection error, the
 frame's processing time (one thread) per phase, and its work (``Stage1.work``: landmark and
 detector runs, HOG area), from which ``WorkCosts`` can be refitted.
+
+``--dither-seed N`` adds integer noise in [-1, 1] grey levels (seed N) to every decoded frame:
+a perturbation the size of another video decoder's rounding. Runs with a few seeds, scored by
+``bench --spread``, show how far the detection and identity figures move under it.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ import cv2
 import numpy as np
 
 from glamr_core.errors import InputDataError
+from glamr_core.perception.landmarks import LANDMARK_MODELS
 from glamr_core.perception.stage1 import Stage1, Stage1Config
 from glamr_core.types import CameraIntrinsics
 
@@ -56,18 +61,37 @@ def iter_frames(path: Path, stop: int | None = None) -> Iterator[np.ndarray]:
         raise InputDataError(f"video {path} has no frames")
 
 
+def dither(frames: Iterator[np.ndarray], seed: int, amplitude: int = 1) -> Iterator[np.ndarray]:
+    """``frames`` (uint8) with integer noise uniform in [-amplitude, amplitude] added (clipped
+    to 0..255), from ``numpy.random.default_rng(seed)``: the same seed, the same frames."""
+    if amplitude < 0:
+        raise InputDataError(f"dither amplitude must be >= 0, got {amplitude}")
+    rng = np.random.default_rng(seed)
+    for f in frames:
+        noise = rng.integers(-amplitude, amplitude + 1, f.shape)
+        yield np.clip(f.astype(np.int16) + noise, 0, 255).astype(np.uint8)
+
+
 def run_video(
-    path: Path, fps: float, stop: int | None = None, config: Stage1Config | None = None
+    path: Path,
+    fps: float,
+    stop: int | None = None,
+    config: Stage1Config | None = None,
+    dither_seed: int | None = None,
 ) -> dict[str, Any]:
     """Stage I over a video; returns a JSON-able record (see the module docstring).
 
     Each frame's cost is recorded twice: ``ms`` wall clock and ``cpu_ms`` the process's CPU
     time, all threads (what the frame costs on one core, whatever else the machine runs).
+    ``dither_seed``: add :func:`dither` noise with this seed to every frame (None: none).
     """
     stage = Stage1(config)
     k: CameraIntrinsics | None = None
     out: list[dict[str, Any]] = []
-    for i, bgr in enumerate(iter_frames(path, stop)):
+    frames = iter_frames(path, stop)
+    if dither_seed is not None:
+        frames = dither(frames, dither_seed)
+    for i, bgr in enumerate(frames):
         if k is None:
             k = CameraIntrinsics.default_for(bgr.shape[1], bgr.shape[0])
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
@@ -79,6 +103,7 @@ def run_video(
         "video": str(path),
         "fps": fps,
         "frames": len(out),
+        "dither_seed": dither_seed,
         "load_average": os.getloadavg(),
         "records": out,
     }
@@ -173,9 +198,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--fps", type=float, default=10.0)
     parser.add_argument("--stop", type=int, default=None, help="only the first N frames")
+    parser.add_argument(
+        "--dither-seed",
+        type=int,
+        default=None,
+        metavar="N",
+        help="add noise in [-1, 1] grey levels (seed N) to every frame of a video file, to "
+        "measure how far the figures move under a perturbation that size (bench --spread)",
+    )
+    parser.add_argument(
+        "--landmark-model",
+        choices=sorted(LANDMARK_MODELS),
+        default=Stage1Config.landmark_model,
+        help="Stage1Config.landmark_model (default %(default)s)",
+    )
     args = parser.parse_args(argv)
+    config = Stage1Config(landmark_model=args.landmark_model)
     is_bag = args.video.is_dir() or args.video.suffix == ".mcap"
-    rec = run_bag(args.video, args.stop) if is_bag else run_video(args.video, args.fps, args.stop)
+    if is_bag and args.dither_seed is not None:
+        parser.error("--dither-seed applies to video files, not bags")
+    rec = (
+        run_bag(args.video, args.stop, config)
+        if is_bag
+        else run_video(args.video, args.fps, args.stop, config, args.dither_seed)
+    )
+    rec["landmark_model"] = args.landmark_model
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(rec))
     ms = np.array([r["ms"] for r in rec["records"]])

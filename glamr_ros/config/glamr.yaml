@@ -22,6 +22,7 @@ tracker_hmr:  # stage I: images -> /glamr/observations
   edge_tile_budget_ms: {default: 45.0, description: "a tile visit runs only while the frame's nominal cost stays within this many ms per person found (0: always)"}
   max_people: {default: 20, description: "at most this many people processed per frame"}
   min_pose_score: {default: 0.5, description: "landmark model's pose score needed to accept a person"}
+  landmark_model: {default: int8mid, description: "BlazePose landmark model file: int8mid (its middle stages in int8: about 30 % less time per run, landmarks a median 0.6 px of the 256-px ROI from the float ones) or float (all float: a few fewer identity switches on vtest, a 5-9 ms higher p95 cost; docs/stage1.md round 7)"}
   model_dir: {default: "", description: "BlazePose model folder (empty: the default cache)"}
   use_camera_info: {default: true, description: "take the intrinsics from /camera/camera_info when it has arrived (else the default f = sqrt(W^2 + H^2), centred)"}
   camera_motion: {default: true, description: "measure the camera rotation between consecutive images from the background (corners tracked outside the people's boxes, rotation-only RANSAC; glamr_core.perception.camera_motion) and publish it on /glamr/camera_motion for stage IV's E_vo term"}

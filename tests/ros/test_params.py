@@ -29,3 +29,11 @@ def test_tracker_hmr_rejects_a_bad_tile_setting() -> None:
         stage1_config(v)
     off = stage1_config(dict(defaults("tracker_hmr"), edge_tiles_every=0))
     assert off.edge_tiles_every == 0
+
+
+def test_tracker_hmr_landmark_model_choice() -> None:
+    v = defaults("tracker_hmr")
+    assert stage1_config(v).landmark_model == "int8mid"
+    assert stage1_config(dict(v, landmark_model="float")).landmark_model == "float"
+    with pytest.raises(ConfigError, match="landmark_model"):
+        stage1_config(dict(v, landmark_model="int4"))

@@ -45,3 +45,54 @@ def test_fit_refuses_runs_without_work_counts() -> None:
     old = {"records": [{"cpu_ms": 10.0, "people": []} for _ in range(20)]}
     with pytest.raises(InputDataError, match="work counts"):
         fit_work_costs([old])
+
+
+def _gt_run(gt: dict[str, Any], drop: int, seed: int | None) -> dict[str, Any]:
+    """A saved run that reports every GT box of every GT frame (one track per identity), less
+    the first ``drop`` tall boxes."""
+    n_frames = max(int(f) for f in gt["frames"]) + 1
+    records: list[dict[str, Any]] = [
+        {"frame": i, "cpu_ms": 20.0, "ms": 20.0, "people": []} for i in range(n_frames)
+    ]
+    dropped = 0
+    for f, boxes in gt["frames"].items():
+        for b in boxes:
+            tall = b["box"][3] - b["box"][1] >= 80 and not b.get("occluded")
+            if tall and dropped < drop:
+                dropped += 1
+                continue
+            records[int(f)]["people"].append(
+                {"id": b["id"], "visible": True, "box": b["box"], "reprojection_px": 1.0}
+            )
+    for r in records:  # frames without GT: one person, so that the cost is defined everywhere
+        r["people"] = r["people"] or [{"id": "x", "visible": True, "box": [0, 0, 1, 1],
+                                       "reprojection_px": 1.0}]  # fmt: skip
+    return {"video": "vtest.avi", "fps": 10.0, "frames": n_frames, "load_average": [1.0],
+            "dither_seed": seed, "records": records}  # fmt: skip
+
+
+def test_spread_scores_each_run_and_their_range(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from glamr_core.paths import repo_root
+    from glamr_core.perception.bench import spread
+
+    gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
+    sp = spread([("a", _gt_run(gt, 0, None)), ("b", _gt_run(gt, 3, 1))], gt)
+    a, b = sp["runs"]
+    assert a["recall_tall"] == 1.0 and a["precision"] == 1.0 and a["id_switches"] == 0
+    assert b["tall_found"] == b["tall_boxes"] - 3 and b["dither_seed"] == 1
+    assert sp["spread"]["recall_tall"]["min"] == b["recall_tall"]
+    assert sp["spread"]["recall_tall"]["max"] == 1.0
+    files = []
+    for name, drop in (("r0", 0), ("r1", 3)):
+        f = tmp_path / f"{name}.json"
+        f.write_text(json.dumps(_gt_run(gt, drop, None)))
+        files.append(str(f))
+    out = tmp_path / "spread"
+    assert main(["--spread", *files, "--out", str(out)]) == 0
+    assert "| r1 | none |" in capsys.readouterr().out
+    assert json.loads(out.with_suffix(".json").read_text())["spread"]["recall_tall"]["min"] < 1
+    other = dict(_gt_run(gt, 0, None), video="other.avi")
+    with pytest.raises(InputDataError, match="one video"):
+        spread([("a", _gt_run(gt, 0, None)), ("o", other)], gt)

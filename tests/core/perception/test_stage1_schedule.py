@@ -89,3 +89,21 @@ def test_config_rejects_bad_edge_tiles() -> None:
         Stage1Config(edge_tiles_every=-1)
     with pytest.raises(ConfigError):
         Stage1Config(edge_tile_side=0.0)
+
+
+def test_dither_is_small_seeded_and_clipped() -> None:
+    from glamr_core.errors import InputDataError
+    from glamr_core.perception.video import dither
+
+    frames = [np.zeros((4, 5, 3), np.uint8), np.full((4, 5, 3), 255, np.uint8),
+              np.full((40, 50, 3), 100, np.uint8)]  # fmt: skip
+    a = list(dither(iter(frames), 7))
+    b = list(dither(iter(frames), 7))
+    c = list(dither(iter(frames), 8))
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+    assert not np.array_equal(a[2], c[2])
+    assert a[0].min() == 0 and a[1].max() == 255 and all(x.dtype == np.uint8 for x in a)
+    d = a[2].astype(int) - 100
+    assert d.min() == -1 and d.max() == 1 and abs(d.mean()) < 0.05
+    with pytest.raises(InputDataError):
+        list(dither(iter(frames), 0, amplitude=-1))

@@ -53,16 +53,17 @@ def test_first_frames_people_keypoints_and_smpl() -> None:
 
 @pytest.mark.slow
 def test_whole_video_recall_and_identities_do_not_regress() -> None:
-    """Guards the measured level (docs/results/stage1_vtest.md: recall 0.899 for people
-    >= 80 px, precision 0.957, 5 switches within the re-id window; the same code with its strip
-    schedule shifted gives 0.884 / 0.991 / 6, and identities are the noisiest figure, 3 to 7
-    within the window across runs of nearly the same code); the issue's target is recall
-    0.9."""
+    """Guards the measured level (docs/results/stage1_vtest.md, the default int8mid landmark
+    model: recall 0.899 for people >= 80 px, precision 0.965, 8 switches within the re-id
+    window). Under +-1 grey-level dither (docs/results/stage1_vtest_spread.md) the same code
+    gives recall 0.855-0.899, precision 0.940-0.965 and 5-15 switches within the window, and
+    the float model 0.870-0.913 / 0.932-0.965 / 2-9: one run's figures are that noisy. The
+    issue's target is recall 0.9."""
     gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
     res = score(run_video(VIDEO, 10.0), gt, 80.0)
     assert res["recall_tall"] >= 0.86
     assert res["precision"] >= 0.93
-    assert res["id_switches_within_reid_window"] <= 8
+    assert res["id_switches_within_reid_window"] <= 10
 
 
 def test_bag_run_uses_camera_info(tmp_path: Path) -> None:
