@@ -52,7 +52,9 @@ def spin_until_done(executor: Any, nodes: Sequence[Any], finishers: Sequence[boo
     raise ``SystemExit(code)`` from a callback (seen with a single-threaded executor only). The
     loop ends when a node reports a non-zero code (that code), when a node whose ``finishers``
     flag is set reports 0, when every node with ``exit_code`` has reported, or when the context
-    shuts down (SIGINT/SIGTERM: 0). Other exceptions from callbacks propagate.
+    shuts down (SIGINT/SIGTERM: 0, also when the signal lands between the loop's check and the
+    executor's wait, which then fails on the invalid context). Other exceptions from callbacks
+    propagate.
     """
     from rclpy.utilities import ok
 
@@ -73,6 +75,10 @@ def spin_until_done(executor: Any, nodes: Sequence[Any], finishers: Sequence[boo
             executor.spin_once(timeout_sec=0.1)
         except SystemExit as stop:
             return stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+        except Exception:
+            if not ok(context=context):
+                return 0  # shut down while spin_once set up its wait (RCLError: invalid context)
+            raise
     return 0
 
 

@@ -1,0 +1,65 @@
+"""glamr_ros.node_runner.spin_until_done: how the spin loop ends."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pytest
+
+from glamr_ros.node_runner import spin_until_done
+
+
+class _Executor:
+    """Stands in for an rclpy executor: a real context, and a spin_once that runs ``step``."""
+
+    def __init__(self, context: Any, step: Any) -> None:
+        self.context = context
+        self.step = step
+
+    def spin_once(self, timeout_sec: float) -> None:
+        self.step(self.context)
+
+
+@pytest.fixture
+def context() -> Any:
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(args=["--ros-args"], context=ctx)
+    yield ctx
+    ctx.try_shutdown()
+
+
+@pytest.mark.ros
+def test_a_shutdown_during_the_wait_ends_the_loop_with_0(context: Any) -> None:
+    """SIGINT between the loop's ok() check and the executor's wait set: the wait fails on the
+    shut-down context (rclpy raises RCLError); that is the shutdown, not a failure (composed
+    mode exited 1 on it)."""
+
+    def shut_down_then_fail(ctx: Any) -> None:
+        ctx.shutdown()
+        raise RuntimeError("failed to initialize wait set: the given context is not valid")
+
+    assert spin_until_done(_Executor(context, shut_down_then_fail), [], []) == 0
+
+
+@pytest.mark.ros
+def test_a_callback_error_on_a_live_context_propagates(context: Any) -> None:
+    def fail(ctx: Any) -> None:
+        raise RuntimeError("a callback failed")
+
+    with pytest.raises(RuntimeError, match="callback failed"):
+        spin_until_done(_Executor(context, fail), [], [])
+
+
+@pytest.mark.ros
+def test_a_finishing_node_ends_the_loop_with_its_code(context: Any) -> None:
+    class Done:
+        exit_code: int | None = None
+
+    node = Done()
+
+    def finish(ctx: Any) -> None:
+        node.exit_code = 3
+
+    assert spin_until_done(_Executor(context, finish), [node], [False]) == 3
