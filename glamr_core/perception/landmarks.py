@@ -173,6 +173,17 @@ def refine_from_heatmap(
     return out, conf
 
 
+def roi_crop(rgb: np.ndarray, roi: PoseRoi) -> tuple[np.ndarray, FloatArray]:
+    """The landmark model's (256, 256, 3) uint8 input crop of ``roi`` (black outside the
+    image) and its (2, 3) affine (crop px -> image px)."""
+    a = roi_affine(roi, LANDMARK_INPUT)
+    crop = cv2.warpAffine(
+        rgb, a, (LANDMARK_INPUT, LANDMARK_INPUT),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT,
+    )  # fmt: skip
+    return crop, a
+
+
 class BlazePoseLandmarker:
     """The BlazePose full landmark model on rotated ROIs of an RGB image.
 
@@ -206,11 +217,7 @@ class BlazePoseLandmarker:
         """Landmarks of the person in ``roi``. rgb: (H, W, 3) uint8 RGB."""
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise InputDataError(f"expected an (H, W, 3) uint8 RGB image, got {rgb.shape}")
-        a = roi_affine(roi, LANDMARK_INPUT)
-        crop = cv2.warpAffine(
-            rgb, a, (LANDMARK_INPUT, LANDMARK_INPUT),
-            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_CONSTANT,
-        )  # fmt: skip
+        crop, a = roi_crop(rgb, roi)
         self._interp.set_tensor(self._in, (crop.astype(np.float32) * (1.0 / 255.0))[None])
         self._interp.invoke()
         raw = self._interp.get_tensor(self._lm).reshape(NUM_LANDMARKS, 5).astype(np.float64)

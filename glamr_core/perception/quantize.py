@@ -230,9 +230,9 @@ def landmark_crops(video: Path, every: int = 40, stop: int | None = None) -> lis
     def capture(rgb: np.ndarray, roi: lmod.PoseRoi) -> lmod.PoseLandmarks:
         nonlocal n
         if n % every == 0:
-            a = lmod.roi_affine(roi, lmod.LANDMARK_INPUT)
-            size = (lmod.LANDMARK_INPUT, lmod.LANDMARK_INPUT)
-            crop = cv2.warpAffine(rgb, a, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+            crop, _ = lmod.roi_crop(rgb, roi)
+            # / 255 where the landmarker multiplies by 1 / 255: up to an ulp apart, and the
+            # committed ranges were made this way (changing it changes the derived file)
             crops.append((crop.astype(np.float32) / 255.0)[None])
         n += 1
         return run(rgb, roi)
@@ -247,10 +247,9 @@ def landmark_crops(video: Path, every: int = 40, stop: int | None = None) -> lis
 
 def main(argv: list[str] | None = None) -> int:
     from glamr_core.perception.models import (
-        POSE_LANDMARK_FULL,
+        POSE_LANDMARK_FULL_NOSEG,
         POSE_LANDMARK_INT8MID,
         model_path,
-        prune_outputs,
     )
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -271,8 +270,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     spans = list(POSE_LANDMARK_INT8MID.int8_ops)
-    src = model_path(POSE_LANDMARK_FULL).read_bytes()
-    folded = fold_weights(prune_outputs(src, POSE_LANDMARK_INT8MID.drop_outputs))
+    # the int8 file is derived from the pruned float one (the same drop_outputs)
+    assert POSE_LANDMARK_INT8MID.drop_outputs == POSE_LANDMARK_FULL_NOSEG.drop_outputs
+    folded = fold_weights(model_path(POSE_LANDMARK_FULL_NOSEG).read_bytes())
     crops = landmark_crops(args.calibrate, args.every, args.stop)
     ranges = calibrate(folded, spans, crops)
     doc = {
