@@ -15,6 +15,13 @@ table and writes ``docs/results/stage1_vtest.md`` and ``.json``:
 ``video --dither-seed N``) and writes one row per run with the spread over them
 (``docs/results/stage1_vtest_spread.md``): how far the figures move under a perturbation the
 size of a decoder's rounding.
+
+``--ceiling`` asks, frame by frame with no tracking, which of Stage I's ways of finding a person
+can find each ground-truth person at all (``docs/results/stage1_vtest_ceiling.md``): a coarse
+(HOG) box over the whole frame checked as Stage I checks it, BlazePose's detector on square
+crops centred on the true box, the landmark model on one upright ROI on the true box (the
+lost-track search), and the best of a grid of ROIs around it. The grid needs the true box, so
+it is a ceiling, not a method: it tells the landmark model's limit from the proposals' limit.
 """
 
 from __future__ import annotations
@@ -27,11 +34,31 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 from glamr_core.errors import InputDataError
 from glamr_core.paths import data_file, repo_root
 from glamr_core.perception.gt_tool import score
-from glamr_core.perception.video import run_bag, run_video
+from glamr_core.perception.landmarks import PoseLandmarks, PoseRoi, roi_from_detection
+from glamr_core.perception.stage1 import Stage1, Stage1Config, person_box
+from glamr_core.perception.tracker import iou_matrix
+from glamr_core.perception.video import (
+    add_landmark_model_argument,
+    iter_frames,
+    run_bag,
+    run_video,
+)
+from glamr_core.types import FloatArray
+
+# --ceiling's ROI grid around a true box: centre offsets (x height), vertical offsets of the
+# ROI centre from 0.5 height below the top (x height), ROI sides (x height): 105 ROIs
+CEILING_GRID = (
+    (-0.15, -0.1, -0.05, 0.0, 0.05, 0.1, 0.15),
+    (-0.05, 0.0, 0.05),
+    (1.1, 1.2, 1.35, 1.5, 1.7),
+)
+CEILING_CROPS = (1.3, 1.6, 1.8)  # detector crop sides (x height): crop_scale, track, retry
+CEILING_PATHS = ("hog_check", "detector_crop", "box_roi", "any_of_those", "roi_grid")
 
 
 def summarise(run: dict[str, Any], gt: dict[str, Any] | None) -> dict[str, Any]:
@@ -249,7 +276,16 @@ def main(argv: list[str] | None = None) -> int:
         "ground truth: one row each and their min / median / max, written to --out (default "
         "docs/results/stage1_vtest_spread)",
     )
+    parser.add_argument(
+        "--ceiling",
+        action="store_true",
+        help="which ways of finding a person can find each ground-truth person at all, frame "
+        "by frame without tracking (about 1 min here); written to --out (default "
+        "docs/results/stage1_vtest_ceiling)",
+    )
+    add_landmark_model_argument(parser)
     args = parser.parse_args(argv)
+    config = Stage1Config(landmark_model=args.landmark_model)
     cmd = "python -m glamr_core.perception.bench " + " ".join(
         sys.argv[1:] if argv is None else argv
     )
@@ -259,6 +295,15 @@ def main(argv: list[str] | None = None) -> int:
         sp["command"] = cmd.strip()
         text = spread_table(sp)
         _write(args.out or "stage1_vtest_spread", sp, f"{sp['video']}: spread over runs", text)
+        return 0
+    if args.ceiling:
+        video = args.video if args.video is not None else data_file("videos/vtest.avi")
+        cl = ceiling(video, json.loads(args.gt.read_text()), config)
+        cl["landmark_model"] = args.landmark_model
+        cl["command"] = cmd.strip()
+        title = f"{video.name}: what can be found ({args.landmark_model} landmark model)"
+        _write(args.out or "stage1_vtest_ceiling", cl, title,
+               ceiling_table(cl))  # fmt: skip
         return 0
     if args.fit_costs is not None:
         fit = fit_work_costs([json.loads(f.read_text()) for f in args.fit_costs])
@@ -270,13 +315,13 @@ def main(argv: list[str] | None = None) -> int:
         if "camera_info_used" in run:
             gt = None
     elif args.bag is not None:
-        run = run_bag(args.bag)
+        run = run_bag(args.bag, config=config)
         gt = None
         if args.save_run is not None:
             args.save_run.write_text(json.dumps(run))
     else:
         video = args.video if args.video is not None else data_file("videos/vtest.avi")
-        run = run_video(video, 10.0)
+        run = run_video(video, 10.0, config=config)
         if args.save_run is not None:
             args.save_run.write_text(json.dumps(run))
     s = summarise(run, gt)
@@ -287,6 +332,121 @@ def main(argv: list[str] | None = None) -> int:
     )
     _write(args.out or "stage1_vtest", s, Path(run["video"]).name, text)
     return 0
+
+
+def ceiling(
+    video: Path,
+    gt: dict[str, Any],
+    config: Stage1Config | None = None,
+    grid: tuple[tuple[float, ...], ...] = CEILING_GRID,
+    min_height: float = 80.0,
+) -> dict[str, Any]:
+    """For each ground-truth person at least ``min_height`` tall (not flagged occluded), on
+    each annotated frame alone: which ways of finding people (see the module docstring) give
+    landmarks (pose flag >= ``min_pose_score``) whose person box matches theirs. Per frame and
+    way, all the person boxes the way gave are assigned one-to-one to all the frame's true
+    boxes at IoU >= 0.5, as ``gt_tool.score`` does (one skeleton over two people counts for
+    one of them only). Returns per-way counts, each person's best IoU per way, and the people
+    none of the real ways finds."""
+    stage = Stage1(config)
+    want = {int(f) for f in gt["frames"]}
+    rows: list[dict[str, Any]] = []
+    found = dict.fromkeys(CEILING_PATHS, 0)
+    for i, bgr in enumerate(iter_frames(video, max(want) + 1)):
+        if i not in want:
+            continue
+        rgb = np.ascontiguousarray(bgr[:, :, ::-1])
+        g = gt["frames"][str(i)]
+        gb = np.array([p["box"] for p in g], dtype=float).reshape(-1, 4)
+        tall = np.array(
+            [p["box"][3] - p["box"][1] >= min_height and not p.get("occluded", False) for p in g],
+            dtype=bool,
+        )
+        if not tall.any():
+            continue
+        coarse, _ = stage.coarse.detect(bgr, None)
+        boxes: dict[str, list[FloatArray]] = {k: [] for k in CEILING_PATHS}
+        boxes["hog_check"] = _person_boxes(stage, [stage._check_coarse_box(rgb, b, [])[0]
+                                                   for b in coarse])  # fmt: skip
+        for j in np.flatnonzero(tall):
+            for k, v in _ceiling_person(stage, rgb, gb[j], grid).items():
+                boxes[k] += v
+        boxes["any_of_those"] = boxes["hog_check"] + boxes["detector_crop"] + boxes["box_roi"]
+        boxes["roi_grid"] += boxes["box_roi"]
+        matched = {}
+        for k in CEILING_PATHS:
+            pb = np.array(boxes[k]).reshape(-1, 4)
+            m = iou_matrix(gb, pb)
+            r, c = linear_sum_assignment(-m) if m.size else ([], [])
+            matched[k] = {int(a) for a, b in zip(r, c, strict=True) if m[a, b] >= 0.5}
+            found[k] += sum(1 for j in matched[k] if tall[j])
+        arrays = {k: np.array(v).reshape(-1, 4) for k, v in boxes.items()}
+        for j in np.flatnonzero(tall):
+            rows.append({
+                "frame": i, "id": g[j]["id"], "height": float(gb[j, 3] - gb[j, 1]),
+                "best_iou": {k: float(iou_matrix(gb[j][None], a).max(initial=0.0))
+                             for k, a in arrays.items()},
+                "found": [k for k in CEILING_PATHS if j in matched[k]],
+            })  # fmt: skip
+    return {
+        "video": str(video),
+        "people": len(rows),
+        "found": found,
+        "recall": {k: v / max(len(rows), 1) for k, v in found.items()},
+        "grid_rois": len(grid[0]) * len(grid[1]) * len(grid[2]),
+        "missed_by_every_real_way": [
+            {"frame": r["frame"], "id": r["id"], "best_iou": r["best_iou"]}
+            for r in rows
+            if "any_of_those" not in r["found"]
+        ],
+        "rows": rows,
+    }
+
+
+def _person_boxes(stage: Stage1, lms: list[PoseLandmarks | None]) -> list[FloatArray]:
+    c = stage.config
+    return [person_box(lm, c.box_pad) for lm in lms
+            if lm is not None and lm.pose_score >= c.min_pose_score]  # fmt: skip
+
+
+def _ceiling_person(
+    stage: Stage1, rgb: np.ndarray, box: FloatArray, grid: tuple[tuple[float, ...], ...]
+) -> dict[str, list[FloatArray]]:
+    """The person boxes that the person-centred ways of :func:`ceiling` give around the true
+    ``box`` (4,)."""
+    h = float(box[3] - box[1])
+    cx, cy = float(box[0] + box[2]) / 2, float(box[1] + box[3]) / 2
+
+    def at(dx: float, dy: float, side: float) -> PoseLandmarks:
+        roi = PoseRoi(cx + dx * h, float(box[1]) + (0.5 + dy) * h, side * h, 0.0)
+        return stage.landmarker.run(rgb, roi)
+
+    dets = [d for k in CEILING_CROPS for d in stage.detector.detect_crop(rgb, cx, cy, k * h)]
+    rois = [(dx, dy, side) for dx in grid[0] for dy in grid[1] for side in grid[2]]
+    return {
+        "detector_crop": _person_boxes(
+            stage, [stage.landmarker.run(rgb, roi_from_detection(d)) for d in dets]
+        ),
+        "box_roi": _person_boxes(stage, [at(0.0, 0.05, 1.35)]),  # Stage I's search ROI
+        "roi_grid": _person_boxes(stage, [at(*r) for r in rois]),
+    }
+
+
+def ceiling_table(cl: dict[str, Any]) -> str:
+    what = {
+        "hog_check": "a HOG box (whole frame) checked as Stage I checks it",
+        "detector_crop": "BlazePose's detector on crops of "
+        + " / ".join(f"{s:g}" for s in CEILING_CROPS) + " x height on the true box",
+        "box_roi": "the landmark model on one upright ROI on the true box (1.35 x height)",
+        "any_of_those": "any of the three above",
+        "roi_grid": f"the best of {cl['grid_rois']} ROIs around the true box (needs the truth)",
+    }
+    lines = ["| way of finding the person (one frame, no tracking) | found | recall |",
+             "|---|---|---|"]  # fmt: skip
+    for k in CEILING_PATHS:
+        lines.append(f"| {what[k]} | {cl['found'][k]} / {cl['people']} | {cl['recall'][k]:.3f} |")
+    missed = ", ".join(f"{m['frame']} {m['id']}" for m in cl["missed_by_every_real_way"])
+    return "\n".join(lines) + f"\n\nFound by none of the first three: {missed or 'none'}"
 
 
 def _write(out: Path | str, doc: dict[str, Any], title: str, text: str) -> None:

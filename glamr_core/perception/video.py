@@ -192,6 +192,16 @@ def run_bag(
     }
 
 
+def add_landmark_model_argument(parser: argparse.ArgumentParser) -> None:
+    """``--landmark-model``, for the commands that run Stage I."""
+    parser.add_argument(
+        "--landmark-model",
+        choices=sorted(LANDMARK_MODELS),
+        default=Stage1Config.landmark_model,
+        help="Stage1Config.landmark_model (default %(default)s)",
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("video", type=Path, help="a video file or a recorded image bag")
@@ -206,12 +216,7 @@ def main(argv: list[str] | None = None) -> int:
         help="add noise in [-1, 1] grey levels (seed N) to every frame of a video file, to "
         "measure how far the figures move under a perturbation that size (bench --spread)",
     )
-    parser.add_argument(
-        "--landmark-model",
-        choices=sorted(LANDMARK_MODELS),
-        default=Stage1Config.landmark_model,
-        help="Stage1Config.landmark_model (default %(default)s)",
-    )
+    add_landmark_model_argument(parser)
     args = parser.parse_args(argv)
     config = Stage1Config(landmark_model=args.landmark_model)
     is_bag = args.video.is_dir() or args.video.suffix == ".mcap"

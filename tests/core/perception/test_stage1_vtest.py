@@ -174,3 +174,29 @@ def test_edge_tile_gate_skips_visits_over_budget_and_keeps_their_turn() -> None:
         Stage1Config(edge_tile_budget_ms=-1.0)
     with pytest.raises(ConfigError):
         WorkCosts(landmark_ms=float("nan"))
+
+
+def test_ceiling_tells_what_each_way_of_finding_people_can_find(tmp_path: Path) -> None:
+    """bench --ceiling on vtest frames 0 and 39: the five people who stand clear are found by
+    the real ways; the paper talker of frame 39 (half behind the sign he holds, beside the
+    jeans talker) by none of them, only by an ROI placed with the true box's help."""
+    from glamr_core.perception.bench import main
+
+    gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
+    sub = tmp_path / "gt.json"
+    sub.write_text(json.dumps({"frames": {k: gt["frames"][k] for k in ("0", "39")}}))
+    out = tmp_path / "ceiling"
+    assert main(["--ceiling", "--gt", str(sub), "--out", str(out)]) == 0
+    cl = json.loads(out.with_suffix(".json").read_text())
+    assert cl["people"] == 6  # >= 80 px: 2 in frame 0, 4 in frame 39 (?39_A2? is 79 px)
+    assert [(m["frame"], m["id"]) for m in cl["missed_by_every_real_way"]] == [
+        (39, "paper_talker")
+    ]
+    assert cl["found"]["any_of_those"] == 5 and cl["found"]["roi_grid"] == 6
+    for r in cl["rows"]:
+        b = r["best_iou"]
+        assert b["any_of_those"] == max(b["hog_check"], b["detector_crop"], b["box_roi"])
+        assert b["roi_grid"] >= b["box_roi"]
+        assert ("any_of_those" in r["found"]) == (r["id"] != "paper_talker")
+        assert "roi_grid" in r["found"]
+    assert "Found by none of the first three: 39 paper_talker" in out.with_suffix(".md").read_text()
