@@ -34,11 +34,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from glamr_core.errors import InputDataError
 from glamr_core.paths import data_file, repo_root
-from glamr_core.perception.gt_tool import score
+from glamr_core.perception.gt_tool import match_boxes, score
 from glamr_core.perception.landmarks import PoseLandmarks, PoseRoi, roi_from_detection
 from glamr_core.perception.stage1 import Stage1, Stage1Config, person_box
 from glamr_core.perception.tracker import iou_matrix
@@ -373,14 +372,10 @@ def ceiling(
                 boxes[k] += v
         boxes["any_of_those"] = boxes["hog_check"] + boxes["detector_crop"] + boxes["box_roi"]
         boxes["roi_grid"] += boxes["box_roi"]
-        matched = {}
-        for k in CEILING_PATHS:
-            pb = np.array(boxes[k]).reshape(-1, 4)
-            m = iou_matrix(gb, pb)
-            r, c = linear_sum_assignment(-m) if m.size else ([], [])
-            matched[k] = {int(a) for a, b in zip(r, c, strict=True) if m[a, b] >= 0.5}
-            found[k] += sum(1 for j in matched[k] if tall[j])
         arrays = {k: np.array(v).reshape(-1, 4) for k, v in boxes.items()}
+        matched = {k: set(match_boxes(gb, arrays[k])) for k in CEILING_PATHS}
+        for k in CEILING_PATHS:
+            found[k] += sum(1 for j in matched[k] if tall[j])
         for j in np.flatnonzero(tall):
             rows.append({
                 "frame": i, "id": g[j]["id"], "height": float(gb[j, 3] - gb[j, 1]),
@@ -427,7 +422,7 @@ def _ceiling_person(
         "detector_crop": _person_boxes(
             stage, [stage.landmarker.run(rgb, roi_from_detection(d)) for d in dets]
         ),
-        "box_roi": _person_boxes(stage, [at(0.0, 0.05, 1.35)]),  # Stage I's search ROI
+        "box_roi": _person_boxes(stage, [stage._landmarks_in_box(rgb, box, loose=False)]),
         "roi_grid": _person_boxes(stage, [at(*r) for r in rois]),
     }
 

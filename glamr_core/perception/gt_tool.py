@@ -29,6 +29,7 @@ from scipy.optimize import linear_sum_assignment
 from glamr_core.perception.detector import HogConfig, HogPeopleDetector
 from glamr_core.perception.tracker import iou_matrix
 from glamr_core.perception.video import iter_frames, read_frames
+from glamr_core.types import FloatArray
 
 
 def parse_frames(spec: str) -> list[int]:
@@ -112,6 +113,14 @@ def draw(
     return written
 
 
+def match_boxes(gt_boxes: FloatArray, boxes: FloatArray, iou: float = 0.5) -> dict[int, int]:
+    """One-to-one assignment of ``boxes`` (M, 4) to ``gt_boxes`` (N, 4) that maximises the
+    total IoU (Hungarian); the pairs at IoU >= ``iou``, as {gt row: box row}."""
+    m = iou_matrix(gt_boxes, boxes)
+    rows, cols = linear_sum_assignment(-m) if m.size else ([], [])
+    return {int(r): int(c) for r, c in zip(rows, cols, strict=True) if m[r, c] >= iou}
+
+
 def score(
     run: dict[str, Any],
     gt: dict[str, Any],
@@ -138,9 +147,7 @@ def score(
         pred = [p for p in run["records"][int(fs)]["people"] if p["visible"]]
         gb = np.array([p["box"] for p in g], dtype=float).reshape(-1, 4)
         pb = np.array([p["box"] for p in pred], dtype=float).reshape(-1, 4)
-        m = iou_matrix(gb, pb)
-        rows, cols = linear_sum_assignment(-m) if m.size else ([], [])
-        pairs = {int(r): int(c) for r, c in zip(rows, cols, strict=True) if m[r, c] >= iou}
+        pairs = match_boxes(gb, pb, iou)
         counted = np.array([not p.get("occluded", False) for p in g], dtype=bool)
         tall = ((gb[:, 3] - gb[:, 1]) >= min_height) & counted
         total_tall += int(tall.sum())
