@@ -20,7 +20,7 @@ pick_python() {
 }
 
 stamp_inputs() {
-  cd "$ROOT" && cat requirements.txt requirements-dev.txt setup.py package.xml \
+  cd "$ROOT" && cat requirements.txt requirements-dev.txt constraints.txt setup.py package.xml \
     scripts/bootstrap.sh scripts/build_msgs.sh scripts/fix_ros_cmake.py \
     $(find msg_schemas -type f | sort) | sha256sum | cut -d' ' -f1
 }
@@ -46,7 +46,9 @@ pipq() { "$VENV/bin/python" -m pip install --disable-pip-version-check -q "$@" 2
 pipq --upgrade pip
 # The requirements pin torch==2.13.0; on this project's machines the CPU build lies on disk.
 # Elsewhere set PIP_EXTRA_INDEX_URL to a CPU wheel index to avoid the large CUDA build.
-pipq -r "$ROOT/requirements.txt" -r "$ROOT/requirements-dev.txt"
+# constraints.txt holds the exact versions the tests last passed with (a newer numpy or mypy
+# from the registry must not turn a clean clone red overnight).
+pipq -r "$ROOT/requirements.txt" -r "$ROOT/requirements-dev.txt" -c "$ROOT/constraints.txt"
 "$VENV/bin/python" -c "import torch, rclpy, smplx, cv2, mcap, rosbags" \
   || { echo "bootstrap: dependency install failed (see pip output above)" >&2; exit 1; }
 bash "$ROOT/scripts/build_msgs.sh" "$VENV"

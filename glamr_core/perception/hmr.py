@@ -33,6 +33,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from glamr_core.body_model import load_smpl_arrays, resolve_model_path
 from glamr_core.errors import InputDataError, ModelError
@@ -591,7 +592,7 @@ _BONE_B = np.array([b for _, b in SHAPE_BONES])
 _PARENT0 = np.array([max(q, 0) for q in SMPL_PARENTS])
 
 
-def _fk_levels() -> list[tuple[FloatArray, FloatArray]]:
+def _fk_levels() -> list[tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]]:
     """(joints, their parents) per depth of the SMPL tree, root excluded."""
     depth = [0] * 24
     for j in range(1, 24):
@@ -599,7 +600,8 @@ def _fk_levels() -> list[tuple[FloatArray, FloatArray]]:
     levels = []
     for d in range(1, max(depth) + 1):
         idx = [j for j in range(24) if depth[j] == d]
-        levels.append((np.array(idx), np.array([SMPL_PARENTS[j] for j in idx])))
+        par = [SMPL_PARENTS[j] for j in idx]
+        levels.append((np.array(idx, dtype=np.intp), np.array(par, dtype=np.intp)))
     return levels
 
 

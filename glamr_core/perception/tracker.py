@@ -148,7 +148,8 @@ def appearance_feature(
         hist = cv2.calcHist([hsv], [0, 1, 2], None, list(bins), [0, 180, 0, 256, 0, 256])
         v = hist.reshape(-1).astype(np.float64)
         parts.append(v / max(v.sum(), 1e-9))
-    return np.concatenate(parts) / 2.0
+    out: FloatArray = np.concatenate(parts) / 2.0
+    return out
 
 
 class KalmanBox:

@@ -65,7 +65,12 @@ def test_committed_default_model_equals_a_fresh_build() -> None:
     with np.load(DEFAULT_MODEL_PATH) as z:
         assert set(fresh) <= set(z.files)
         for k, v in fresh.items():
-            np.testing.assert_array_equal(z[k], v, err_msg=k)
+            assert z[k].shape == v.shape and z[k].dtype == v.dtype, k
+            if np.issubdtype(v.dtype, np.floating):
+                # to rounding: numpy releases differ in the last bits of the same sums
+                np.testing.assert_allclose(z[k], v, rtol=0, atol=1e-12, err_msg=k)
+            else:
+                np.testing.assert_array_equal(z[k], v, err_msg=k)
     assert DEFAULT_MODEL_PATH.stat().st_size < 2_000_000
 
 
