@@ -22,14 +22,20 @@ can find each ground-truth person at all (``docs/results/stage1_vtest_ceiling.md
 crops centred on the true box, the landmark model on one upright ROI on the true box (the
 lost-track search), and the best of a grid of ROIs around it. The grid needs the true box, so
 it is a ceiling, not a method: it tells the landmark model's limit from the proposals' limit.
+
+``--model-speed`` times one run of each model file on this machine, with its CPU's vector
+extensions (``docs/results/stage1_model_speed.md``): the costs above scale with it, and the
+int8 landmark model gains only where the CPU has int8 dot-product instructions.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -38,7 +44,18 @@ import numpy as np
 from glamr_core.errors import InputDataError
 from glamr_core.paths import data_file, repo_root
 from glamr_core.perception.gt_tool import match_boxes, score
-from glamr_core.perception.landmarks import PoseLandmarks, PoseRoi, roi_from_detection
+from glamr_core.perception.landmarks import (
+    LANDMARK_MODELS,
+    PoseLandmarks,
+    PoseRoi,
+    roi_from_detection,
+)
+from glamr_core.perception.models import (
+    POSE_DETECTOR,
+    DerivedModelFile,
+    ModelFile,
+    load_interpreter,
+)
 from glamr_core.perception.stage1 import Stage1, Stage1Config, person_box
 from glamr_core.perception.tracker import iou_matrix
 from glamr_core.perception.video import (
@@ -102,9 +119,15 @@ def summarise(run: dict[str, Any], gt: dict[str, Any] | None) -> dict[str, Any]:
             "video": run["video"],
             "frames": run["frames"],
             "load_average_at_end": run["load_average"],
-            "python": platform.python_version(),
+            "versions": run.get("versions", {}),  # older run records lack them
         },
     }
+
+
+def _versions_text(versions: dict[str, str]) -> str:
+    if not versions:
+        return "not recorded in the run"
+    return ", ".join(f"{k} {v}" for k, v in versions.items())
 
 
 def fit_work_costs(runs: list[dict[str, Any]]) -> dict[str, float]:
@@ -160,6 +183,7 @@ def spread(runs: list[tuple[str, dict[str, Any]]], gt: dict[str, Any]) -> dict[s
                 "cpu_median": c["cpu_median"],
                 "cpu_p95": c["cpu_p95"],
                 "load_average_at_end": run["load_average"][0],
+                "versions": run.get("versions", {}),
             }
         )
     keys = (*SPREAD_KEYS, "cpu_median", "cpu_p95")
@@ -190,6 +214,8 @@ def spread_table(sp: dict[str, Any]) -> str:
             f"{st['id_switches'][f]:.0f} ({st['id_switches_within_reid_window'][f]:.0f}) | "
             f"{st['cpu_median'][f]:.1f} / {st['cpu_p95'][f]:.1f} | |"
         )
+    sets = sorted({_versions_text(r["versions"]) for r in sp["runs"]})
+    lines += ["", *(f"Software: {v}" for v in sets)]
     return "\n".join(lines)
 
 
@@ -282,12 +308,25 @@ def main(argv: list[str] | None = None) -> int:
         "by frame without tracking (about 1 min here); written to --out (default "
         "docs/results/stage1_vtest_ceiling)",
     )
+    parser.add_argument(
+        "--model-speed",
+        action="store_true",
+        help="CPU ms per run of each model file (landmarks float / int8mid, detector), one "
+        "thread, and the CPU's vector extensions: how this machine compares (seconds); "
+        "written to --out (default docs/results/stage1_model_speed)",
+    )
     add_landmark_model_argument(parser)
     args = parser.parse_args(argv)
     config = Stage1Config(landmark_model=args.landmark_model)
     cmd = "python -m glamr_core.perception.bench " + " ".join(
         sys.argv[1:] if argv is None else argv
     )
+    if args.model_speed:
+        ms = model_speed(config.model_dir)
+        ms["command"] = cmd.strip()
+        _write(args.out or "stage1_model_speed", ms, "this machine: model run costs",
+               model_speed_table(ms))  # fmt: skip
+        return 0
     if args.spread is not None:
         gt_s = json.loads(args.gt.read_text())
         sp = spread([(f.stem, json.loads(f.read_text())) for f in args.spread], gt_s)
@@ -327,7 +366,8 @@ def main(argv: list[str] | None = None) -> int:
     s["command"] = cmd.strip()
     text = table(s) + (
         f"\n\nIntrinsics from CameraInfo: {s['camera_info_used']}\n\n"
-        f"Load average at the end of the run: {s['run']['load_average_at_end']}"
+        f"Load average at the end of the run: {s['run']['load_average_at_end']}\n\n"
+        f"Software: {_versions_text(s['run']['versions'])}"
     )
     _write(args.out or "stage1_vtest", s, Path(run["video"]).name, text)
     return 0
@@ -442,6 +482,58 @@ def ceiling_table(cl: dict[str, Any]) -> str:
         lines.append(f"| {what[k]} | {cl['found'][k]} / {cl['people']} | {cl['recall'][k]:.3f} |")
     missed = ", ".join(f"{m['frame']} {m['id']}" for m in cl["missed_by_every_real_way"])
     return "\n".join(lines) + f"\n\nFound by none of the first three: {missed or 'none'}"
+
+
+def cpu_facts() -> dict[str, Any]:
+    """The CPU's name and the vector extensions that decide XNNPACK's kernels (int8 gains
+    most with AVX-512 VNNI or AVX-VNNI; with AVX2 alone int8mid is about as fast as float)."""
+    name, flags = platform.processor() or platform.machine(), set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name") and ":" in line:
+                name = line.split(":", 1)[1].strip()
+            elif line.startswith("flags") and ":" in line:
+                flags = set(line.split(":", 1)[1].split())
+                break
+    except OSError:
+        pass
+    isa = [f for f in ("avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "amx_int8")
+           if f in flags]  # fmt: skip
+    return {"cpu": name, "isa": isa, "cores": os.cpu_count()}
+
+
+def model_speed(model_dir: Path | None = None, runs: int = 100) -> dict[str, Any]:
+    """CPU ms per ``invoke`` of each model file Stage I runs, one thread, on a fixed input:
+    what one landmark or detector run costs on this machine, whatever the video."""
+    rng = np.random.default_rng(0)
+    files: dict[str, ModelFile | DerivedModelFile] = {
+        f"landmarks ({k})": m for k, m in LANDMARK_MODELS.items()
+    }
+    files["detector"] = POSE_DETECTOR
+    rows = []
+    for label, model in files.items():
+        interp = load_interpreter(model, model_dir, num_threads=1)
+        inp = interp.get_input_details()[0]
+        interp.set_tensor(inp["index"], rng.random(inp["shape"], dtype=np.float32))
+        interp.invoke()  # first run allocates and packs the weights
+        times = []
+        for _ in range(runs):
+            c0 = time.process_time()
+            interp.invoke()
+            times.append(1000.0 * (time.process_time() - c0))
+        rows.append({"model": label, "file": model.name, "runs": runs,
+                     "cpu_ms_median": float(np.median(times)),
+                     "cpu_ms_p90": float(np.percentile(times, 90))})  # fmt: skip
+    return {"models": rows, **cpu_facts(), "load_average_at_end": os.getloadavg()[0]}
+
+
+def model_speed_table(ms: dict[str, Any]) -> str:
+    lines = ["| model file | CPU ms per run, median / p90 |", "|---|---|"]
+    lines += [f"| {r['model']}: {r['file']} | {r['cpu_ms_median']:.2f} / {r['cpu_ms_p90']:.2f} |"
+              for r in ms["models"]]  # fmt: skip
+    isa = ", ".join(ms["isa"]) or "no AVX2"
+    cpu = f"CPU: {ms['cpu']} ({ms['cores']} cores; {isa}); load {ms['load_average_at_end']:.2f}"
+    return "\n".join([*lines, "", cpu])
 
 
 def _write(out: Path | str, doc: dict[str, Any], title: str, text: str) -> None:

@@ -15,8 +15,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
 import time
 from collections.abc import Iterator
+from importlib import metadata
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +74,22 @@ def dither(frames: Iterator[np.ndarray], seed: int, amplitude: int = 1) -> Itera
         yield np.clip(f.astype(np.int16) + noise, 0, 255).astype(np.uint8)
 
 
+#: the packages whose version moves Stage I's figures (decoding, HOG, the landmark runtime,
+#: numpy's rounding): one run's recall moved from 62 to 60 of 69 between two set-ups
+_VERSIONED = ("numpy", "opencv-python-headless", "ai-edge-litert", "scipy")
+
+
+def software_versions() -> dict[str, str]:
+    """Python's and the versions of the packages that move Stage I's figures."""
+    out = {"python": platform.python_version()}
+    for name in _VERSIONED:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
 def run_video(
     path: Path,
     fps: float,
@@ -105,6 +123,7 @@ def run_video(
         "frames": len(out),
         "dither_seed": dither_seed,
         "load_average": os.getloadavg(),
+        "versions": software_versions(),
         "records": out,
     }
 
@@ -188,6 +207,7 @@ def run_bag(
         "frames": len(out),
         "camera_info_used": used_info,
         "load_average": os.getloadavg(),
+        "versions": software_versions(),
         "records": out,
     }
 

@@ -96,3 +96,33 @@ def test_spread_scores_each_run_and_their_range(
     other = dict(_gt_run(gt, 0, None), video="other.avi")
     with pytest.raises(InputDataError, match="one video"):
         spread([("a", _gt_run(gt, 0, None)), ("o", other)], gt)
+
+
+def test_runs_record_the_package_versions_that_move_the_figures() -> None:
+    from glamr_core.paths import repo_root
+    from glamr_core.perception.bench import spread, spread_table, summarise
+    from glamr_core.perception.video import software_versions
+
+    v = software_versions()
+    assert v["numpy"] == np.__version__ and v["opencv-python-headless"] != "not installed"
+    gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
+    old, new = _gt_run(gt, 0, None), dict(_gt_run(gt, 0, 1), versions=v)
+    assert summarise(new, gt)["run"]["versions"] == v
+    assert summarise(old, gt)["run"]["versions"] == {}  # records made before they were kept
+    text = spread_table(spread([("old", old), ("new", new)], gt))
+    assert "Software: not recorded in the run" in text
+    assert f"numpy {np.__version__}" in text
+
+
+def test_model_speed_times_each_model_file_on_this_cpu() -> None:
+    from glamr_core.perception.bench import model_speed, model_speed_table
+
+    ms = model_speed(runs=3)
+    assert [r["model"] for r in ms["models"]] == [
+        "landmarks (float)", "landmarks (int8mid)", "detector"
+    ]  # fmt: skip
+    for r in ms["models"]:
+        assert r["runs"] == 3 and 0.1 < r["cpu_ms_median"] <= r["cpu_ms_p90"] < 10_000
+    assert set(ms["isa"]) <= {"avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "amx_int8"}
+    text = model_speed_table(ms)
+    assert "pose_landmark_full_noseg_int8mid.tflite" in text and "CPU: " in text
