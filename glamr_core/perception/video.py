@@ -74,8 +74,9 @@ def dither(frames: Iterator[np.ndarray], seed: int, amplitude: int = 1) -> Itera
         yield np.clip(f.astype(np.int16) + noise, 0, 255).astype(np.uint8)
 
 
-#: the packages whose version moves Stage I's figures (decoding, HOG, the landmark runtime,
-#: numpy's rounding): one run's recall moved from 62 to 60 of 69 between two set-ups
+#: the packages whose version can move Stage I's figures (decoding, HOG, the landmark runtime,
+#: numpy's rounding): the same code's undithered run found 62 of 69 under one set-up and 60
+#: under the next, whose packages and CPU both differed
 _VERSIONED = ("numpy", "opencv-python-headless", "ai-edge-litert", "scipy")
 
 
