@@ -6,12 +6,12 @@ PACKAGE = "glamr_ros"
 
 # One console entry point per node and tool. `glamr` is the umbrella command line.
 NODES = {
-    "glamr_bag_player": "glamr_ros.bag_player:main",
-    "glamr_recorder": "glamr_ros.recorder:main",
-    "glamr_tracker_hmr": "glamr_ros.tracker_hmr_node:main",
-    "glamr_infiller": "glamr_ros.infiller_node:main",
-    "glamr_traj_pred": "glamr_ros.traj_pred_node:main",
-    "glamr_optimizer": "glamr_ros.optimizer_node:main",
+    "glamr_bag_player": "glamr_ros.tools.bag_player:main",
+    "glamr_recorder": "glamr_ros.tools.recorder:main",
+    "glamr_tracker_hmr": "glamr_ros.nodes.tracker_hmr:main",
+    "glamr_infiller": "glamr_ros.nodes.infiller:main",
+    "glamr_traj_pred": "glamr_ros.nodes.traj_pred:main",
+    "glamr_optimizer": "glamr_ros.nodes.optimizer:main",
 }
 
 setup(
@@ -44,7 +44,7 @@ setup(
         "pyyaml",
     ],
     entry_points={
-        "console_scripts": ["glamr = glamr_ros.cli:main"]
+        "console_scripts": ["glamr = glamr_ros.tools.cli:main"]
         + [f"{name} = {target}" for name, target in NODES.items()],
     },
     license="Apache-2.0",

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from glamr_core.paths import data_file, repo_root
 from glamr_core.virtual_camera import AxisPath, CameraPath
-from glamr_ros.make_bag import MakeBagConfig, make_bag
+from glamr_ros.tools.make_bag import MakeBagConfig, make_bag
 
 VIDEO = "videos/vtest.avi"
 DEFAULT_OUT = repo_root() / "bags" / "demo"

@@ -1,5 +1,5 @@
 # Parameters of the GLAMR stage nodes: the one place for their defaults and descriptions.
-# glamr_ros/params.py declares them on each node from this file and maps them into the core
+# glamr_ros/graph/params.py declares them on each node from this file and maps them into the core
 # config dataclasses (glamr_core.stages, glamr_core.optimizer.config, glamr_core.perception).
 # Override per node in a launch file (`parameters:`) or on the command line (-p NAME:=VALUE).
 # An integer seed of -1 means "no seed" (decode from the prior mean, deterministic).

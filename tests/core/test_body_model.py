@@ -438,7 +438,7 @@ def test_official_pickle_layout_loads_without_chumpy(tmp_path: Path) -> None:
 
 
 def test_import_smpl_command(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from glamr_ros.cli import main
+    from glamr_ros.tools.cli import main
 
     arrays = random_smpl_like_arrays(n_v=150, seed=6)
     p = tmp_path / "SMPL_FAKE.pkl"

@@ -13,7 +13,7 @@ from glamr_core.synth.bags import read_sequence_bag, write_result_bag, write_seq
 from glamr_core.synth.bodyfns import joints_fn
 from glamr_core.synth.camera import CameraPathConfig
 from glamr_core.synth.scene import SequenceSpec, generate_sequence
-from glamr_ros import cli
+from glamr_ros.tools import cli
 from tests.core.synth.helpers import pool
 from tests.core.test_corpus import cmu_bvh_text
 

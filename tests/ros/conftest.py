@@ -1,4 +1,4 @@
-"""Fixtures for ROS graph tests: each graph in its own ROS domain (glamr_ros.testing)."""
+"""Fixtures for ROS graph tests: each graph in its own ROS domain (glamr_ros.graph.session)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from glamr_ros.testing import RosGraph
+from glamr_ros.graph.session import RosGraph
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -12,7 +12,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
-from glamr_ros import lockstep
+from glamr_ros.graph import lockstep
 
 
 def main() -> int:

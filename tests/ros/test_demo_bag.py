@@ -18,7 +18,7 @@ from glamr_core import bagio, imageconv
 from glamr_core.geometry import quaternion_to_matrix, rotation_angle
 from glamr_core.paths import data_dir
 from glamr_core.virtual_camera import AxisPath, CameraPath
-from glamr_ros.make_bag import (
+from glamr_ros.tools.make_bag import (
     COMPRESSED_TOPIC,
     GT_FRAME_ID,
     GT_INFO_TOPIC,

@@ -1,6 +1,6 @@
 """The GLAMR node graph over real DDS: stages II-IV vs the in-process chain, faults, outputs.
 
-Every graph runs in its own ROS domain (glamr_ros.testing). Observation-level bags are made
+Every graph runs in its own ROS domain (glamr_ros.graph.session). Observation-level bags are made
 here from the synthetic benchmark's generator (test skeleton, procedural motions).
 """
 
@@ -26,7 +26,7 @@ from glamr_core.evaluation import score_sequence
 from glamr_core.stages import InfillerStage, StreamingChain, TrajectoryStage
 from glamr_core.synth.bags import read_result_bag, read_sequence_bag, write_sequence_bag
 from glamr_core.synth.scene import SequenceSpec, generate_sequence
-from glamr_ros import run_offline
+from glamr_ros.tools import run_offline
 from tests.core.synth.helpers import joints_fn, pool
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -218,7 +218,7 @@ def _start_run_playing(
     """``glamr run`` of an 8 s, 240-frame one-person synthetic bag at rate 1 in a subprocess,
     returned once the player has matched its subscribers (frames are flowing)."""
     bag = _synth_bag(tmp_path / "seq", seconds=8.0, people=1)
-    cmd = [sys.executable, "-m", "glamr_ros.cli", "run", str(bag), "--out", str(out),
+    cmd = [sys.executable, "-m", "glamr_ros.tools.cli", "run", str(bag), "--out", str(out),
            "--quiet", "--no-video", *extra, "--param", "bag_player.rate:=1.0"]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=start_new_session)  # fmt: skip

@@ -13,8 +13,8 @@ import pytest
 from std_msgs.msg import String
 
 from glamr_core.errors import ConfigError, GraphError
-from glamr_ros.launcher import load_launch_file, parse_launch
-from glamr_ros.rosenv import PYTHON
+from glamr_ros.graph.launcher import load_launch_file, parse_launch
+from glamr_ros.graph.rosenv import PYTHON
 from tests.ros.conftest import ROOT, GraphFactory
 
 REPORTER = "tests.ros.graph_nodes:ParamReporter"
@@ -40,7 +40,7 @@ def test_arguments_substitute_with_yaml_types_and_defaults() -> None:
         {"who": "bob"},
     )
     (node,) = spec.nodes
-    assert node.target == "glamr_ros.demo_nodes:Talker"
+    assert node.target == "glamr_ros.nodes.demo:Talker"
     assert node.parameters == {"use_sim_time": True, "rate_hz": 2.5, "message": "hi bob"}
 
 
@@ -76,7 +76,7 @@ def test_composed_mode_puts_node_classes_in_one_container() -> None:
             "mode": "composed",
             "nodes": [
                 {"name": "a", "node": "talker"},
-                {"name": "b", "entry": "glamr_ros.demo_nodes:listener_main"},
+                {"name": "b", "entry": "glamr_ros.nodes.demo:listener_main"},
             ],
         }
     )
@@ -115,7 +115,7 @@ def test_parameters_namespace_and_remappings_reach_the_node(ros_graph: GraphFact
                 # an entry point (console main) gets the same treatment through --ros-args
                 {
                     "name": "talk",
-                    "entry": "glamr_ros.demo_nodes:talker_main",
+                    "entry": "glamr_ros.nodes.demo:talker_main",
                     "namespace": "/ns2",
                     "parameters": {"message": "via entry", "rate_hz": 20.0},
                 },
@@ -287,7 +287,7 @@ def test_ctrl_c_on_glamr_launch_stops_every_node_cleanly(tmp_path: Path) -> None
     """The real CLI: SIGINT (what Ctrl-C sends) -> every node stopped, exit status 0."""
     launch_file = ROOT / "glamr_ros" / "launch" / "talker_listener.yaml"
     proc = subprocess.Popen(
-        [PYTHON, "-m", "glamr_ros.cli", "launch", str(launch_file), "count:=0",
+        [PYTHON, "-m", "glamr_ros.tools.cli", "launch", str(launch_file), "count:=0",
          "--log-dir", str(tmp_path / "logs")],
         cwd=ROOT,
         stdout=subprocess.PIPE,
@@ -334,7 +334,7 @@ def test_a_second_ctrl_c_escalates_at_once(tmp_path: Path) -> None:
         )
     )
     proc = subprocess.Popen(
-        [PYTHON, "-m", "glamr_ros.cli", "launch", str(launch_file)],
+        [PYTHON, "-m", "glamr_ros.tools.cli", "launch", str(launch_file)],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     assert proc.stdout is not None

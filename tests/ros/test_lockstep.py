@@ -1,4 +1,4 @@
-"""glamr_ros.lockstep.FlowWindow: the player's in-flight bookkeeping (no DDS)."""
+"""glamr_ros.graph.lockstep.FlowWindow: the player's in-flight bookkeeping (no DDS)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from glamr_ros.lockstep import FlowWindow, decode_done, encode_done
+from glamr_ros.graph.lockstep import FlowWindow, decode_done, encode_done
 
 
 def test_window_fills_and_cumulative_ack_frees_it() -> None:

@@ -14,8 +14,8 @@ import pytest
 from glamr_core import bagio, imageconv
 from glamr_core.geometry import quaternion_to_matrix
 from glamr_core.virtual_camera import AxisPath, CameraPath, view_inside, virtual_intrinsics
-from glamr_ros import cli
-from glamr_ros.make_bag import (
+from glamr_ros.tools import cli
+from glamr_ros.tools.make_bag import (
     COMPRESSED_TOPIC,
     DEFAULT_START_STAMP_NS,
     GT_FRAME_ID,

@@ -1,4 +1,4 @@
-"""glamr_ros.node_runner.spin_until_done: how the spin loop ends."""
+"""glamr_ros.graph.node_runner.spin_until_done: how the spin loop ends."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from typing import Any
 
 import pytest
 
-from glamr_ros.node_runner import spin_until_done
+from glamr_ros.graph.node_runner import spin_until_done
 
 
 class _Executor:

@@ -1,4 +1,5 @@
-"""glamr_ros.params: the YAML defaults map into the core configs without drifting from them."""
+"""glamr_ros.graph.params: the YAML defaults map into the core configs without drifting from
+them."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import pytest
 
 from glamr_core.errors import ConfigError
 from glamr_core.perception.stage1 import Stage1Config
-from glamr_ros.params import defaults, stage1_config
+from glamr_ros.graph.params import defaults, stage1_config
 
 
 def test_tracker_hmr_defaults_are_the_core_defaults() -> None:

@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
 from glamr_core import bagio
-from glamr_ros.rosenv import PYTHON, RosEnv, lease_domain
+from glamr_ros.graph.rosenv import PYTHON, RosEnv, lease_domain
 from tests.bag_helpers import IMAGE_TOPIC, T0_NS, image_msg, write_image_bag
 
 pytestmark = pytest.mark.ros
@@ -55,7 +55,7 @@ def _finish(proc: subprocess.Popen[str], timeout: float) -> tuple[int, str, str]
 
 
 def _glamr(*args: str) -> list[str]:
-    return ["-m", "glamr_ros.cli", *args]
+    return ["-m", "glamr_ros.tools.cli", *args]
 
 
 def test_lockstep_300_frames_reach_recorder_and_slow_sink_in_order_byte_identical(
@@ -71,7 +71,14 @@ def test_lockstep_300_frames_reach_recorder_and_slow_sink_in_order_byte_identica
     )
     # A consumer that needs 15 ms per frame: it must still get all of them.
     sink = _start(
-        ["-m", "glamr_ros.frame_sink", "--report", str(tmp_path / "sink.json"), "--delay", "0.015"],
+        [
+            "-m",
+            "glamr_ros.tools.frame_sink",
+            "--report",
+            str(tmp_path / "sink.json"),
+            "--delay",
+            "0.015",
+        ],
         env,
     )
     play = _start(
@@ -114,7 +121,8 @@ def test_rate_1_publication_follows_recorded_stamps(tmp_path: Path, env: dict[st
     n, fps = 90, 30.0
     stamps = write_image_bag(tmp_path / "in", n, fps=fps)
     sink = _start(
-        ["-m", "glamr_ros.frame_sink", "--report", str(tmp_path / "sink.json"), "--no-ack"], env
+        ["-m", "glamr_ros.tools.frame_sink", "--report", str(tmp_path / "sink.json"), "--no-ack"],
+        env,
     )
     play = _start(_glamr("play", str(tmp_path / "in"), "--wait-subscribers", "1"), env)
     code, out, err = _finish(play, 60)
@@ -143,7 +151,14 @@ def test_rate_1_publication_follows_recorded_stamps(tmp_path: Path, env: dict[st
 def test_topic_selection_remap_offset_and_duration(tmp_path: Path, env: dict[str, str]) -> None:
     stamps = write_image_bag(tmp_path / "in", 30, fps=10.0, height=24, width=32)
     sink = _start(
-        ["-m", "glamr_ros.frame_sink", "--topic", "/cam/img", "--report", str(tmp_path / "s.json")],
+        [
+            "-m",
+            "glamr_ros.tools.frame_sink",
+            "--topic",
+            "/cam/img",
+            "--report",
+            str(tmp_path / "s.json"),
+        ],
         env,
     )
     play = _start(

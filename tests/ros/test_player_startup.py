@@ -16,9 +16,9 @@ from pathlib import Path
 import pytest
 
 from glamr_core import bagio
-from glamr_ros import lockstep
-from glamr_ros.make_bag import COMPRESSED_TOPIC, GT_INFO_TOPIC
-from glamr_ros.rosenv import RosEnv, lease_domain
+from glamr_ros.graph import lockstep
+from glamr_ros.graph.rosenv import RosEnv, lease_domain
+from glamr_ros.tools.make_bag import COMPRESSED_TOPIC, GT_INFO_TOPIC
 from tests.bag_helpers import IMAGE_TOPIC, write_image_bag
 from tests.ros.test_player_recorder import _finish, _glamr, _start, env
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from glamr_core.errors import ConfigError
-from glamr_ros.rosenv import (
+from glamr_ros.graph.rosenv import (
     AUTO_DOMAIN_RANGE,
     FASTDDS_PROFILE,
     PYTHON,
@@ -35,7 +35,7 @@ def test_concurrent_leases_get_distinct_domains_and_released_ones_are_reused(
 
 def test_a_lease_held_by_another_process_is_skipped(tmp_path: Path) -> None:
     code = (
-        "import time; from pathlib import Path; from glamr_ros.rosenv import lease_domain;"
+        "import time; from pathlib import Path; from glamr_ros.graph.rosenv import lease_domain;"
         f"lease = lease_domain(Path({str(tmp_path)!r})); print(lease.domain_id, flush=True);"
         "time.sleep(30)"
     )

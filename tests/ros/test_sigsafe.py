@@ -1,6 +1,6 @@
 """Ctrl-C of the recorder while it subscribes to a topic that just appeared: exit 0, bag whole.
 
-Before glamr_ros.sigsafe the recorder died with SIGSEGV (exit -11, rclpy 7.1's deferred signal
+Before glamr_ros.graph.sigsafe the recorder died with SIGSEGV (exit -11, rclpy 7.1's deferred signal
 thread triggering a freed guard condition) in 8 of 50 such runs and with exit -2 (CPython's
 unhandled-KeyboardInterrupt flag, set by an interrupted exec()) in 11 of 30 runs interrupted
 within 0.5 s.
@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from glamr_ros.rosenv import PYTHON, RosEnv, lease_domain
-from glamr_ros.sigsafe import StopSignals
+from glamr_ros.graph.rosenv import PYTHON, RosEnv, lease_domain
+from glamr_ros.graph.sigsafe import StopSignals
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -58,7 +58,7 @@ def test_recorder_survives_sigint_while_a_new_topic_is_being_subscribed(tmp_path
             for i in range(20):
                 out = tmp_path / f"out{i}"
                 rec = subprocess.Popen(
-                    [PYTHON, "-m", "glamr_ros.recorder", "--ros-args", "-p", f"out:={out}",
+                    [PYTHON, "-m", "glamr_ros.tools.recorder", "--ros-args", "-p", f"out:={out}",
                      "-p", "stop_on_done:=false", "-r", f"__node:=rec{i}"],
                     env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                 )  # fmt: skip

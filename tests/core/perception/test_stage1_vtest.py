@@ -68,7 +68,7 @@ def test_whole_video_recall_and_identities_do_not_regress() -> None:
 
 def test_bag_run_uses_camera_info(tmp_path: Path) -> None:
     from glamr_core.virtual_camera import AxisPath, CameraPath
-    from glamr_ros.make_bag import MakeBagConfig, make_bag
+    from glamr_ros.tools.make_bag import MakeBagConfig, make_bag
 
     bag = tmp_path / "pan"
     make_bag(

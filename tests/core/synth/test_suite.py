@@ -59,7 +59,7 @@ def test_suite_sequence_regenerates_byte_identical(tmp_path: Path) -> None:
 def test_eval_suite_one_sequence(tmp_path: Path) -> None:
     import json
 
-    from glamr_ros import cli
+    from glamr_ros.tools import cli
 
     try:
         corpus_pool(build=False)

@@ -38,7 +38,7 @@ from glamr_core.paths import build_dir
 #: This venv's Python: the interpreter every ROS child process must use.
 PYTHON = sys.executable
 #: The Fast DDS profile every GLAMR process loads.
-FASTDDS_PROFILE = Path(__file__).resolve().parent / "config" / "fastdds_profile.xml"
+FASTDDS_PROFILE = Path(__file__).resolve().parents[1] / "config" / "fastdds_profile.xml"
 #: Domain ids leased automatically (0 is everybody's default; ids above 101 collide with
 #: ephemeral ports on Linux for Fast DDS' port formula).
 AUTO_DOMAIN_RANGE = range(1, 101)

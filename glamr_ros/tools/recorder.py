@@ -11,7 +11,7 @@ are all best-effort is subscribed best-effort (otherwise they would not match). 
 down; messages the player promised but that never arrived are counted as drops (printed, and
 on /diagnostics), not an error.
 
-Start-up handshake (:mod:`glamr_ros.lockstep`): on the player's plan message the recorder
+Start-up handshake (:mod:`glamr_ros.graph.lockstep`): on the player's plan message the recorder
 subscribes at once to every planned topic it records (types from the plan, no graph
 discovery needed) and declares them on /glamr/lockstep/ready, so the player sends nothing
 before these subscriptions are matched: the first message of every topic is recorded.
@@ -24,7 +24,7 @@ before any header stamp waits for the first one, or gets its receive time if non
 the player's done message or the end).
 
 Lockstep: with ``lockstep`` it acks every message of ``frame_topic`` after writing it (see
-:mod:`glamr_ros.lockstep`), so player -> recorder is a lockstep pair.
+:mod:`glamr_ros.graph.lockstep`), so player -> recorder is a lockstep pair.
 
 Stops (and finalises the bag: MCAP summary + metadata.yaml) on SIGINT / SIGTERM, when
 ``expected_frames`` frames are recorded, when the player's done message has arrived and every
@@ -55,15 +55,15 @@ from std_msgs.msg import String
 
 from glamr_core import bagio
 from glamr_core.errors import BagError, ConfigError, GlamrError
-from glamr_ros import lockstep
-from glamr_ros.bag_player import _msg_class, field_doc, spin_until_exit
-from glamr_ros.lockstep import QOS_DEPTH
-from glamr_ros.rosenv import FASTDDS_PROFILE
-from glamr_ros.sigsafe import (
+from glamr_ros.graph import lockstep
+from glamr_ros.graph.lockstep import QOS_DEPTH
+from glamr_ros.graph.rosenv import FASTDDS_PROFILE
+from glamr_ros.graph.sigsafe import (
     enable_faulthandler,
     install_stop_handlers,
     release_signal_handlers,
 )
+from glamr_ros.tools.bag_player import _msg_class, field_doc, spin_until_exit
 
 DISCOVERY_SETTLE_S = 1.5
 """A best-effort recorder publishes its final /diagnostics status no earlier than this many

@@ -23,9 +23,9 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from glamr_core import imageconv, msgconv
 from glamr_core.errors import InputDataError
 from glamr_core.types import CameraIntrinsics, FrameObservations
-from glamr_ros import params
-from glamr_ros.node_runner import node_main
-from glamr_ros.stage_node import StageNode
+from glamr_ros.graph import params
+from glamr_ros.graph.node_runner import node_main
+from glamr_ros.nodes.stage_node import StageNode
 
 IMAGE_TOPIC = "/camera/image_raw"
 COMPRESSED_TOPIC = "/camera/image_raw/compressed"

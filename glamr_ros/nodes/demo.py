@@ -12,7 +12,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
-from glamr_ros.node_runner import node_main
+from glamr_ros.graph.node_runner import node_main
 
 _QOS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
 

@@ -2,7 +2,7 @@
 (BodyMotionArray), via glamr_core.stages.InfillerStage (fixed lag ``lag``).
 
 Parameters: ``common`` + ``infiller`` of glamr_ros/config/glamr.yaml. Transport, lockstep,
-end of stream and /diagnostics: glamr_ros.stage_node.
+end of stream and /diagnostics: glamr_ros.nodes.stage_node.
 """
 
 from __future__ import annotations
@@ -14,9 +14,9 @@ from glamr_msgs.msg import BodyMotionArray, PersonObservationArray
 from glamr_core import msgconv
 from glamr_core.stages import InfillerStage
 from glamr_core.types import FrameBodyMotion, FrameObservations
-from glamr_ros import params
-from glamr_ros.node_runner import node_main
-from glamr_ros.stage_node import StageNode
+from glamr_ros.graph import params
+from glamr_ros.graph.node_runner import node_main
+from glamr_ros.nodes.stage_node import StageNode
 
 INPUT_TOPIC = "/glamr/observations"
 OUTPUT_TOPIC = "/glamr/body_motion"

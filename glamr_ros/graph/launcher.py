@@ -8,12 +8,12 @@ schema is documented in docs/launch.md; in short::
     mode: processes            # or composed: all class nodes in one process, one executor
     nodes:
       - name: player
-        node: bag_player       # a registered node class (glamr_ros.registry) or module:Class
+        node: bag_player       # a registered node class (glamr_ros.graph.registry) or module:Class
         parameters: {bag: $(arg bag), lockstep: true}
         remappings: {/camera/image_raw: /cam/image}
         on_exit: shutdown      # when it finishes (exit 0) stop the others too
       - name: rec
-        entry: glamr_ros.recorder:main   # or module: some.module, or command: [exe, ...]
+        entry: glamr_ros.tools.recorder:main   # or module: some.module, or command: [exe, ...]
 
 A second Ctrl-C while stopping skips the rest of the current wait (SIGTERM / SIGKILL at once).
 
@@ -24,7 +24,7 @@ forwarded as ``[name] line`` and saved to ``<log_dir>/<name>.log``. A node that 
 process group, then SIGTERM after ``shutdown_timeout`` s, then SIGKILL after ``kill_timeout`` s.
 The exit status is 0 only if no node failed and every node stopped on SIGINT.
 
-The same :class:`Launch` class runs the graphs of the test harness (:mod:`glamr_ros.testing`).
+The same :class:`Launch` class runs the graphs of the test harness (:mod:`glamr_ros.graph.session`).
 """
 
 from __future__ import annotations
@@ -49,8 +49,15 @@ import yaml
 
 from glamr_core.errors import ConfigError
 from glamr_core.paths import repo_root
-from glamr_ros.registry import resolve_target
-from glamr_ros.rosenv import PYTHON, DomainLease, RosEnv, fixed_domain, lease_domain, ros_log_root
+from glamr_ros.graph.registry import resolve_target
+from glamr_ros.graph.rosenv import (
+    PYTHON,
+    DomainLease,
+    RosEnv,
+    fixed_domain,
+    lease_domain,
+    ros_log_root,
+)
 
 NodeKind = Literal["node", "entry", "module", "command"]
 OnExit = Literal["continue", "shutdown"]
@@ -68,7 +75,7 @@ class NodeSpec:
 
     Attributes:
         name: node name (``__node:=``), unique in the launch; also the log prefix.
-        kind: how it starts: ``node`` (a Node class, see glamr_ros.registry), ``entry`` (a
+        kind: how it starts: ``node`` (a Node class, see glamr_ros.graph.registry), ``entry`` (a
             ``module:function`` console entry point), ``module`` (``python -m``), ``command``.
         target: the class / ``module:function`` / module name; for ``command`` the executable.
         namespace: ROS namespace (``__ns:=``); empty = root.
@@ -484,7 +491,7 @@ class Launch:
                 "nodes": [_node_desc(n) for n in nodes],
             }
             spec_file.write_text(json.dumps(spec, indent=1))
-            return [PYTHON, "-m", "glamr_ros.node_runner", str(spec_file)], env
+            return [PYTHON, "-m", "glamr_ros.graph.node_runner", str(spec_file)], env
         ros_args = ["--ros-args", "-r", f"__node:={first.name}"]
         if first.namespace:
             ros_args += ["-r", f"__ns:={first.namespace}"]
@@ -500,7 +507,7 @@ class Launch:
             spec_file.write_text(
                 json.dumps({"kind": "entry", "target": first.target, "argv": argv})
             )
-            return [PYTHON, "-m", "glamr_ros.node_runner", str(spec_file)], env
+            return [PYTHON, "-m", "glamr_ros.graph.node_runner", str(spec_file)], env
         if first.kind == "module":
             return [PYTHON, "-m", first.target, *argv], env
         return [first.target, *argv], env

@@ -25,7 +25,7 @@ from glamr_core.stages import (
 )
 from glamr_core.types import KeypointFormat
 
-PARAMS_FILE = Path(__file__).resolve().parent / "config" / "glamr.yaml"
+PARAMS_FILE = Path(__file__).resolve().parents[1] / "config" / "glamr.yaml"
 SECTIONS = ("common", "tracker_hmr", "infiller", "traj_pred", "optimizer")
 
 

@@ -24,11 +24,11 @@ interpreter then ends by killing itself with SIGINT after ``main()`` returned 0.
 
 So the bag player, the recorder and the frame sink do not use rclpy's signal handling nor
 ``KeyboardInterrupt`` at all: :func:`install_stop_handlers` turns SIGINT / SIGTERM into a flag
-(:data:`STOP`) that :func:`glamr_ros.bag_player.spin_until_exit` polls every 0.1 s, and they
+(:data:`STOP`) that :func:`glamr_ros.tools.bag_player.spin_until_exit` polls every 0.1 s, and they
 call ``rclpy.init(..., signal_handler_options=SignalHandlerOptions.NO)``. A second signal
 while stopping raises ``KeyboardInterrupt`` (give up finalising at once).
 :func:`release_signal_handlers` is the fix for nodes that keep rclpy's handlers
-(``glamr_ros.node_runner``): it uninstalls them, which joins the deferred thread (after any
+(``glamr_ros.graph.node_runner``): it uninstalls them, which joins the deferred thread (after any
 trigger in progress; a wake-up still pending is then skipped), so the guard conditions can be
 destroyed safely afterwards. Call it after spinning, before any executor is shut down or
 dropped.

@@ -52,7 +52,7 @@ from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from glamr_core.errors import GlamrError
-from glamr_ros import lockstep, params
+from glamr_ros.graph import lockstep, params
 
 STREAM_END_TOPIC = "/glamr/stream_end"
 """Each stage publishes std_msgs/String JSON {output topic: messages published} here after its

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 
 from glamr_core.paths import repo_root
-from glamr_ros import params, run_offline
+from glamr_ros.graph import params
+from glamr_ros.tools import run_offline
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

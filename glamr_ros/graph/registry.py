@@ -15,7 +15,7 @@ Contract for a node class (what the launcher's composed and process modes both r
   ``SystemExit(code)`` from a callback (only a single-threaded executor passes that on; rclpy's
   MultiThreadedExecutor loses it, so set ``exit_code`` first). Any other exception escaping a
   callback is a failure.
-- its module's console entry point is ``main = glamr_ros.node_runner.node_main(TheClass)``.
+- its module's console entry point is ``main = glamr_ros.graph.node_runner.node_main(TheClass)``.
 
 To add a node, add one line to :data:`NODE_CLASSES`.
 """
@@ -28,14 +28,14 @@ from glamr_core.errors import ConfigError
 
 # short name -> "module:Class"
 NODE_CLASSES: dict[str, str] = {
-    "bag_player": "glamr_ros.bag_player:BagPlayer",
-    "recorder": "glamr_ros.recorder:Recorder",
-    "tracker_hmr": "glamr_ros.tracker_hmr_node:TrackerHmrNode",
-    "infiller": "glamr_ros.infiller_node:InfillerNode",
-    "traj_pred": "glamr_ros.traj_pred_node:TrajPredNode",
-    "optimizer": "glamr_ros.optimizer_node:OptimizerNode",
-    "talker": "glamr_ros.demo_nodes:Talker",
-    "listener": "glamr_ros.demo_nodes:Listener",
+    "bag_player": "glamr_ros.tools.bag_player:BagPlayer",
+    "recorder": "glamr_ros.tools.recorder:Recorder",
+    "tracker_hmr": "glamr_ros.nodes.tracker_hmr:TrackerHmrNode",
+    "infiller": "glamr_ros.nodes.infiller:InfillerNode",
+    "traj_pred": "glamr_ros.nodes.traj_pred:TrajPredNode",
+    "optimizer": "glamr_ros.nodes.optimizer:OptimizerNode",
+    "talker": "glamr_ros.nodes.demo:Talker",
+    "listener": "glamr_ros.nodes.demo:Listener",
 }
 
 

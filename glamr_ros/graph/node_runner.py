@@ -1,9 +1,9 @@
-"""The child side of the launcher: ``python -m glamr_ros.node_runner SPEC.json``.
+"""The child side of the launcher: ``python -m glamr_ros.graph.node_runner SPEC.json``.
 
-SPEC.json (written by :mod:`glamr_ros.launcher`, one per process) is either
+SPEC.json (written by :mod:`glamr_ros.graph.launcher`, one per process) is either
 
 - ``{"kind": "nodes", "executor": "multi_threaded" | "single_threaded", "nodes": [NODE, ...]}``:
-  instantiate each node class (see :mod:`glamr_ros.registry` for the contract) with its own
+  instantiate each node class (see :mod:`glamr_ros.graph.registry` for the contract) with its own
   ``cli_args`` (name, namespace, remappings, parameter files) and ``parameter_overrides``, spin
   them all in one executor (one node = process mode, several = composed mode); or
 - ``{"kind": "entry", "target": "module:function", "argv": [...]}``: call a console entry point
@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from glamr_core.errors import GlamrError
-from glamr_ros.sigsafe import enable_faulthandler, release_signal_handlers
+from glamr_ros.graph.sigsafe import enable_faulthandler, release_signal_handlers
 
 
 def node_cli_args(node: dict[str, Any]) -> list[str]:
@@ -111,7 +111,7 @@ def node_main(cls: type[Any]) -> NodeMain:
         except (KeyboardInterrupt, ExternalShutdownException):
             return 0
         finally:
-            release_signal_handlers()  # before the executor's guard goes (glamr_ros.sigsafe)
+            release_signal_handlers()  # before the executor's guard goes (glamr_ros.graph.sigsafe)
             executor.shutdown(timeout_sec=1.0)
             if node is not None:
                 node.destroy_node()
@@ -132,7 +132,7 @@ def _run_nodes(spec: dict[str, Any]) -> int:
     from rclpy.parameter import Parameter
     from rclpy.utilities import try_shutdown
 
-    from glamr_ros.registry import import_target
+    from glamr_ros.graph.registry import import_target
 
     enable_faulthandler()
     rclpy.init(args=["--ros-args"])
@@ -163,7 +163,7 @@ def _run_nodes(spec: dict[str, Any]) -> int:
         traceback.print_exc()
         code = 1
     finally:
-        release_signal_handlers()  # before the executor's guard goes (glamr_ros.sigsafe)
+        release_signal_handlers()  # before the executor's guard goes (glamr_ros.graph.sigsafe)
         for node in nodes:
             executor.remove_node(node)
         # rclpy 7.1's MultiThreadedExecutor.shutdown does not wait for callbacks still running in
@@ -180,7 +180,7 @@ def _run_nodes(spec: dict[str, Any]) -> int:
 
 
 def _run_entry(spec: dict[str, Any]) -> int:
-    from glamr_ros.registry import import_target
+    from glamr_ros.graph.registry import import_target
 
     func = import_target(spec["target"])
     if not callable(func):
@@ -196,7 +196,7 @@ def _run_entry(spec: dict[str, Any]) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 1:
-        print("usage: python -m glamr_ros.node_runner SPEC.json", file=sys.stderr)
+        print("usage: python -m glamr_ros.graph.node_runner SPEC.json", file=sys.stderr)
         return 2
     spec = json.loads(Path(argv[0]).read_text())
     try:

@@ -1,7 +1,7 @@
 """A measuring consumer: receives frames raw, optionally works slowly, acks, writes a report.
 
 Used by the player benchmark and the lockstep tests as the "downstream stage":
-``python -m glamr_ros.frame_sink --topic T --report OUT.json [--delay S] [--lockstep]``.
+``python -m glamr_ros.tools.frame_sink --topic T --report OUT.json [--delay S] [--lockstep]``.
 
 For every message on ``topic`` it records the header stamp, the CRC-32 and length of the raw
 CDR bytes and the arrival time (``time.time_ns()``), sleeps ``delay`` seconds (a slow stage),
@@ -30,13 +30,13 @@ from rclpy.utilities import try_shutdown
 from std_msgs.msg import String
 
 from glamr_core import bagio
-from glamr_ros import lockstep
-from glamr_ros.bag_player import _msg_class, spin_until_exit
-from glamr_ros.sigsafe import (
+from glamr_ros.graph import lockstep
+from glamr_ros.graph.sigsafe import (
     enable_faulthandler,
     install_stop_handlers,
     release_signal_handlers,
 )
+from glamr_ros.tools.bag_player import _msg_class, spin_until_exit
 
 
 class FrameSink(Node):
@@ -110,7 +110,7 @@ class FrameSink(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m glamr_ros.frame_sink``: run one sink until the player is done."""
+    """``python -m glamr_ros.tools.frame_sink``: run one sink until the player is done."""
     parser = argparse.ArgumentParser(prog="frame_sink", description=__doc__)
     parser.add_argument("--topic", default="/camera/image_raw")
     parser.add_argument("--type", default="sensor_msgs/msg/Image", dest="msgtype")

@@ -7,7 +7,8 @@ pattern plus noise, so JPEG sizes are realistic), then measures in the same run:
 1. raw read: :class:`glamr_core.bagio.BagReader` iterating every message's bytes (best of 3,
    warm page cache) -> frames/s and MB/s;
 2. lockstep: ``glamr play --lockstep --rate 0`` in one process to a
-   :mod:`glamr_ros.frame_sink` in another (raw subscription, CRC of every frame, ack after each),
+   :mod:`glamr_ros.tools.frame_sink` in another (raw subscription, CRC of every frame, ack
+   after each),
    all on this host over Fast DDS with the project's profile -> frames/s between the first and
    the last arrival, and whether every frame arrived intact (same CDR bytes; Fast DDS may append
    zero padding to a multiple of 4 bytes to payloads under 64 KB, which the check allows for);
@@ -35,10 +36,10 @@ import numpy as np
 
 from glamr_core import bagio, imageconv
 from glamr_core.errors import GlamrError
-from glamr_ros.rosenv import PYTHON, RosEnv, lease_domain
+from glamr_ros.graph.rosenv import PYTHON, RosEnv, lease_domain
 
 T0_NS = 1_700_000_000_000_000_000
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def synthetic_frame(index: int, height: int, width: int) -> np.ndarray:
@@ -111,13 +112,13 @@ def lockstep_run(
     """Play ``bag`` in lockstep to a frame sink in another process; throughput and integrity."""
     report = work / f"sink_{topic.replace('/', '_')}.json"
     sink = subprocess.Popen(
-        [PYTHON, "-m", "glamr_ros.frame_sink", "--topic", topic, "--type", msgtype,
+        [PYTHON, "-m", "glamr_ros.tools.frame_sink", "--topic", topic, "--type", msgtype,
          "--report", str(report)],
         env=env, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     t0 = time.perf_counter()
     play = subprocess.run(
-        [PYTHON, "-m", "glamr_ros.cli", "play", str(bag), "--lockstep", "--rate", "0",
+        [PYTHON, "-m", "glamr_ros.tools.cli", "play", str(bag), "--lockstep", "--rate", "0",
          "--window", str(window), "--frame-topic", topic],
         env=env, cwd=REPO, capture_output=True, text=True, timeout=900,
     )  # fmt: skip
@@ -216,7 +217,8 @@ def run(args: argparse.Namespace) -> int:
             f"Command: `{command.strip()}`  \nMachine: {machine}; window {args.window}; "
             "Fast DDS with glamr_ros/config/fastdds_profile.xml (SHM 32 MB + UDPv4 localhost).\n\n"
             "raw read = glamr_core.bagio.BagReader iterating the bag's message bytes (best of 3, "
-            "warm cache); lockstep = `glamr play --lockstep --rate 0` to `glamr_ros.frame_sink` "
+            "warm cache); lockstep = `glamr play --lockstep --rate 0` to "
+            "`glamr_ros.tools.frame_sink` "
             "(raw subscription, CRC-32 per frame, ack after each), frames/s between first and "
             "last arrival.\n\n" + table + "\n"
         )

@@ -9,14 +9,14 @@ Timing: ``rate`` 1.0 plays in real time (message i goes out at ``t0 + (log_i - l
 2.0 twice as fast, 0 as fast as possible. ``start_offset`` / ``duration`` (seconds) cut the bag,
 ``loop`` repeats it, ``topics`` selects, ``remap`` renames (``/from:=/to``).
 
-Offline lockstep (``lockstep``): see :mod:`glamr_ros.lockstep`. At most ``lockstep_window``
+Offline lockstep (``lockstep``): see :mod:`glamr_ros.graph.lockstep`. At most ``lockstep_window``
 frames of ``frame_topic`` are in flight until ``lockstep_consumers`` consumers ack them, so a
 slow consumer still gets every frame.
 
 Start-up: the player publishes its plan (topics and types) and, before the first message,
 waits for the ready declarations of ``ready_consumers`` consumers (default: the lockstep
 consumers) and for a matched subscription per declaring consumer on every topic it publishes,
-so no consumer misses the first messages of any topic (:mod:`glamr_ros.lockstep`, start-up
+so no consumer misses the first messages of any topic (:mod:`glamr_ros.graph.lockstep`, start-up
 handshake). ``wait_subscribers`` additionally waits for N matched subscriptions on the frame
 topic (consumers that do not declare).
 
@@ -55,10 +55,10 @@ from std_msgs.msg import Header, String
 
 from glamr_core import bagio, imageconv
 from glamr_core.errors import BagError, ConfigError, EncodingError, GlamrError
-from glamr_ros import lockstep
-from glamr_ros.lockstep import QOS_DEPTH
-from glamr_ros.rosenv import FASTDDS_PROFILE
-from glamr_ros.sigsafe import (
+from glamr_ros.graph import lockstep
+from glamr_ros.graph.lockstep import QOS_DEPTH
+from glamr_ros.graph.rosenv import FASTDDS_PROFILE
+from glamr_ros.graph.sigsafe import (
     STOP,
     enable_faulthandler,
     install_stop_handlers,
@@ -392,7 +392,7 @@ class BagPlayer(Node):
         return cfg.lockstep_consumers if cfg.lockstep else 0
 
     def _wait_for_subscribers(self) -> None:
-        """The start-up handshake (see :mod:`glamr_ros.lockstep`): publish the plan, wait for
+        """The start-up handshake (see :mod:`glamr_ros.graph.lockstep`): publish the plan, wait for
         ``ready_needed`` declarations, then for the matched subscriptions they promise (and
         ``wait_subscribers`` on the frame topic). BagError on ``wait_timeout``."""
         cfg = self.config
@@ -552,10 +552,10 @@ def field_doc(cls: type, name: str) -> str:
 def spin_until_exit(node: Node) -> int:
     """Spin ``node`` until it raises SystemExit (its exit code) or SIGINT / SIGTERM (130).
 
-    Stop signals: the :data:`glamr_ros.sigsafe.STOP` flag (polled every 0.1 s) where the
+    Stop signals: the :data:`glamr_ros.graph.sigsafe.STOP` flag (polled every 0.1 s) where the
     process installed it, else rclpy's KeyboardInterrupt / ExternalShutdownException. rclpy's
     signal handling is released before the executor goes away (an rclpy 7.1 use-after-free on
-    Ctrl-C otherwise, see :mod:`glamr_ros.sigsafe`): call it once per process, at the end.
+    Ctrl-C otherwise, see :mod:`glamr_ros.graph.sigsafe`): call it once per process, at the end.
     """
     executor = SingleThreadedExecutor()
     try:

@@ -16,17 +16,23 @@ from glamr_core.errors import GlamrError
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "play": ("glamr_ros.bag_player", "replay a rosbag2 bag (MCAP) onto ROS topics"),
-    "record": ("glamr_ros.recorder", "record topics to a rosbag2 MCAP bag"),
-    "launch": ("glamr_ros.launcher", "start a set of nodes described in a YAML launch file"),
-    "make-bag": ("glamr_ros.make_bag", "make an image bag from a video (optional virtual camera)"),
-    "bench-player": ("glamr_ros.bench_player", "benchmark player->subscriber throughput"),
+    "play": ("glamr_ros.tools.bag_player", "replay a rosbag2 bag (MCAP) onto ROS topics"),
+    "record": ("glamr_ros.tools.recorder", "record topics to a rosbag2 MCAP bag"),
+    "launch": ("glamr_ros.graph.launcher", "start a set of nodes described in a YAML launch file"),
+    "make-bag": (
+        "glamr_ros.tools.make_bag",
+        "make an image bag from a video (optional virtual camera)",
+    ),
+    "bench-player": ("glamr_ros.tools.bench_player", "benchmark player->subscriber throughput"),
     "make-corpus": ("glamr_core.corpus", "unpack, retarget and cache the motion corpus"),
     "make-synth": ("glamr_core.synth.cli", "build synthetic dynamic-camera benchmark sequences"),
     "eval": ("glamr_core.eval_cli", "score a result bag against a ground-truth bag"),
     "eval-suite": ("glamr_core.eval_suite", "build the synthetic suite, run a method, score it"),
-    "run": ("glamr_ros.run_offline", "replay a bag through the whole GLAMR graph (offline)"),
-    "bench-graph": ("glamr_ros.bench_graph", "benchmark the whole graph: processes vs composed"),
+    "run": ("glamr_ros.tools.run_offline", "replay a bag through the whole GLAMR graph (offline)"),
+    "bench-graph": (
+        "glamr_ros.tools.bench_graph",
+        "benchmark the whole graph: processes vs composed",
+    ),
     "import-smpl": ("glamr_core.body_model", "convert an official SMPL .pkl into a clean .npz"),
     "train": ("glamr_core.training.cli", "train the stage II / III networks"),
     "bench-infiller": ("glamr_core.bench.infiller", "benchmark stage II on the corpus test split"),

@@ -50,9 +50,9 @@ from glamr_core.types import (
     FrameWorldPoses,
     PersonObservation,
 )
-from glamr_ros import lockstep, params
-from glamr_ros.node_runner import node_main
-from glamr_ros.stage_node import StageNode
+from glamr_ros.graph import lockstep, params
+from glamr_ros.graph.node_runner import node_main
+from glamr_ros.nodes.stage_node import StageNode
 
 INPUT_TOPIC = "/glamr/trajectories"
 HUMANS_TOPIC = "/humans/global_poses"

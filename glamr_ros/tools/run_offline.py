@@ -43,7 +43,7 @@ from glamr_core.errors import BagError, GraphError
 from glamr_core.paths import repo_root
 from glamr_core.types import CameraIntrinsics, FrameWorldPoses
 
-GRAPH_FILE = Path(__file__).resolve().parent / "launch" / "glamr_graph.yaml"
+GRAPH_FILE = Path(__file__).resolve().parents[1] / "launch" / "glamr_graph.yaml"
 IMAGE_TOPICS = ("/camera/image_raw/compressed", "/camera/image_raw")
 OBS_TOPIC = "/glamr/observations"
 CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
@@ -167,9 +167,9 @@ def run_graph(info: BagInfo, out: Path, args: argparse.Namespace) -> dict[str, A
     from glamr_msgs.msg import HumanPoseArray
     from std_msgs.msg import String
 
-    from glamr_ros.launcher import Launch, parse_launch
-    from glamr_ros.stage_node import STREAM_END_TOPIC, _end_sub_qos
-    from glamr_ros.testing import RELIABLE, RosGraph
+    from glamr_ros.graph.launcher import Launch, parse_launch
+    from glamr_ros.graph.session import RELIABLE, RosGraph
+    from glamr_ros.nodes.stage_node import STREAM_END_TOPIC, _end_sub_qos
 
     out_bag = out / "outputs"
     graph_d, play_d, largs = graph_description(
@@ -192,7 +192,7 @@ def run_graph(info: BagInfo, out: Path, args: argparse.Namespace) -> dict[str, A
     with g:
         humans = g.subscribe(HUMANS_TOPIC, HumanPoseArray)
         if getattr(args, "latency", False):
-            from glamr_ros.bag_player import _msg_class
+            from glamr_ros.tools.bag_player import _msg_class
 
             def on_input(data: bytes) -> None:
                 inputs[bagio.header_stamp_ns(data)] = time.monotonic()
@@ -265,7 +265,7 @@ def _follow(
 
 
 def msgconv_counts(text: str) -> dict[str, int]:
-    from glamr_ros.lockstep import decode_done
+    from glamr_ros.graph.lockstep import decode_done
 
     return decode_done(text)
 

@@ -1,7 +1,7 @@
-"""Test harness for ROS graphs, built on the launcher (:mod:`glamr_ros.launcher`).
+"""Test harness for ROS graphs, built on the launcher (:mod:`glamr_ros.graph.launcher`).
 
 A :class:`RosGraph` leases its own ``ROS_DOMAIN_ID`` (so concurrent test runs never cross-talk),
-starts a launch description with :class:`glamr_ros.launcher.Launch` (the same code as
+starts a launch description with :class:`glamr_ros.graph.launcher.Launch` (the same code as
 ``glamr launch``), and adds an observer node in this process, on the same domain, in its own
 rclpy context, spun by a background thread. Through it a test waits for topics and publishers
 with the rclpy graph API (``get_topic_names_and_types``, ``get_publishers_info_by_topic``),
@@ -34,8 +34,8 @@ from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import try_shutdown
 
 from glamr_core.errors import GraphError
-from glamr_ros.launcher import Launch, LaunchSpec, load_launch_file, parse_launch
-from glamr_ros.rosenv import DomainLease, RosEnv, lease_domain
+from glamr_ros.graph.launcher import Launch, LaunchSpec, load_launch_file, parse_launch
+from glamr_ros.graph.rosenv import DomainLease, RosEnv, lease_domain
 
 M = TypeVar("M")
 

@@ -1,0 +1,2 @@
+"""Graph infrastructure: launcher, node runner, lockstep, ROS environment,
+parameters, signal handling."""
