@@ -262,6 +262,13 @@ class BodyModel(torch.nn.Module):
         out = self.J_template + torch.einsum("jcb,...b->...jc", self.J_shapedirs, b)
         return out if betas is None else _ret(out, betas)
 
+    def standing_pelvis_height(self) -> float:
+        """Pelvis height (m) of the mean shape standing in the rest pose: the pelvis above the
+        lower foot joint (SMPL's rest pose is y-up) plus 4 cm of sole. The one formula of the
+        stage III baselines ('static', 'camera_frame')."""
+        rest = self.rest_joints().detach().cpu().double().numpy()
+        return float(rest[0, 1] - min(rest[10, 1], rest[11, 1]) + 0.04)
+
     @overload
     def shaped_vertices(self, betas: None = None) -> Tensor: ...
     @overload

@@ -30,17 +30,24 @@ works at the input rate (its baselines are rate-independent; the CVAE was traine
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
 from glamr_core import geometry as geo
 from glamr_core.body_model import BodyModel
-from glamr_core.errors import ConfigError, InputDataError, ModelError
+from glamr_core.config import (
+    GlamrConfig,
+    InfillerStageConfig,
+    OptimizerStageConfig,
+    TrajectoryStageConfig,
+)
+from glamr_core.errors import InputDataError, ModelError
 from glamr_core.infiller import (
     CvaeInfiller,
     Infiller,
@@ -49,17 +56,11 @@ from glamr_core.infiller import (
     LinearInterpolationInfiller,
 )
 from glamr_core.keypoints import keypoint_names, keypoint_weights, smpl_to_keypoints
-from glamr_core.optimizer.batch import BatchInit
 from glamr_core.optimizer.causal import CausalOptimizer, CommittedFrame, PersonFrameInput
-from glamr_core.optimizer.config import (
-    CausalConfig,
-    EnergyWeights,
-    SolverConfig,
-    batch_solver_config,
-)
 from glamr_core.optimizer.problem import SPHERE_JOINTS
 from glamr_core.paths import repo_root
 from glamr_core.trajectory import (
+    CommittedTrajectory,
     TrajectoryPredictor,
     TrajectoryStream,
     step_streams,
@@ -75,6 +76,7 @@ from glamr_core.types import (
     FrameWorldPoses,
     HumanPose,
     KeypointFormat,
+    PersonObservation,
     PersonTrajectory,
 )
 
@@ -82,73 +84,6 @@ FloatArray = npt.NDArray[np.float64]
 
 WEIGHTS_DIR = repo_root() / "glamr_core" / "weights"
 """Where trained stage II / III weights are looked for by default."""
-
-InfillerMethod = Literal["auto", "cvae", "linear", "last_pose"]
-TrajectoryMethod = Literal["auto", "cvae", "static"]
-
-
-@dataclass(frozen=True)
-class InfillerStageConfig:
-    """Stage II as a frame stage."""
-
-    method: InfillerMethod = "auto"
-    """'cvae' (trained CVAE Transformer), 'linear' (linear interpolation baseline),
-    'last_pose' (hold baseline), or 'auto': 'cvae' if ``weights`` exists, else 'linear'."""
-    weights: str = ""
-    """Infiller checkpoint; empty = glamr_core/weights/infiller.pt."""
-    lag: int = 10
-    """Fixed lag L in frames: frame t is committed once frame t + L has been seen."""
-    seed: int | None = None
-    """None = decode from the prior mean (deterministic); an int = seeded samples."""
-
-    def __post_init__(self) -> None:
-        if self.method not in ("auto", "cvae", "linear", "last_pose"):
-            raise ConfigError(
-                f"infiller method must be auto, cvae, linear or last_pose, got {self.method!r}"
-            )
-        if self.lag < 0:
-            raise ConfigError(f"infiller lag must be >= 0 frames, got {self.lag}")
-
-
-@dataclass(frozen=True)
-class TrajectoryStageConfig:
-    """Stage III as a frame stage."""
-
-    method: TrajectoryMethod = "auto"
-    """'cvae' (trained causal CVAE LSTM), 'static' (the no-predictor baseline: every person
-    stands upright where they are, the optimiser moves them), or 'auto': 'cvae' if
-    ``weights`` exists, else 'static'."""
-    weights: str = ""
-    """Causal trajectory checkpoint; empty = glamr_core/weights/traj_causal.pt."""
-    seed: int | None = None
-    """None = the prior mean (deterministic); an int = a seeded sample."""
-    resample: bool = True
-    """Upsample slower input to the network's 30 fps by an integer factor (module docstring)."""
-
-    def __post_init__(self) -> None:
-        if self.method not in ("auto", "cvae", "static"):
-            raise ConfigError(
-                f"trajectory method must be auto, cvae or static, got {self.method!r}"
-            )
-
-
-@dataclass(frozen=True)
-class OptimizerStageConfig:
-    """Stage IV as a frame stage."""
-
-    causal: CausalConfig = field(default_factory=CausalConfig)
-    """Window W, stride S, lag L, anchors, solver."""
-    weights: EnergyWeights = field(default_factory=EnergyWeights)
-    """Energy weights (paper defaults)."""
-    confidence_decay: float = 0.95
-    """Per-frame factor of an infilled person's confidence since their last observation."""
-    keypoint_weights: bool = True
-    """Scale each 2D keypoint's confidence by the reliability weight of its SMPL-derived point
-    (glamr_core.keypoints.keypoint_weights: points approximated from joints count less)."""
-    batch_solver: SolverConfig = field(default_factory=batch_solver_config)
-    """Solver of the batch reference (:func:`run_batch`), as PipelineConfig.batch_solver."""
-    batch_init: BatchInit = "best"
-    """Initialisation of the batch reference, as PipelineConfig.batch_init."""
 
 
 def fk_identity_root(rest: FloatArray, body_pose: FloatArray) -> FloatArray:
@@ -295,6 +230,18 @@ class InfillerStage:
         """Frames held (bounded by lag + 1)."""
         return len(self._pending)
 
+    def infill_track(self, observations: list[PersonObservation]) -> list[BodyMotion]:
+        """Stage II over one whole track at once (the batch reference, non-causal): the
+        method's ``infill_batch`` of the body pose, shapes interpolated over hidden frames."""
+        from glamr_core.infiller import lerp_fill
+
+        vis = np.array([o.visible for o in observations], bool)
+        pose = self.infiller.infill_batch(np.stack([o.body_pose for o in observations]), vis,
+                                          self.config.seed)  # fmt: skip
+        betas = lerp_fill(np.stack([o.betas for o in observations]).astype(np.float64), vis)
+        return [BodyMotion(o, not bool(vis[k]), pose[k], betas[k])
+                for k, o in enumerate(observations)]  # fmt: skip
+
 
 # --------------------------------------------------------------------------------------------
 # Stage III
@@ -302,18 +249,16 @@ class InfillerStage:
 
 
 class TrajectoryTrackStream(Protocol):
-    """A per-person stage III stream fed whole body motions (an injected source's stream).
+    """A per-person stage III stream fed whole body motions (a source's stream): ``step`` /
+    ``flush`` return the committed frames (``index`` 0 = the segment's first frame)."""
 
-    ``step`` / ``flush`` return committed frames with ``index`` (0 = the person's first frame),
-    ``ego`` (11,), ``root_position`` (3,) and ``root_rotmat`` (3, 3)."""
-
-    def step(self, motion: BodyMotion) -> list[Any]: ...
-    def flush(self) -> list[Any]: ...
+    def step(self, motion: BodyMotion) -> list[CommittedTrajectory]: ...
+    def flush(self) -> list[CommittedTrajectory]: ...
 
 
 class TrajectorySource(Protocol):
-    """Where stage III's per-person trajectories come from when not the built-in methods
-    (e.g. glamr_core.pipeline's camera-frame fallback, a benchmark's oracle): input at the
+    """Where stage III's per-person trajectories come from when not a network: the built-in
+    :class:`CameraFrameTrajectorySource`, or one a benchmark injects (an oracle). Input at the
     network rate (no resampling); ``lag`` = the most frames a stream holds back."""
 
     name: str
@@ -323,38 +268,94 @@ class TrajectorySource(Protocol):
         """A causal stream for a track segment whose first frame is frame index ``start``."""
         ...
 
+    def batch(self, track_id: str, start: int, motions: list[BodyMotion]) -> FloatArray:
+        """psi (T, 11) of a whole track segment (non-causal allowed)."""
+        ...
+
+
+def static_ego(pelvis_height: float) -> FloatArray:
+    """psi of an upright person standing still: (0, 0, z, eta_upright, 1, 0)."""
+    ego = np.zeros(11)
+    ego[2] = pelvis_height
+    ego[3:9] = geo.matrix_to_rot6d(geo.SMPL_CANONICAL_ROT)
+    ego[9] = 1.0
+    return ego
+
 
 class _StaticStream:
-    """No-predictor baseline stream: an upright person standing still (lag 0).
-
-    psi_t = (0, 0, z, eta_upright, 1, 0) with z the pelvis height of the mean shape standing.
-    """
+    """No-predictor baseline stream: an upright person standing still (lag 0), z the standing
+    pelvis height of the mean shape (BodyModel.standing_pelvis_height)."""
 
     def __init__(self, pelvis_height: float) -> None:
         self.lag = 0
         self.n = 0
-        self.ego = np.zeros(11)
-        self.ego[2] = pelvis_height
-        self.ego[3:9] = geo.matrix_to_rot6d(geo.SMPL_CANONICAL_ROT)
-        self.ego[9] = 1.0
+        self.ego = static_ego(pelvis_height)
 
-    def step(self, joints: FloatArray) -> list[Any]:
+    def step(self, joints: FloatArray) -> list[CommittedTrajectory]:
         del joints
         t = self.n
         self.n += 1
-        return [_Traj(t, self.ego.copy(), np.array([0.0, 0.0, self.ego[2]]),
-                      geo.SMPL_CANONICAL_ROT.copy())]  # fmt: skip
+        return [CommittedTrajectory(t, self.ego.copy(), np.array([0.0, 0.0, self.ego[2]]),
+                                    geo.SMPL_CANONICAL_ROT.copy())]  # fmt: skip
 
-    def flush(self) -> list[Any]:
+    def flush(self) -> list[CommittedTrajectory]:
         return []
 
 
-@dataclass
-class _Traj:
-    index: int
-    ego: FloatArray
-    root_position: FloatArray
-    root_rotmat: FloatArray
+#: R_world_cam of a level camera (optical axes -> z-up world, looking along +x): the
+#: camera-frame trajectory source's static-camera assumption.
+LEVEL_CAMERA_ROT: FloatArray = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+
+class _CameraFrameStream:
+    def __init__(self, height: float) -> None:
+        self.height = height
+        self.prev: tuple[FloatArray, FloatArray] | None = None
+        self.last_vis: tuple[FloatArray, FloatArray] | None = None
+        self.n = 0
+
+    def _pose(self, motion: BodyMotion) -> tuple[FloatArray, FloatArray]:
+        ob = motion.observation
+        if ob.visible or self.last_vis is None:
+            R = LEVEL_CAMERA_ROT @ axis_angle_to_rotation(ob.root_orient)
+            p = LEVEL_CAMERA_ROT @ np.asarray(ob.root_position, np.float64)
+            self.last_vis = (R, np.array([p[0], p[1], self.height]))
+        return self.last_vis
+
+    def step(self, motion: BodyMotion) -> list[CommittedTrajectory]:
+        R, p = self._pose(motion)
+        if self.prev is None:
+            psi = geo.global_to_ego(p[None], R[None])[0]
+        else:
+            psi = geo.global_to_ego(np.stack([self.prev[1], p]), np.stack([self.prev[0], R]))[1]
+        self.prev = (R, p)
+        out = [CommittedTrajectory(self.n, np.asarray(psi, np.float64), p, R)]
+        self.n += 1
+        return out
+
+    def flush(self) -> list[CommittedTrajectory]:
+        return []
+
+
+class CameraFrameTrajectorySource:
+    """Stage III method 'camera_frame' (the "without trajectory predictor" ablation): the
+    person's egocentric trajectory is that of stage I's camera-frame root under a static, level
+    camera (R_world_cam = LEVEL_CAMERA_ROT), root height fixed to the standing pelvis height,
+    the last detection held over gaps. Under a moving camera its steps contain the camera's
+    motion: that is the point of the ablation."""
+
+    name = "camera_frame"
+    lag = 0
+
+    def __init__(self, pelvis_height: float) -> None:
+        self.height = pelvis_height
+
+    def new_stream(self, track_id: str, start: int) -> TrajectoryTrackStream:
+        return _CameraFrameStream(self.height)
+
+    def batch(self, track_id: str, start: int, motions: list[BodyMotion]) -> FloatArray:
+        s = _CameraFrameStream(self.height)
+        return np.stack([s.step(m)[0].ego for m in motions])
 
 
 @dataclass
@@ -368,7 +369,7 @@ class _Person3:
 
 
 class TrajectoryStage:
-    """Stage III over frames (module docstring)."""
+    """Stage III over frames (module docstring); :meth:`predict_track` is its batch form."""
 
     def __init__(
         self,
@@ -380,14 +381,18 @@ class TrajectoryStage:
         the stage II motions; no resampling; ``method`` = the source's name)."""
         self.config = config or TrajectoryStageConfig()
         self.body_model = body_model or BodyModel.default(dtype=_f64())
-        self.source = source
         self._rest0: FloatArray | None = None
+        self.pelvis_height = self.body_model.standing_pelvis_height()
         path = _resolve(self.config.weights, "traj_causal.pt")
-        method = self.config.method if source is None else "static"
+        method = self.config.method
         if method == "auto":
             method = "cvae" if path.is_file() else "static"
+        if source is None and method == "camera_frame":
+            source = CameraFrameTrajectorySource(self.pelvis_height)
+        self.source = source
         self.predictor: TrajectoryPredictor | None = None
-        if method == "cvae":
+        self._batch_predictor: TrajectoryPredictor | None = None
+        if source is None and method == "cvae":
             if not path.is_file():
                 raise ModelError(
                     f"trajectory weights {path} not found: train them (glamr train traj-causal) "
@@ -395,9 +400,6 @@ class TrajectoryStage:
                 )
             self.predictor = TrajectoryPredictor.from_file(path)
         self.method = method if source is None else source.name
-        rest = np.asarray(self.body_model.rest_joints())
-        # SMPL rest pose is y-up: pelvis height above the lower foot joint, plus the sole
-        self.pelvis_height = float(rest[0, 1] - min(rest[10, 1], rest[11, 1]) + 0.04)
         self.lag = 0 if self.predictor is None else int(self.predictor.net.cfg.delay)
         if source is not None:
             self.lag = int(source.lag)
@@ -409,6 +411,30 @@ class TrajectoryStage:
         self._ratio_open = True
         self._f0 = 0
         self.gaps: list[tuple[int, int]] = []
+
+    def batch_predictor(self) -> TrajectoryPredictor | None:
+        """The network of the batch reference: ``batch_weights`` (default trajectory.pt, the
+        bidirectional net) if that file exists, else the causal net; None for the baselines."""
+        if self.predictor is None:
+            return None
+        if self._batch_predictor is None:
+            path = _resolve(self.config.batch_weights, "trajectory.pt")
+            if self.config.batch_weights and not path.is_file():
+                raise ModelError(f"batch trajectory weights {path} not found")
+            self._batch_predictor = (TrajectoryPredictor.from_file(path) if path.is_file()
+                                     else self.predictor)  # fmt: skip
+        return self._batch_predictor
+
+    def predict_track(self, track_id: str, start: int, motions: list[BodyMotion]) -> FloatArray:
+        """Stage III over a whole track segment at once (the batch reference): psi (T, 11)."""
+        if self.source is not None:
+            return np.asarray(self.source.batch(track_id, start, motions), np.float64)
+        net = self.batch_predictor()
+        if net is None:
+            return np.stack([static_ego(self.pelvis_height)] * len(motions))
+        pose = np.stack([m.body_pose for m in motions])
+        joints = trajectory_input(np.asarray(self.body_model.joints(pose), np.float64))
+        return np.asarray(net.predict(joints, self.config.seed).ego, np.float64)
 
     def _new_stream(self, pid: str, start: int) -> Any:
         if self.source is not None:
@@ -615,8 +641,9 @@ class OptimizerStage:
         out: FloatArray = fk_identity_root(rest, body_pose) - rest[0]
         return out
 
-    def _people(self, pts: list[PersonTrajectory]) -> list[PersonFrameInput]:
-        """Stage IV inputs of one frame's people (their keypoint points in one batched call)."""
+    def person_inputs(self, pts: list[PersonTrajectory]) -> list[PersonFrameInput]:
+        """Stage IV inputs of person-frames (their keypoint points in one batched call); the
+        streaming step gives one frame's people, the batch reference a whole track in order."""
         if not pts:
             return []
         js = np.stack([self.joints_local(pt.motion.body_pose, pt.motion.betas) for pt in pts])
@@ -629,7 +656,7 @@ class OptimizerStage:
     def _person(self, pt: PersonTrajectory, joints: FloatArray | None = None,
                 points: FloatArray | None = None) -> PersonFrameInput:  # fmt: skip
         """One person's stage IV input; ``joints`` (24, 3) and ``points`` (K, 3) as
-        :meth:`_people` computes them (else computed here)."""
+        :meth:`person_inputs` computes them (else computed here)."""
         m = pt.motion
         obs = m.observation
         pid = obs.track_id
@@ -659,22 +686,26 @@ class OptimizerStage:
             payload=_Payload(m, j, self._since[pid]),
         )  # fmt: skip
 
+    def human(self, track_id: str, visible: bool, R: FloatArray, p: FloatArray,
+              pay: _Payload) -> HumanPose:  # fmt: skip
+        """The output of one committed person-frame (streaming and batch alike): ``observed`` =
+        seen by stage I and not infilled; confidence = stage I's when observed, else 0.5
+        decaying by ``confidence_decay`` per frame since the person was last seen."""
+        obs = pay.motion.observation
+        conf = (float(obs.confidence) if visible
+                else 0.5 * self.config.confidence_decay ** pay.since_visible)  # fmt: skip
+        return HumanPose(
+            track_id=track_id, observed=bool(visible), confidence=conf,
+            body_pose=pay.motion.body_pose.copy(), root_orient=rotation_to_axis_angle(R),
+            root_position=np.asarray(p, np.float64).copy(), betas=pay.motion.betas.copy(),
+            joints=pay.joints_local @ R.T + p,
+        )  # fmt: skip
+
     def _world(self, frames: list[CommittedFrame]) -> list[FrameWorldPoses]:
         out = []
         for c in frames:
-            humans = []
-            for p in c.people:
-                pay: _Payload = p.payload
-                obs = pay.motion.observation
-                conf = (float(obs.confidence) if p.visible
-                        else 0.5 * self.config.confidence_decay ** pay.since_visible)  # fmt: skip
-                humans.append(HumanPose(
-                    track_id=p.track_id, observed=bool(p.visible), confidence=conf,
-                    body_pose=pay.motion.body_pose.copy(),
-                    root_orient=rotation_to_axis_angle(p.root_R), root_position=p.root_p.copy(),
-                    betas=pay.motion.betas.copy(),
-                    joints=pay.joints_local @ p.root_R.T + p.root_p,
-                ))  # fmt: skip
+            humans = [self.human(p.track_id, p.visible, p.root_R, p.root_p, p.payload)
+                      for p in c.people]  # fmt: skip
             out.append(FrameWorldPoses(c.stamp_ns, self._index.pop(c.index), True,
                                        c.T_world_cam.copy(), humans))  # fmt: skip
         return out
@@ -693,7 +724,7 @@ class OptimizerStage:
         if self.optimizer is None:
             self.optimizer = CausalOptimizer(frame.intrinsics, self.config.causal,
                                              self.config.weights)  # fmt: skip
-        people = self._people(frame.people)
+        people = self.person_inputs(frame.people)
         present = {p.track_id for p in people}
         self._since = {k: v for k, v in self._since.items() if k in present}
         self._index[self._n] = frame.frame_index
@@ -716,32 +747,29 @@ class OptimizerStage:
 # --------------------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True)
-class ChainConfig:
-    """Stages II-IV of the streaming pipeline."""
-
-    infiller: InfillerStageConfig = field(default_factory=InfillerStageConfig)
-    trajectory: TrajectoryStageConfig = field(default_factory=TrajectoryStageConfig)
-    optimizer: OptimizerStageConfig = field(default_factory=OptimizerStageConfig)
-
-
 class StreamingChain:
-    """Stages II -> III -> IV in one process, frame by frame (what the node graph does over
-    DDS, minus the transport).
+    """Stages II -> III -> IV in one process, frame by frame: the node graph minus the
+    transport, with the same stage classes and configuration (:class:`GlamrConfig`; its
+    ``tracker_hmr`` section is not used here). Benchmarks measure this.
 
     ``message_precision``: pass every frame between two stages through its message
     conversion (glamr_core.msgconv: float32 fields), as the node graph does; then the chain's
     output equals the graph's bit for bit. Off, the stages exchange float64 arrays.
+    ``trajectory_source``: stage III from this source instead of ``traj_pred.method`` (an
+    oracle, for measuring stage IV alone). ``cpu_s``: CPU seconds spent in each stage (this
+    thread's CPU time, so waiting for a core is not counted; torch runs on one thread here).
     """
 
-    def __init__(self, config: ChainConfig | None = None, message_precision: bool = False
-                 ) -> None:  # fmt: skip
-        self.config = config or ChainConfig()
+    def __init__(self, config: GlamrConfig | None = None, message_precision: bool = False,
+                 trajectory_source: TrajectorySource | None = None,
+                 body_model: BodyModel | None = None) -> None:  # fmt: skip
+        self.config = config or GlamrConfig()
         self.message_precision = message_precision
-        bm = BodyModel.default(dtype=_f64())
+        bm = body_model or BodyModel.default(dtype=_f64())
         self.stage2 = InfillerStage(self.config.infiller)
-        self.stage3 = TrajectoryStage(self.config.trajectory, bm)
+        self.stage3 = TrajectoryStage(self.config.traj_pred, bm, trajectory_source)
         self.stage4 = OptimizerStage(self.config.optimizer, bm)
+        self.cpu_s = {"stage2": 0.0, "stage3": 0.0, "stage4": 0.0}
 
     def _m(self, f: FrameBodyMotion) -> FrameBodyMotion:
         if not self.message_precision:
@@ -774,22 +802,44 @@ class StreamingChain:
                                             msgconv.pose_stamped_msg(f.T_world_cam, f.stamp_ns))
                 for f in frames]  # fmt: skip
 
+    def _four(self, trs: list[FrameTrajectories]) -> list[FrameWorldPoses]:
+        t0 = time.thread_time()
+        out: list[FrameWorldPoses] = []
+        for t in trs:
+            out.extend(self.stage4.step(self._t(t)))
+        self.cpu_s["stage4"] += time.thread_time() - t0
+        return out
+
     def _down(self, motions: list[FrameBodyMotion]) -> list[FrameWorldPoses]:
         out = []
         for m in motions:
-            for t in self.stage3.step(self._m(m)):
-                out.extend(self.stage4.step(self._t(t)))
+            t0 = time.thread_time()
+            trs = self.stage3.step(self._m(m))
+            self.cpu_s["stage3"] += time.thread_time() - t0
+            out.extend(self._four(trs))
         return self._w(out)
 
     def step(self, frame: FrameObservations) -> list[FrameWorldPoses]:
         """One frame of observations -> committed world poses."""
-        return self._down(self.stage2.step(frame))
+        t0 = time.thread_time()
+        motions = self.stage2.step(frame)
+        self.cpu_s["stage2"] += time.thread_time() - t0
+        return self._down(motions)
 
     def flush(self) -> list[FrameWorldPoses]:
-        out = self._down(self.stage2.flush())
-        for t in self.stage3.flush():
-            out.extend(self._w(self.stage4.step(self._t(t))))
-        return out + self._w(self.stage4.flush())
+        """End of stream: every pending frame, committed."""
+        t0 = time.thread_time()
+        motions = self.stage2.flush()
+        self.cpu_s["stage2"] += time.thread_time() - t0
+        out = self._down(motions)
+        t0 = time.thread_time()
+        trs = self.stage3.flush()
+        self.cpu_s["stage3"] += time.thread_time() - t0
+        out.extend(self._w(self._four(trs)))
+        t0 = time.thread_time()
+        last = self.stage4.flush()
+        self.cpu_s["stage4"] += time.thread_time() - t0
+        return out + self._w(last)
 
     def run(self, frames: list[FrameObservations]) -> list[FrameWorldPoses]:
         """A whole observation stream -> one committed FrameWorldPoses per frame."""
@@ -819,65 +869,74 @@ def camera_delta_series(frames: list[FrameObservations]
     return (D, ok) if ok.any() else None
 
 
-def run_batch(
-    frames: list[FrameObservations], config: ChainConfig | None = None
-) -> list[FrameWorldPoses]:
-    """The non-causal reference over a whole observation stream: every person's motion infilled
-    over their whole track (``infill_batch``), their trajectory predicted over it (the
-    predictor's batch ``predict``, or the static baseline), then stage IV over the whole
-    sequence at once (glamr_core.optimizer.batch.solve_batch). One FrameWorldPoses per frame."""
+def _invisible_copy(ob: PersonObservation) -> PersonObservation:
+    """A frame where stage I did not list a tracked person: nothing observed (its pose is the
+    last one, which stage II replaces)."""
+    return PersonObservation(ob.track_id, False, 0.0, ob.bbox, ob.keypoint_format,
+                             np.zeros_like(ob.keypoints_2d), ob.body_pose, ob.root_orient,
+                             ob.root_position, ob.betas, ob.joints_3d)  # fmt: skip
+
+
+def batch_tracks(frames: list[FrameObservations]) -> dict[str, tuple[int, list[PersonObservation]]]:
+    """Each person's track for the batch reference: ``{id: (first frame, observations)}``,
+    one contiguous span from the person's first visible frame to the last frame that lists
+    them; frames in between where stage I did not list them are invisible (stage II infills
+    them: the non-causal reference sees that the person comes back)."""
+    spans: dict[str, dict[int, PersonObservation]] = {}
+    for t, f in enumerate(frames):
+        for ob in f.people:
+            if ob.track_id in spans or ob.visible:
+                spans.setdefault(ob.track_id, {})[t] = ob
+    out: dict[str, tuple[int, list[PersonObservation]]] = {}
+    for tid, by_t in spans.items():
+        start, end = min(by_t), max(by_t)
+        seq: list[PersonObservation] = []
+        for t in range(start, end + 1):
+            got = by_t.get(t)
+            seq.append(_invisible_copy(seq[-1]) if got is None else got)
+        out[tid] = (start, seq)
+    return out
+
+
+@dataclass
+class BatchResult:
+    """The batch reference's output: one FrameWorldPoses per input frame, and the solve's
+    statistics (glamr_core.optimizer.solver.SolveStats)."""
+
+    frames: list[FrameWorldPoses]
+    stats: Any = None
+
+
+def run_batch(frames: list[FrameObservations], config: GlamrConfig | None = None,
+              trajectory_source: TrajectorySource | None = None,
+              body_model: BodyModel | None = None) -> BatchResult:  # fmt: skip
+    """The non-causal reference over a whole observation stream, with the same stage objects
+    and configuration as the streaming chain: each person's track (:func:`batch_tracks`) is
+    infilled at once (:meth:`InfillerStage.infill_track`), its trajectory predicted at once
+    (:meth:`TrajectoryStage.predict_track`: the bidirectional net), then stage IV solves the
+    whole sequence (glamr_core.optimizer.batch.solve_batch with ``optimizer.batch_solver`` /
+    ``batch_init``). Outputs are made as the streaming stage IV makes them
+    (:meth:`OptimizerStage.human`)."""
     from glamr_core.optimizer.batch import SequenceInput, solve_batch
     from glamr_core.optimizer.problem import PersonSeries
 
-    cfg = config or ChainConfig()
+    cfg = config or GlamrConfig()
     if not frames:
-        return []
-    bm = BodyModel.default(dtype=_f64())
-    infiller = make_infiller(cfg.infiller)
-    traj = TrajectoryStage(cfg.trajectory, bm)
-    opt = OptimizerStage(cfg.optimizer, bm)
-    by_id: dict[str, list[tuple[int, Any]]] = {}
-    for t, f in enumerate(frames):
-        for o in f.people:
-            by_id.setdefault(o.track_id, []).append((t, o))
-    tracks: list[tuple[str, list[tuple[int, Any]]]] = []  # contiguous segments
-    for pid, all_items in by_id.items():
-        seg: list[tuple[int, Any]] = []
-        for item in all_items:
-            if seg and item[0] != seg[-1][0] + 1:
-                tracks.append((pid, seg))
-                seg = []
-            seg.append(item)
-        tracks.append((pid, seg))
+        return BatchResult([])
+    bm = body_model or BodyModel.default(dtype=_f64())
+    stage2 = InfillerStage(cfg.infiller)
+    stage3 = TrajectoryStage(cfg.traj_pred, bm, trajectory_source)
+    stage4 = OptimizerStage(cfg.optimizer, bm)
     persons: list[PersonSeries] = []
-    payloads: list[list[Any]] = []
-    names: list[str] = []
-    for pid, items in tracks:
-        vis = np.array([o.visible for _, o in items])
-        if not vis.any():
-            continue
-        first = int(np.flatnonzero(vis)[0])
-        items = items[first:]
-        vis = vis[first:]
-        pose = np.stack([o.body_pose for _, o in items])
-        filled = infiller.infill_batch(pose, vis, cfg.infiller.seed)
-        betas = np.stack([o.betas for _, o in items])
-        betas[~vis] = np.nan
-        from glamr_core.infiller import lerp_fill
-
-        betas = lerp_fill(np.nan_to_num(betas), vis)
-        joints_in = trajectory_input(np.asarray(bm.joints(filled)))
-        if traj.predictor is not None:
-            ego = traj.predictor.predict(joints_in, cfg.trajectory.seed).ego
-        else:
-            ego = np.stack([_StaticStream(traj.pelvis_height).ego] * len(items))
-        inputs = []
-        for k, (_t, o) in enumerate(items):
-            m = BodyMotion(o, not bool(vis[k]), filled[k], betas[k])
-            inputs.append(opt._person(PersonTrajectory(m, ego[k], np.zeros(3), np.zeros(3))))
-        names.append(pid)
+    payloads: list[list[PersonFrameInput]] = []
+    for tid, (start, obs) in batch_tracks(frames).items():
+        motions = stage2.infill_track(obs)
+        ego = stage3.predict_track(tid, start, motions)
+        inputs = stage4.person_inputs(
+            [PersonTrajectory(m, ego[k], np.zeros(3), np.zeros(3)) for k, m in enumerate(motions)]
+        )
         persons.append(PersonSeries(
-            track_id=f"{pid}#{len(persons)}", start=items[0][0],
+            track_id=tid, start=start,
             points_local=np.stack([i.points_local for i in inputs]),
             kp2d=np.stack([i.kp2d for i in inputs]), kp_conf=np.stack([i.kp_conf for i in inputs]),
             visible=np.array([i.visible for i in inputs]),
@@ -885,7 +944,7 @@ def run_batch(
             cam_pos=np.stack([i.cam_pos for i in inputs]), ego=np.asarray(ego),
             spheres_local=np.stack([i.spheres_local for i in inputs]),
         ))  # fmt: skip
-        payloads.append([i.payload for i in inputs])
+        payloads.append(inputs)
     seq = SequenceInput(frames[0].intrinsics, len(frames), persons)
     vo = camera_delta_series(frames)
     if vo is not None:
@@ -894,17 +953,9 @@ def run_batch(
     sol = solve_batch(seq, oc.weights, oc.batch_solver, init=oc.batch_init, causal=oc.causal)
     out = [FrameWorldPoses(f.stamp_ns, f.frame_index, True, sol.T_world_cam[t].copy(), [])
            for t, f in enumerate(frames)]  # fmt: skip
-    for ps, pays, pid in zip(sol.persons, payloads, names, strict=True):
-        for k in range(len(ps.root_p)):
-            t = ps.start + k
-            pay: _Payload = pays[k]
-            R, p = ps.root_R[k], ps.root_p[k]
-            obs = pay.motion.observation
-            out[t].humans.append(HumanPose(
-                track_id=pid, observed=not pay.motion.infilled,
-                confidence=float(obs.confidence) if not pay.motion.infilled else 0.5,
-                body_pose=pay.motion.body_pose.copy(), root_orient=geo.matrix_to_axis_angle(R),
-                root_position=p.copy(), betas=pay.motion.betas.copy(),
-                joints=pay.joints_local @ R.T + p,
-            ))  # fmt: skip
-    return out
+    for ps, inputs in zip(sol.persons, payloads, strict=True):
+        for k, inp in enumerate(inputs):
+            out[ps.start + k].humans.append(
+                stage4.human(inp.track_id, inp.visible, ps.root_R[k], ps.root_p[k], inp.payload)
+            )
+    return BatchResult(out, sol.stats)

@@ -25,8 +25,8 @@ import torch
 
 import glamr_core
 from glamr_core import evaluation as E
-from glamr_core.optimizer import CausalConfig
-from glamr_core.pipeline import PipelineConfig, StreamingPipeline
+from glamr_core.config import GlamrConfig, apply_overrides
+from glamr_core.stages import StreamingChain
 from glamr_core.synth.bags import read_sequence_bag
 from glamr_core.synth.suite import default_suite_dir
 
@@ -37,7 +37,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", type=Path)
     ap.add_argument("sequences", nargs="+")
-    ap.add_argument("--weights", default=str(ROOT / "glamr_core" / "weights" / "traj_causal.pt"))
+    ap.add_argument("--param", action="append", default=[], metavar="NODE.NAME:=VALUE",
+                    help="override the node configuration, as `glamr run --param`")
     ap.add_argument("--suite-dir", type=Path, default=None)
     a = ap.parse_args()
     torch.set_num_threads(1)
@@ -45,10 +46,9 @@ def main() -> int:
     scores, dump = {}, {}
     for name in a.sequences:
         seq = read_sequence_bag(suite / name)
-        cfg = PipelineConfig(causal=CausalConfig(), trajectory="learned",
-                             trajectory_weights=a.weights)  # fmt: skip
+        cfg = apply_overrides(GlamrConfig(), a.param)
         c0 = time.process_time()
-        res = StreamingPipeline(cfg).run(seq.observations)
+        res = StreamingChain(cfg).run(seq.observations)
         cpu = time.process_time() - c0
         sc = E.score_sequence(name, [res], seq.ground_truth, 30.0, None).total.to_dict()
         scores[name] = {k: sc.get(k) for k in ("g_mpjpe", "w_mpjpe", "pa_mpjpe_vis", "cam_rot")}

@@ -1,15 +1,18 @@
 #!/usr/bin/env python3
-"""Streaming stages II-IV before/after a change, in one run: frames per CPU second and wall
-frames/s of the same input on the code of a base commit and on the working tree, alternating.
+"""Streaming stages II-IV before/after a change, in one run, on the product path: CPU ms per
+frame per stage of the node configuration on the code of a base commit and on the working tree.
 
-    .venv/bin/python scripts/speed_before_after.py --base COMMIT [--frames 300] [--reps 3]
-        [--base-env OPENBLAS_NUM_THREADS=1] [--out docs/results/speed_before_after]
+    .venv/bin/python scripts/speed_before_after.py --base COMMIT [--frames 300]
+        [--obs-bag build/demo_run/outputs] [--out docs/results/speed_before_after]
 
-The base commit is exported with ``git archive`` into build/speed_base/<commit> and run from
-there (its own glamr_core); both run StreamingPipeline (learned stage III, the causal config's
-defaults) on a looped suite sequence with torch on one thread, and dump the committed outputs so
-that the largest difference between the two is reported too. On a shared machine the CPU time
-of the process is the cost on one core; the wall rate includes waiting for a core.
+Both sides run ``StreamingChain`` with the node graph's default configuration (``GlamrConfig()``
+here; ``ChainConfig()`` on trees older than the unified configuration, which the nodes also
+ran by default), torch on one thread, on the first ``--frames`` frames of every sequence of the
+synthetic suite and on a recorded observation stream (``--obs-bag``, e.g. the outputs bag of
+``glamr run bags/demo``). The base commit's ``glamr_core`` is exported with ``git archive`` into
+build/speed_base/<commit> and run from there; base and new alternate per input. Each stage's
+``step`` / ``flush`` is timed from outside with the thread's CPU time (the same wrapper on both
+sides), so waiting for a core is not counted. The committed outputs of both are compared.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -25,35 +29,54 @@ ROOT = Path(__file__).resolve().parent.parent
 CHILD = r"""
 import json, sys, time
 import numpy as np, torch
-from glamr_core.bench.pipeline import _looped
-from glamr_core.optimizer import CausalConfig
-from glamr_core.pipeline import PipelineConfig, StreamingPipeline
-from glamr_core.synth.bags import read_sequence_bag
 torch.set_num_threads(1)
-suite, name, n, weights, out = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5]
-obs = _looped(read_sequence_bag(__import__("pathlib").Path(suite) / name).observations, n)
-cfg = PipelineConfig(causal=CausalConfig(), trajectory="learned", trajectory_weights=weights)
-p = StreamingPipeline(cfg)
-res = []
-t0, c0 = time.perf_counter(), time.process_time()
-for f in obs:
-    res.extend(p.step(f))
-res.extend(p.finish())
-wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+import os, glamr_core
+if os.path.exists(os.path.join(os.path.dirname(glamr_core.__file__), "config.py")):
+    from glamr_core.config import GlamrConfig as Cfg
+else:  # a tree from before the unified configuration
+    from glamr_core.stages import ChainConfig as Cfg
+from glamr_core.stages import StreamingChain
+src, what, n, out = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
+if what == "bag":
+    from glamr_core import bagio, msgconv
+    with bagio.BagReader(src) as r:
+        obs = [msgconv.msg_to_observations(r.deserialize(m))
+               for m in r.messages(["/glamr/observations"])]
+else:
+    from glamr_core.synth.bags import read_sequence_bag
+    obs = read_sequence_bag(src).observations
+if n:
+    obs = obs[:n]
+chain = StreamingChain(Cfg())
+cpu = {"stage2": 0.0, "stage3": 0.0, "stage4": 0.0}
+def timed(stage, name):
+    for meth in ("step", "flush"):
+        f = getattr(stage, meth)
+        def w(*a, f=f):
+            c0 = time.thread_time()
+            try:
+                return f(*a)
+            finally:
+                cpu[name] += time.thread_time() - c0
+        setattr(stage, meth, w)
+timed(chain.stage2, "stage2"); timed(chain.stage3, "stage3"); timed(chain.stage4, "stage4")
+c0 = time.thread_time()
+res = chain.run(obs)
+total = time.thread_time() - c0
 np.savez(out, cams=np.stack([f.T_world_cam for f in res]),
-         joints=np.concatenate([h.joints.ravel() for f in res for h in f.humans]))
-print(json.dumps({"fps_wall": n / wall, "fps_cpu": n / cpu}))
+         joints=np.concatenate([h.joints.ravel() for f in res for h in f.humans] or [np.zeros(0)]))
+k = len(obs)
+print(json.dumps({"frames": k, "people": sum(len(f.people) for f in obs) / max(k, 1),
+                  "ms": {**{s: v * 1e3 / k for s, v in cpu.items()}, "total": total * 1e3 / k}}))
 """
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--base", required=True, help="commit to compare against")
-    ap.add_argument("--frames", type=int, default=300)
-    ap.add_argument("--reps", type=int, default=3)
-    ap.add_argument("--sequences", nargs="+", default=["pan_1p", "pan_4p"])
-    ap.add_argument("--weights", default=str(ROOT / "glamr_core" / "weights" / "traj_causal.pt"))
-    ap.add_argument("--base-env", nargs="*", default=[], help="VAR=VALUE for the base runs")
+    ap.add_argument("--frames", type=int, default=300, help="first N frames per input (0 = all)")
+    ap.add_argument("--sequences", nargs="*", default=None, help="suite sequences (default all)")
+    ap.add_argument("--obs-bag", type=Path, default=None, help="also this recorded stream")
     ap.add_argument("--out", type=Path, default=None, help="write OUT.md / OUT.json")
     a = ap.parse_args()
     sha = subprocess.check_output(["git", "rev-parse", "--short", a.base], cwd=ROOT, text=True)
@@ -65,57 +88,69 @@ def main() -> int:
                              capture_output=True).stdout  # fmt: skip
         subprocess.run(["tar", "-x", "-C", str(base)], input=arc, check=True)
     sys.path.insert(0, str(ROOT))
-    from glamr_core.synth.suite import default_suite_dir
+    from glamr_core.synth.suite import default_suite_dir, suite_specs
 
-    suite = str(default_suite_dir())
-    benv = dict(os.environ, **dict(kv.split("=", 1) for kv in a.base_env))
+    suite = default_suite_dir()
+    names = a.sequences or [s.name for s in suite_specs()]
+    inputs = [(n, str(suite / n), "seq") for n in names]
+    if a.obs_bag:
+        inputs.append((f"recorded {a.obs_bag.name}", str(a.obs_bag), "bag"))
     tmp = ROOT / "build" / "speed_base" / "out"
     tmp.mkdir(parents=True, exist_ok=True)
     rows = []
-    for name in a.sequences:
-        for rep in range(a.reps):
-            for label, tree, env in (("base", base, benv), ("new", ROOT, dict(os.environ))):
-                env = dict(env, PYTHONPATH=str(tree))
-                dump = tmp / f"{label}_{name}.npz"
-                load = os.getloadavg()[0]
-                r = subprocess.run([sys.executable, "-c", CHILD, suite, name, str(a.frames),
-                                    a.weights, str(dump)], cwd=tree, env=env, check=True,
-                                   capture_output=True, text=True)  # fmt: skip
-                res = json.loads(r.stdout.strip().splitlines()[-1])
-                rows.append({"sequence": name, "rep": rep, "code": label, "load_1min": load, **res})
-                print(rows[-1], file=sys.stderr)
     import numpy as np
 
-    diffs = {}
-    for name in a.sequences:
-        x, y = np.load(tmp / f"base_{name}.npz"), np.load(tmp / f"new_{name}.npz")
-        diffs[name] = {k: float(np.abs(x[k] - y[k]).max()) for k in x.files}
-    extra = f" --base-env {' '.join(a.base_env)}" if a.base_env else ""
-    cmd = (f".venv/bin/python scripts/speed_before_after.py --base {a.base} --frames {a.frames} "
-           f"--reps {a.reps}{extra}")  # fmt: skip
-    lines = [
-        "# Streaming stages II-IV before / after",
-        "",
-        f"Command: `{cmd}`  ",
-        f"Base {sha} vs the working tree, alternating runs; {a.frames} frames of each looped "
-        "sequence, learned causal stage III, torch on one thread, 2 shared cores.",
-        "",
-        "| sequence | code | rep | frames per CPU s | frames/s wall | load (1 min) |",
-        "|---|---|---|---|---|---|",
-    ]
+    for name, src, what in inputs:
+        row: dict[str, object] = {"input": name}
+        for label, tree in (("base", base), ("new", ROOT)):
+            env = dict(os.environ, PYTHONPATH=str(tree))
+            dump = tmp / f"{label}.npz"
+            load = os.getloadavg()[0]
+            p = subprocess.run([sys.executable, "-c", CHILD, src, what, str(a.frames), str(dump)],
+                               env=env, cwd=tree, capture_output=True, text=True)  # fmt: skip
+            if p.returncode:
+                print(p.stderr, file=sys.stderr)
+                raise SystemExit(f"{label} failed on {name}")
+            row[label] = {**json.loads(p.stdout.strip().splitlines()[-1]), "load": load}
+        b, n = np.load(tmp / "base.npz"), np.load(tmp / "new.npz")
+        same = b["cams"].shape == n["cams"].shape and b["joints"].shape == n["joints"].shape
+        row["max_diff_m"] = (float(max(np.abs(b["cams"] - n["cams"]).max(),
+                                       np.abs(b["joints"] - n["joints"]).max(initial=0.0)))
+                             if same else None)  # fmt: skip
+        rows.append(row)
+        bt, nt = row["base"]["ms"]["total"], row["new"]["ms"]["total"]  # type: ignore[index]
+        print(f"{name}: base {bt:.1f} new {nt:.1f} CPU ms/frame (x{nt / bt:.2f}), "
+              f"outputs differ by {row['max_diff_m']}", file=sys.stderr)  # fmt: skip
+    head = ("| input | frames | people/frame | base II / III / IV | new II / III / IV | "
+            "base total | new total | new / base | outputs max diff (m) |")
+    lines = [head, "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        lines.append(f"| {r['sequence']} | {r['code']} | {r['rep']} | {r['fps_cpu']:.1f} | "
-                     f"{r['fps_wall']:.1f} | {r['load_1min']:.1f} |")  # fmt: skip
-    lines += ["", "Largest difference of the committed outputs, base vs new (m):", ""]
-    for name, d in diffs.items():
-        lines.append(f"- {name}: " + ", ".join(f"{k} {v:.2g}" for k, v in d.items()))
-    md = "\n".join(lines) + "\n"
-    print(md)
+        b_, n_ = r["base"], r["new"]  # type: ignore[assignment]
+        bm, nm = b_["ms"], n_["ms"]  # type: ignore[index]
+        lines.append(
+            f"| {r['input']} | {n_['frames']} | {n_['people']:.1f} | "  # type: ignore[index]
+            f"{bm['stage2']:.2f} / {bm['stage3']:.2f} / {bm['stage4']:.2f} | "
+            f"{nm['stage2']:.2f} / {nm['stage3']:.2f} / {nm['stage4']:.2f} | {bm['total']:.2f} | "
+            f"{nm['total']:.2f} | {nm['total'] / bm['total']:.2f} | {r['max_diff_m']} |"
+        )
+    tot_b = sum(r["base"]["ms"]["total"] * r["base"]["frames"] for r in rows)  # type: ignore[index]
+    tot_n = sum(r["new"]["ms"]["total"] * r["new"]["frames"] for r in rows)  # type: ignore[index]
+    table = "\n".join(lines)
+    print(table)
+    print(f"all inputs: new / base CPU = {tot_n / tot_b:.3f}")
     if a.out:
+        cmd = "scripts/speed_before_after.py " + " ".join(sys.argv[1:])
+        md = ["# Streaming stages II-IV, node configuration: base commit vs working tree", "",
+              f"Command: `{cmd}` (base {sha}; {platform.processor() or platform.machine()}, "
+              f"{os.cpu_count()} cores, load average per run in the .json)", "",
+              "CPU ms per input frame (thread CPU time of each stage's step/flush, one torch "
+              "thread), the first "
+              f"{a.frames or 'all'} frames of each input.", "", table, "",
+              f"All inputs together: new / base CPU = {tot_n / tot_b:.3f}.", ""]  # fmt: skip
         a.out.parent.mkdir(parents=True, exist_ok=True)
-        a.out.with_suffix(".md").write_text(md)
-        a.out.with_suffix(".json").write_text(json.dumps({"rows": rows, "max_diff": diffs},
-                                                         indent=1))  # fmt: skip
+        a.out.with_suffix(".md").write_text("\n".join(md))
+        a.out.with_suffix(".json").write_text(json.dumps({"command": cmd, "base": sha,
+                                                          "rows": rows}, indent=1))  # fmt: skip
     return 0
 
 

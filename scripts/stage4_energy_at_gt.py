@@ -24,14 +24,15 @@ import numpy as np
 import torch
 
 import glamr_core.geometry as geo
-import glamr_core.pipeline as pl
 from glamr_core import evaluation
 from glamr_core.bench.pipeline import OracleTrajectorySource
+from glamr_core.config import GlamrConfig, InfillerStageConfig, TrajectoryStageConfig
 from glamr_core.optimizer import batch
 from glamr_core.optimizer.energy import build_blocks, window_energy
 from glamr_core.optimizer.init import pose
 from glamr_core.optimizer.problem import Window, empty_window
 from glamr_core.optimizer.solver import solve_window
+from glamr_core.stages import run_batch
 from glamr_core.synth.bags import read_sequence_bag
 from glamr_core.synth.suite import SUITE_VERSION, SUITE_VERSIONS, default_suite_dir
 from glamr_core.types import CameraDelta
@@ -58,25 +59,27 @@ def main() -> None:
             obs[t].camera_delta = CameraDelta(rotation=d @ noise, prev_stamp_ns=obs[t - 1].stamp_ns,
                                               inliers=200, rms_px=0.5)  # fmt: skip
     oracle = a.weights == "oracle"
-    cfg = pl.PipelineConfig(infiller="linear", trajectory="learned",
-                            trajectory_weights=None if oracle else a.weights)  # fmt: skip
-    cfg = replace(cfg, batch_solver=replace(cfg.batch_solver, max_iters=a.iters))
+    cfg = GlamrConfig(infiller=InfillerStageConfig(method="linear"),
+                      traj_pred=TrajectoryStageConfig(batch_weights="" if oracle else a.weights))
+    oc = cfg.optimizer
+    oc = replace(oc, batch_solver=replace(oc.batch_solver, max_iters=a.iters))
     if a.rotation_only:
-        cfg = replace(cfg, weights=replace(cfg.weights, camera_motion="rotation_only"))
+        oc = replace(oc, weights=replace(oc.weights, camera_dof="rotation_only"))
+    cfg = replace(cfg, optimizer=oc)
     cap: dict[str, Any] = {}
-    orig = pl.solve_batch
+    orig = batch.solve_batch
 
     def spy(seq: batch.SequenceInput, *args: Any) -> batch.BatchSolution:
         cap["seq"] = seq
         cap["sol"] = sol = orig(seq, *args)
         return sol
 
-    pl.solve_batch = spy  # type: ignore[assignment]
+    batch.solve_batch = spy  # type: ignore[assignment]
     src = OracleTrajectorySource(gt) if oracle else None
-    fr = pl.BatchPipeline(cfg, trajectory_source=src).run(obs)
+    fr = run_batch(obs, cfg, src).frames
     seq: batch.SequenceInput = cap["seq"]
     sol: batch.BatchSolution = cap["sol"]
-    weights = cfg.weights
+    weights = cfg.optimizer.weights
     g_mpjpe = evaluation.score_sequence(a.sequence, [fr], gt, 30.0, None).total.to_dict()["g_mpjpe"]
     st = sol.stats
     assert st is not None

@@ -33,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", type=Path, nargs="?", default=repo_root() / "bags" / "demo",
                         help="image bag with /gt/camera_pose (default: bags/demo)")  # fmt: skip
     parser.add_argument("--max-frames", type=int, default=0, help="0 = all frames")
+    parser.add_argument("--param", action="append", default=[], metavar="NODE.NAME:=VALUE",
+                        help="override the node configuration, as `glamr run --param`")
     parser.add_argument("--no-batch", action="store_true", help="skip the batch rows")
     parser.add_argument("--infiller", default="auto",
                         choices=["auto", "cvae", "linear", "last_pose"],
@@ -102,22 +104,19 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import torch
 
+    from glamr_core.config import GlamrConfig, apply_overrides
     from glamr_core.optimizer.config import EnergyWeights
     from glamr_core.perception.camera_motion import CameraMotionEstimator
-    from glamr_core.perception.stage1 import Stage1, Stage1Config
-    from glamr_core.stages import (
-        ChainConfig,
-        InfillerStageConfig,
-        OptimizerStageConfig,
-        StreamingChain,
-        run_batch,
-    )
+    from glamr_core.perception.stage1 import Stage1
+    from glamr_core.stages import StreamingChain, run_batch
 
     torch.set_num_threads(1)
     cv2.setNumThreads(1)
     images, stamps, K, gt = _read(args.bag, args.max_frames)
-    # stage I as the graph runs it (glamr_ros/config/glamr.yaml: coarse_every 10)
-    stage1 = Stage1(Stage1Config(coarse_every=10))
+    # the node graph's configuration (GlamrConfig defaults with --param / --infiller)
+    base = apply_overrides(GlamrConfig(), list(args.param) + (
+        [f"infiller.method:={args.infiller}"] if args.infiller != "auto" else []))  # fmt: skip
+    stage1 = Stage1(base.tracker_hmr)
     est = CameraMotionEstimator()
     frames, wall, cpu = [], [], []
     load0 = os.getloadavg()[0]
@@ -155,21 +154,20 @@ def run(args: argparse.Namespace) -> int:
     no_vo = copy.deepcopy(frames)
     for f in no_vo:
         f.camera_delta = None
-    base = ChainConfig(infiller=InfillerStageConfig(method=args.infiller))
 
     def chain(weights: EnergyWeights) -> Any:
-        cfg = replace(base, optimizer=OptimizerStageConfig(weights=weights))
+        cfg = replace(base, optimizer=replace(base.optimizer, weights=weights))
         return lambda fr: StreamingChain(cfg).run(copy.deepcopy(fr))
 
     def batch(weights: EnergyWeights) -> Any:
-        cfg = replace(base, optimizer=OptimizerStageConfig(weights=weights))
-        return lambda fr: run_batch(copy.deepcopy(fr), cfg)
+        cfg = replace(base, optimizer=replace(base.optimizer, weights=weights))
+        return lambda fr: run_batch(copy.deepcopy(fr), cfg).frames
 
-    w = EnergyWeights()
+    w = base.optimizer.weights
     variants: list[tuple[str, list[Any], Any]] = [
         ("causal, paper energy (no E_vo)", no_vo, chain(w)),
         ("causal + E_vo (default)", frames, chain(w)),
-        ("causal + E_vo, rotation_only", frames, chain(replace(w, camera_motion="rotation_only"))),
+        ("causal + E_vo, rotation_only", frames, chain(replace(w, camera_dof="rotation_only"))),
         ("causal + E_vo, lambda_vo 1e9", frames,
          chain(replace(w, lambda_vo=1e9, vo_hold_weight=1e9))),
         ("causal + E_vo, lambda_vo 1e11", frames,
@@ -190,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
         + (["--max-frames", str(args.max_frames)] if args.max_frames else [])
         + (["--no-batch"] if args.no_batch else [])
         + (["--infiller", args.infiller] if args.infiller != "auto" else [])
+        + [f"--param {p}" for p in args.param]
     )
     report = {"command": cmd, "bag": str(args.bag), "estimator": estimator, "stage4": rows}
     e: dict[str, Any] = estimator

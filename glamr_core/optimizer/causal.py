@@ -188,7 +188,7 @@ class CausalOptimizer:
         elif len(self.frames) >= 2 and self.frames[-2].index >= self.world_frame0 >= 0:
             f1, f2 = self.frames[-2], self.frames[-1]
             rot = f2.cam_R @ (vo_rot if vo_rot is not None else f1.cam_R.T @ f2.cam_R)
-            still = self.weights.camera_motion == "rotation_only"
+            still = self.weights.camera_dof == "rotation_only"
             cam = pose(rot, f2.cam_t.copy() if still else 2 * f2.cam_t - f1.cam_t)
             cam[:3, :3] = project_to_so3(cam[:3, :3])
         else:

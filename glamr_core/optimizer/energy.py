@@ -29,7 +29,7 @@ in one batched call (see :func:`block_linearise`). Terms (the window: problem.Wi
 - E_vo (optional extension beyond the paper, as SLAHMR / TRAM use image-based camera motion):
   for frames with a measured background rotation D_t = R_{cam t-1 <- cam t}
   (glamr_core.perception.camera_motion), ``|6D(R_world_cam(t-1)^T R_world_cam(t)) - 6D(D_t)|^2``,
-  Geman-McClure with scale ``vo_sigma``; with ``camera_motion="rotation_only"`` also the camera
+  Geman-McClure with scale ``vo_sigma``; with ``camera_dof="rotation_only"`` also the camera
   centre steps ``fps^2 |c_t - c_{t-1}|^2`` (counted in E_cam). In a causal window with
   measurements, committed cameras keep their committed rotation (``vo_hold_weight``).
 """
@@ -805,7 +805,7 @@ def build_blocks(
             sh9[:, :6] = math.sqrt(cfg.vo_hold_weight)
             add("vo", res_anchor, (True,), torch.zeros_like(th)[:, None], th[:, None],
                 (w.anchor_cam_R[th], w.anchor_cam_t[th]), sh9)  # fmt: skip
-    if cfg.camera_motion == "rotation_only" and cfg.lambda_cam > 0 and cfg.cam_w_fixed_centre > 0:
+    if cfg.camera_dof == "rotation_only" and cfg.lambda_cam > 0 and cfg.cam_w_fixed_centre > 0:
         tc1 = tf[tf >= 1]
         zc = torch.zeros_like(tc1)
         sc = math.sqrt(cfg.lambda_cam * cfg.cam_w_fixed_centre) * fps

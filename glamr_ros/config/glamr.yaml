@@ -1,63 +1,515 @@
-# Parameters of the GLAMR stage nodes: the one place for their defaults and descriptions.
-# glamr_ros/graph/params.py declares them on each node from this file and maps them into the core
-# config dataclasses (glamr_core.stages, glamr_core.optimizer.config, glamr_core.perception).
-# Override per node in a launch file (`parameters:`) or on the command line (-p NAME:=VALUE).
-# An integer seed of -1 means "no seed" (decode from the prior mean, deterministic).
+# GENERATED from the configuration dataclasses (glamr_core/config.py: GlamrConfig;
+# glamr_ros/graph/params.py: CommonConfig and each node's own settings) by
+#   python -m glamr_ros.graph.params --write
+# Do not edit: change a field there instead (tests/ros/test_params.py checks this file).
+# Use it (or an edited copy) as `--ros-args --params-file FILE`, or override one value
+# with `glamr run BAG --param NODE.NAME:=VALUE`. Numbers set to -1 and empty strings
+# mean 'none' where the description says so.
 
-common:  # declared by every stage node
-  mode: {default: offline, description: "offline (reliable QoS, lockstep acks, nothing dropped) or live (sensor-data QoS, bounded queue, drops counted)"}
-  lockstep: {default: true, description: "offline: ack every input frame on /glamr/lockstep/ack once it is taken in, so the bag player never outruns the graph"}
-  queue_size: {default: 5, description: "live: input frames kept waiting for the stage; when full the oldest is dropped and counted on /diagnostics"}
-  qos_depth: {default: 100, description: "offline: history depth of the reliable subscriptions and publishers (>= the player's lockstep window)"}
-  diagnostics_period: {default: 1.0, description: "seconds between /diagnostics messages (rate, latency, queue depth, drops, rejected inputs)"}
-  end_idle_timeout: {default: 3.0, description: "after the end of the input stream was announced: flush once nothing arrived for this many seconds, even if frames are missing"}
-  exit_on_end: {default: true, description: "offline: exit (status 0) once the stream has ended and the stage is flushed"}
-  run_dir: {default: "", description: "folder for the node's start marker; a node that finds its marker there is a restart and rejoins the lockstep run (empty: off)"}
-  torch_threads: {default: 1, description: "torch intra-op threads of this process"}
+tracker_hmr:
+  ros__parameters:
+    # --- common
+    # offline (reliable QoS, lockstep acks, nothing dropped) or live (sensor-data QoS, bounded
+    # queue, drops counted).
+    mode: offline
+    # offline: ack every input frame on /glamr/lockstep/ack once it is taken in, so the bag player
+    # never outruns the graph.
+    lockstep: true
+    # live: input frames kept waiting for the stage; when full the oldest is dropped and counted
+    # on /diagnostics.
+    queue_size: 5
+    # offline: history depth of the reliable subscriptions and publishers (>= the player's
+    # lockstep window).
+    qos_depth: 100
+    # Seconds between /diagnostics messages (rate, latency, queue depth, drops, rejected inputs).
+    diagnostics_period: 1.0
+    # After the end of the input stream was announced: flush once nothing arrived for this many
+    # seconds, even if frames are missing.
+    end_idle_timeout: 3.0
+    # offline: exit (status 0) once the stream has ended and the stage is flushed.
+    exit_on_end: true
+    # Folder for the node's start marker; a node that finds its marker there is a restart and
+    # rejoins the lockstep run (empty: off).
+    run_dir: ''
+    # torch intra-op threads of this process.
+    torch_threads: 1
+    # --- tracker_hmr
+    # Take the intrinsics from /camera/camera_info when it has arrived (else the default f =
+    # sqrt(W^2 + H^2), centred).
+    use_camera_info: true
+    # Measure the camera rotation between consecutive images from the background (corners tracked
+    # outside the people's boxes, rotation-only RANSAC; glamr_core.perception.camera_motion) and
+    # publish it on /glamr/camera_motion for stage IV's E_vo term.
+    measure_camera_rotation: true
+    # --- tracker_hmr (GlamrConfig.tracker_hmr)
+    # the coarse (HOG) detector covers the frame in this many vertical strips, one per frame, so
+    # that every frame costs about the same; each place is searched every
+    # ``len(strip_order(coarse_every, border_visits))`` frames or, at the two border strips,
+    # ``border_visits`` times as often.
+    coarse_every: 6
+    # the two border strips (where people enter the view) are visited this many times per cycle,
+    # the others once (see ``strip_order``).
+    border_visits: 2
+    # strips overlap their neighbours by this many px on each side (people up to twice this wide
+    # always lie inside one strip).
+    strip_overlap: 56
+    # a coarse box in which nobody was found is skipped for this many cycles of the strips.
+    reject_memory: 2
+    # a coarse box whose centre lies in a person already found, whose height matches within this
+    # factor, is that person and is not checked (0: only boxes with IoU > 0.5 count as found).
+    covered_height_tol: 1.3
+    # for this long after a person is lost, the landmark model is also tried on an ROI built from
+    # the predicted box (when the detector does not fire).
+    box_roi_s: 0.5
+    # two candidates are the same person when their limb landmarks lie within this fraction of the
+    # person's height of each other (median).
+    duplicate_distance: 0.1
+    # side of the detector's square crop / coarse box height.
+    crop_scale: 1.3
+    # second try when the first crop finds nobody (0: none).
+    crop_scale_retry: 1.8
+    # a coarse box is checked with the landmark model on the box before the detector crops (False:
+    # after them). With ``crop_scale_retry=0`` it halved the cost of the checks on vtest and
+    # lowered the p95 by 2-4 ms, but found 1-2 fewer boxes and gave 2 more false positives
+    # (docs/stage1.md, runs Fb / F); not default.
+    coarse_box_first: false
+    # side of the detector's crop / predicted box height (known people).
+    track_crop_scale: 1.6
+    # landmark pose flag needed to accept a person.
+    min_pose_score: 0.5
+    # which landmark model file (``landmarks.LANDMARK_MODELS``): "int8mid" (the default: the full
+    # model without its segmentation output, its middle stages in int8; about 30 % less time per
+    # run, landmarks a median 0.6 px of the 256-px ROI from the float ones) or "float" (that model
+    # all float). On vtest, over five runs each: the same recall, a p95 cost 5-9 ms lower, a few
+    # more identity switches (docs/stage1.md, round 7). ``work_costs`` were fitted with "float".
+    landmark_model: int8mid
+    # COCO17 or OPENPOSE18.
+    keypoint_format: coco17
+    # at most this many people are processed per frame.
+    max_people: 20
+    # a lost track is searched for around its predicted box for this long (s), at most
+    # ``box_roi_s`` without the detector; after that only the coarse detector can bring it back.
+    search_lost_s: 0.5
+    # that search starts with BlazePose's detector (False, the default: only the ROI built from
+    # the predicted box, within ``box_roi_s``; the detector found the lost person in 11 of 247
+    # tries on vtest frames 0-399 and cost as much as a landmark run; without it the p95 cost was
+    # 7 ms lower, with the same recall, docs/stage1.md).
+    search_with_detector: false
+    # after the first frame of a loss, a lost track is searched on every this many frames only
+    # (spreads the cost; on vtest 2 gave a 2.6 ms lower p95 and 4 fewer boxes of all people found,
+    # docs/stage1.md).
+    search_every: 1
+    # person box = landmark extent padded by (left/right, top, bottom) x height.
+    box_pad: [0.03, 0.12, 0.04]
+    # a person box at least this wide (x its height) may hold two people side by side (one person
+    # walking is up to about 0.45); the landmark model is then tried on its two ends.
+    split_aspect: 0.5
+    # that split is tried every this many frames (0: never); it costs two landmark runs per wide
+    # box.
+    split_every: 2
+    # a new person found by checking a coarse (HOG) box with BlazePose (two independent detectors
+    # agree) gets an id in the frame where it is found, instead of after
+    # ``TrackerConfig.min_hits`` frames (other new tracks still wait).
+    confirm_coarse: true
+    # BlazePose's detector runs on one square tile along the bottom edge every this many frames
+    # (0: never), the tiles in ``strip_order`` (the two corner tiles ``border_visits`` times per
+    # cycle); a find counts only if its landmarks are taller than wide, and where a find was
+    # rejected the tile skips the landmark run for ``reject_memory`` cycles. People walking in
+    # from below the image are cut off at first, and HOG, which needs the whole body in its
+    # window, does not propose them; the detector keys on the face and upper body.
+    edge_tiles_every: 1
+    # side of those tiles / image height (the tiles cover the bottom edge side by side,
+    # overlapping evenly).
+    edge_tile_side: 0.4
+    # a scheduled tile visit runs only when this frame's work so far plus the visit and the
+    # people's share of the rest of the frame, priced by ``work_costs``, comes to at most this
+    # many ms per person found so far (with nobody found the visit runs); 0: every scheduled visit
+    # runs. A tile skipped this way keeps its turn. The price is a model, not a clock, so a run
+    # stays reproducible: the same input gives the same visits on any machine.
+    edge_tile_budget_ms: 45.0
+    work_costs:
+      # per frame (colour conversion, tracker, bookkeeping).
+      frame_ms: 6.0
+      # one landmark-model run.
+      landmark_ms: 12.0
+      # one BlazePose detector run.
+      detector_ms: 14.0
+      # the coarse detector, per 1000 px of its padded, resized image.
+      hog_ms_per_kpx: 0.13
+      # per person reported (appearance feature, tracker, camera-frame SMPL).
+      person_ms: 3.0
+      # fraction of tile visits that also run the landmark model.
+      tile_landmark_share: 0.3
+    # BlazePose model folder (None: the default cache). (empty: none)
+    model_dir: ''
+    hog:
+      # which of OpenCV's two trained linear SVMs: ``"daimler"`` (48x96 window, trained on the
+      # Daimler pedestrian set; the person is about 80 % of the window height, so people from
+      # about 77 / upscale px tall are found) or ``"inria"`` (64x128 window,
+      # ``getDefaultPeopleDetector``, INRIA set; person about 75 % of the window, found from about
+      # 96 / upscale px). On the vtest ground truth (people >= 80 px, one full frame each) daimler
+      # at 1.0x finds 0.83 of the people in about 54 ms and inria at 1.5x 0.84 in about 213 ms
+      # (grey input, one thread; docs/stage1.md).
+      window: daimler
+      # the frame is resized by this factor first (small people need it with the larger window).
+      upscale: 1.2
+      # window stride in px of the upscaled image.
+      win_stride: 8
+      # pyramid scale step.
+      scale: 1.15
+      # SVM margin threshold (higher: fewer false positives).
+      hit_threshold: 1.0
+      # drop boxes shorter than this (original px).
+      min_height: 50.0
+      # a strip is searched with this many px of its neighbouring columns on each side.
+      border: 24
+      # where the search area meets the image border, the image is padded by this many px (edge
+      # pixels repeated), so that windows centred on people at (or cut by) the border fit: a
+      # Daimler window's margin is about 10 px at its smallest scale and grows with the scale (on
+      # vtest, 48 px instead of 24 found the people walking in at the right edge one frame
+      # earlier, at about 8 % more HOG area).
+      edge_border: 48
+      # run on the grey image (one gradient channel instead of the max over three: about a quarter
+      # cheaper, as many people found on vtest).
+      gray: true
+    tracker:
+      # detections at or above this take part in stages 1, 3, 4.
+      high_score: 0.6
+      # detections between this and ``high_score`` only in stage 2.
+      low_score: 0.3
+      # minimum score to start a track.
+      new_track_score: 0.7
+      # IoU gate for stages 1 and 2.
+      min_iou: 0.2
+      # weight of (1 - similarity) in the stage-1 cost.
+      appearance_weight: 0.2
+      # minimum appearance similarity to revive a lost track.
+      reid_min_similarity: 0.45
+      # allowed displacement of a lost person, in body heights per second (the reach is 0.5 +
+      # reid_speed x gap body heights from the motion-extrapolated box).
+      reid_speed: 1.2
+      # weight of the displacement / reach in the re-id cost.
+      reid_distance_weight: 0.5
+      # re-id cost (1 - similarity + weighted displacement) must be below this.
+      reid_max_cost: 0.8
+      # a track unseen longer than this (seconds) is dropped for good.
+      max_lost_s: 5.0
+      # consecutive frames before a tentative track gets an id.
+      min_hits: 2
+      # EMA momentum of the track's appearance feature.
+      feature_momentum: 0.8
+    hmr:
+      # SMPL-format .npz or official .pkl; None: $GLAMR_SMPL_MODEL, else the project's default
+      # self-made model. (empty: none)
+      body_model_path: ''
+      # Gauss-Newton iterations of the 2D refinement (0: none; 2 by default: on vtest 4 gave the
+      # same median limb reprojection to 0.001 px at 0.4 ms more).
+      refine_iterations: 2
+      # weight (px per radian) of the prior to the IK limb rotations.
+      refine_prior: 40.0
+      # keypoints below this are ignored by PnP and refinement.
+      min_keypoint_confidence: 0.3
+      # per-track EMA momentum of the bone lengths.
+      shape_momentum: 0.9
+      # ridge weight of the betas fit (residuals are relative bone-length errors, so this is about
+      # (relative length noise / prior beta std)^2).
+      shape_ridge: 0.002
 
-tracker_hmr:  # stage I: images -> /glamr/observations
-  keypoint_format: {default: coco17, description: "2D keypoint set of the observations: coco17 or openpose18"}
-  coarse_every: {default: 6, description: "the coarse (HOG) people detector searches one of N vertical strips per frame, the two border strips (where people walk in) twice per cycle: with N = 6 the borders every 4 frames, the others every 8 (new people; docs/stage1.md)"}
-  edge_tiles_every: {default: 1, description: "BlazePose's detector on one bottom-edge tile every N frames, for people walking in from below whom HOG does not propose (0: never; docs/stage1.md)"}
-  edge_tile_budget_ms: {default: 45.0, description: "a tile visit runs only while the frame's nominal cost stays within this many ms per person found (0: always)"}
-  max_people: {default: 20, description: "at most this many people processed per frame"}
-  min_pose_score: {default: 0.5, description: "landmark model's pose score needed to accept a person"}
-  landmark_model: {default: int8mid, description: "BlazePose landmark model file: int8mid (its middle stages in int8: about 30 % less time per run, landmarks a median 0.6 px of the 256-px ROI from the float ones) or float (all float: a few fewer identity switches on vtest, a 5-9 ms higher p95 cost; docs/stage1.md round 7)"}
-  model_dir: {default: "", description: "BlazePose model folder (empty: the default cache)"}
-  use_camera_info: {default: true, description: "take the intrinsics from /camera/camera_info when it has arrived (else the default f = sqrt(W^2 + H^2), centred)"}
-  camera_motion: {default: true, description: "measure the camera rotation between consecutive images from the background (corners tracked outside the people's boxes, rotation-only RANSAC; glamr_core.perception.camera_motion) and publish it on /glamr/camera_motion for stage IV's E_vo term"}
+infiller:
+  ros__parameters:
+    # --- common
+    # offline (reliable QoS, lockstep acks, nothing dropped) or live (sensor-data QoS, bounded
+    # queue, drops counted).
+    mode: offline
+    # offline: ack every input frame on /glamr/lockstep/ack once it is taken in, so the bag player
+    # never outruns the graph.
+    lockstep: true
+    # live: input frames kept waiting for the stage; when full the oldest is dropped and counted
+    # on /diagnostics.
+    queue_size: 5
+    # offline: history depth of the reliable subscriptions and publishers (>= the player's
+    # lockstep window).
+    qos_depth: 100
+    # Seconds between /diagnostics messages (rate, latency, queue depth, drops, rejected inputs).
+    diagnostics_period: 1.0
+    # After the end of the input stream was announced: flush once nothing arrived for this many
+    # seconds, even if frames are missing.
+    end_idle_timeout: 3.0
+    # offline: exit (status 0) once the stream has ended and the stage is flushed.
+    exit_on_end: true
+    # Folder for the node's start marker; a node that finds its marker there is a restart and
+    # rejoins the lockstep run (empty: off).
+    run_dir: ''
+    # torch intra-op threads of this process.
+    torch_threads: 1
+    # --- infiller (GlamrConfig.infiller)
+    # 'cvae' (trained CVAE Transformer), 'linear' (linear interpolation baseline), 'last_pose'
+    # (hold baseline), or 'auto': 'cvae' if ``weights`` exists, else 'linear'.
+    method: auto
+    # Infiller checkpoint; empty = glamr_core/weights/infiller.pt.
+    weights: ''
+    # Fixed lag L in frames: frame t is committed once frame t + L has been seen.
+    lag: 10
+    # None = decode from the prior mean (deterministic); an int = seeded samples. (-1: none)
+    seed: -1
 
-infiller:  # stage II: /glamr/observations -> /glamr/body_motion
-  method: {default: auto, description: "cvae (trained CVAE Transformer), linear, last_pose, or auto (cvae if the weights exist, else linear)"}
-  weights: {default: "", description: "infiller checkpoint (empty: glamr_core/weights/infiller.pt)"}
-  lag: {default: 10, description: "fixed lag L in frames: frame t is committed once frame t + L has been seen"}
-  seed: {default: -1, description: "seed of the CVAE's samples (-1: the prior mean)"}
+traj_pred:
+  ros__parameters:
+    # --- common
+    # offline (reliable QoS, lockstep acks, nothing dropped) or live (sensor-data QoS, bounded
+    # queue, drops counted).
+    mode: offline
+    # offline: ack every input frame on /glamr/lockstep/ack once it is taken in, so the bag player
+    # never outruns the graph.
+    lockstep: true
+    # live: input frames kept waiting for the stage; when full the oldest is dropped and counted
+    # on /diagnostics.
+    queue_size: 5
+    # offline: history depth of the reliable subscriptions and publishers (>= the player's
+    # lockstep window).
+    qos_depth: 100
+    # Seconds between /diagnostics messages (rate, latency, queue depth, drops, rejected inputs).
+    diagnostics_period: 1.0
+    # After the end of the input stream was announced: flush once nothing arrived for this many
+    # seconds, even if frames are missing.
+    end_idle_timeout: 3.0
+    # offline: exit (status 0) once the stream has ended and the stage is flushed.
+    exit_on_end: true
+    # Folder for the node's start marker; a node that finds its marker there is a restart and
+    # rejoins the lockstep run (empty: off).
+    run_dir: ''
+    # torch intra-op threads of this process.
+    torch_threads: 1
+    # --- traj_pred (GlamrConfig.traj_pred)
+    # 'cvae' (trained CVAE LSTM: the causal net streaming, the bidirectional one in batch),
+    # 'static' (the no-predictor baseline: every person stands upright where they are, the
+    # optimiser moves them), 'camera_frame' (the "without trajectory predictor" ablation: stage
+    # I's camera-frame root under a static, level camera), or 'auto': 'cvae' if ``weights``
+    # exists, else 'static'.
+    method: auto
+    # Causal trajectory checkpoint (streaming); empty = glamr_core/weights/traj_causal.pt.
+    weights: ''
+    # Trajectory checkpoint of the batch reference (non-causal: whole tracks at once); empty =
+    # glamr_core/weights/trajectory.pt (the paper's bidirectional net) if it exists, else the
+    # causal net of ``weights``.
+    batch_weights: ''
+    # None = the prior mean (deterministic); an int = a seeded sample. (-1: none)
+    seed: -1
+    # Upsample slower input to the network's 30 fps by an integer factor (glamr_core.stages).
+    resample: true
 
-traj_pred:  # stage III: /glamr/body_motion -> /glamr/trajectories
-  method: {default: auto, description: "cvae (trained causal CVAE LSTM), static (no-predictor baseline: people stand still, stage IV moves them), or auto (cvae if the weights exist, else static)"}
-  weights: {default: "", description: "causal trajectory checkpoint (empty: glamr_core/weights/traj_causal.pt)"}
-  seed: {default: -1, description: "seed of the CVAE's sample (-1: the prior mean)"}
-  resample: {default: true, description: "upsample slower streams to the network's 30 fps by an integer factor"}
-
-optimizer:  # stage IV: /glamr/trajectories -> /humans/global_poses, camera, TF, markers, REP-155
-  lag: {default: 10, description: "L: a frame is committed once frames up to t + L have been seen"}
-  stride: {default: 5, description: "S: the window is re-optimised every S frames"}
-  window: {default: 45, description: "W: frames re-optimised per solve"}
-  anchor_weight: {default: 0.0, description: "prior weight pulling committed frames inside the window to their committed values"}
-  solver: {default: lm, description: "lm (Levenberg-Marquardt) or adam (the paper's first-order solver)"}
-  max_iters: {default: 10, description: "LM iterations per window solve (at most)"}
-  lambda_2d: {default: 1.0, description: "weight of the 2D reprojection term"}
-  lambda_traj: {default: 100000.0, description: "weight of E_traj (world root seen through the camera vs stage I)"}
-  lambda_reg: {default: 100.0, description: "weight of E_reg (egocentric trajectory vs stage III)"}
-  lambda_cam: {default: 10000.0, description: "weight of E_cam (uprightness + smoothness)"}
-  lambda_pen: {default: 100000.0, description: "weight of E_pen (inter-person penetration); 0 disables it"}
-  lambda_vo: {default: 10000000000.0, description: "weight of E_vo (extension): relative camera rotation vs the measured one on /glamr/camera_motion; 0 ignores the measurements"}
-  vo_hold_weight: {default: 10000000000.0, description: "with measurements: committed cameras still inside the window keep their rotation (weight)"}
-  camera_motion: {default: free, description: "free (6-DoF camera, the paper) or rotation_only (camera centre held still: a tripod / pan-tilt head)"}
-  camera_motion_wait: {default: 10.0, description: "offline: seconds to wait for a frame's /glamr/camera_motion message when that topic has a publisher (it is published before the frame's observations, so it is normally there)"}
-  world_frame: {default: world, description: "frame id of the world (z up) in the outputs and TF"}
-  camera_frame: {default: camera, description: "TF child frame of the camera (T_world_camera)"}
-  path_length: {default: 1000, description: "most recent poses kept in /glamr/camera_path (0: all, grows without bound)"}
-  publish_tf: {default: true, description: "publish /tf: world -> camera and world -> body_<id>"}
-  publish_markers: {default: true, description: "publish /glamr/markers (skeleton MarkerArray)"}
-  publish_rep155: {default: true, description: "publish /humans/bodies/tracked, /humans/bodies/<id>/roi and /skeleton2d (REP-155)"}
+optimizer:
+  ros__parameters:
+    # --- common
+    # offline (reliable QoS, lockstep acks, nothing dropped) or live (sensor-data QoS, bounded
+    # queue, drops counted).
+    mode: offline
+    # offline: ack every input frame on /glamr/lockstep/ack once it is taken in, so the bag player
+    # never outruns the graph.
+    lockstep: true
+    # live: input frames kept waiting for the stage; when full the oldest is dropped and counted
+    # on /diagnostics.
+    queue_size: 5
+    # offline: history depth of the reliable subscriptions and publishers (>= the player's
+    # lockstep window).
+    qos_depth: 100
+    # Seconds between /diagnostics messages (rate, latency, queue depth, drops, rejected inputs).
+    diagnostics_period: 1.0
+    # After the end of the input stream was announced: flush once nothing arrived for this many
+    # seconds, even if frames are missing.
+    end_idle_timeout: 3.0
+    # offline: exit (status 0) once the stream has ended and the stage is flushed.
+    exit_on_end: true
+    # Folder for the node's start marker; a node that finds its marker there is a restart and
+    # rejoins the lockstep run (empty: off).
+    run_dir: ''
+    # torch intra-op threads of this process.
+    torch_threads: 1
+    # --- optimizer
+    # offline: seconds to wait for a frame's /glamr/camera_motion message when that topic has a
+    # publisher (it is published before the frame's observations, so it is normally there).
+    camera_motion_wait: 10.0
+    # Frame id of the world (z up) in the outputs and TF.
+    world_frame: world
+    # TF child frame of the camera (T_world_camera).
+    camera_frame: camera
+    # Most recent poses kept in /glamr/camera_path (0: all, grows without bound).
+    path_length: 1000
+    # Publish /tf: world -> camera and world -> body_<id>.
+    publish_tf: true
+    # Publish /glamr/markers (skeleton MarkerArray).
+    publish_markers: true
+    # Publish /humans/bodies/tracked, /humans/bodies/<id>/roi and /skeleton2d (REP-155).
+    publish_rep155: true
+    # --- optimizer (GlamrConfig.optimizer)
+    causal:
+      # L: a frame is committed once frames up to t + L have been seen.
+      lag: 10
+      # S: the window is re-optimised every S new frames.
+      stride: 5
+      # W: frames re-optimised per solve (committed ones included, anchored); the two frames
+      # before the window are frozen and couple to it.
+      window: 45
+      # Weight of the prior pulling a committed frame that is still inside the window towards its
+      # committed camera / root (6D rotation and metres, squared). 0 by default: measured on the
+      # synthetic scene, any stiffness re-introduces the drift of freezing (docs/optimizer.md),
+      # and it does not reduce the frame-to-frame jumps of the committed stream.
+      anchor_weight: 0.0
+      # Replaces EnergyWeights.reg_hidden_factor in the causal windows. 1 (the paper's uniform
+      # E_reg): the window commits frames of a gap before the gap's end is observed, so a cheap
+      # path there only lets the last ``lag`` frames of the gap kink when the person reappears
+      # (validation draws of suite v2: mean causal G-MPJPE 835 mm with 1, 900 mm with 0.03).
+      reg_hidden_factor: 1.0
+      solver:
+        # "lm" = Levenberg-Marquardt / IRLS on the banded normal equations (default); "adam" = the
+        # paper's first-order Adam (for comparison).
+        method: lm
+        # LM: maximum accepted + rejected iterations.
+        max_iters: 10
+        # LM: stop when an accepted step lowers the energy by less than this fraction.
+        rel_tol: 0.0001
+        # LM: initial damping mu (relative to the diagonal of J^T J).
+        damping_init: 0.0001
+        # Adam: iterations (paper: 500).
+        adam_iters: 500
+        # Adam: learning rate on the tangent-space increments (paper: 1e-3).
+        adam_lr: 0.001
+        # E_pen is only evaluated for pairs of people whose pelvises are closer than this (m) at
+        # the start of a solve.
+        pen_gate_m: 1.5
+        # Threads the BLAS library (OpenBLAS under numpy / scipy) may use during a solve; None
+        # leaves the library's setting. 1 by default: measured on the shared 2-core machine, the
+        # threaded banded Cholesky of a 4-person window (1350 unknowns) took 0.5-2.7 s per call
+        # under load against 1-2 ms on one thread. (-1: none)
+        blas_threads: 1
+    weights:
+      # Weight of the robust 2D reprojection term E_2D (pixels^2 after the kernel).
+      lambda_2d: 1.0
+      # Weight of E_traj: the world root, seen through the camera, vs stage I's camera-frame root.
+      lambda_traj: 100000.0
+      # Weight of E_reg: the optimised egocentric trajectory vs stage III's prediction.
+      lambda_reg: 100.0
+      # Weight of E_cam (uprightness + rotation / translation smoothness).
+      lambda_cam: 10000.0
+      # Weight of E_pen (sphere overlap between different people, metres^2). 0 disables it.
+      lambda_pen: 100000.0
+      # E_traj rotation weight w_r on the 6D difference of camera-frame root orientations.
+      traj_w_rot: 1.0
+      # E_traj translation weight w_t (paper: 0, camera-frame depth from HMR is too noisy).
+      traj_w_trans: 0.0
+      # Geman-McClure scale on each E_traj residual component (6D units); None = plain least
+      # squares (the paper). 0.5 (about 30 deg) downweights stage I's front/back orientation
+      # flips: measured on orbit_1p (15 s, oracle stage III) G-MPJPE 517 -> 169 mm. (-1: none)
+      traj_sigma: 0.5
+      # E_reg weights for (dx, dy, z, dphi, eta); the residuals are scaled by ``fps_scale``.
+      w_psi: [3.0, 10.0, 10000.0, 5.0, 10000.0]
+      # Multiplier of the E_reg weights at frames where the person is not visible: stage II
+      # invented the body motion there, so stage III's path through a gap is a weak guess, and a
+      # low weight lets the observations at both ends of the gap bend it (1 = the paper). The
+      # causal smoother uses its own value (CausalConfig.reg_hidden_factor): it commits a gap's
+      # frames before the gap's end is seen. Chosen on validation draws of suite v2
+      # (docs/optimizer.md "Session 4").
+      reg_hidden_factor: 0.03
+      # Frames over which the hidden-frame E_reg weight falls from 1 to ``reg_hidden_factor`` with
+      # the distance d to the person's nearest visible frame in the window: ``f + (1 - f) exp(-d /
+      # ramp)`` (the invented motion is surer near the observations). 0 = a step: every hidden
+      # frame weighs ``reg_hidden_factor`` (the default: on the validation draws, batch G-MPJPE
+      # seed 7 / 8 was 782 / 751 mm with the step, 908 / 652 with a 10-frame ramp, 967 / 702 with
+      # 30).
+      reg_hidden_ramp: 0.0
+      # Egocentric residuals are multiplied by this (per-frame steps -> per-second), as in the
+      # reference code.
+      fps_scale: 30.0
+      # Uprightness: energy cam_w_up * (1 + <C_y, Z>) per frame (C_y = camera y axis = image down,
+      # so an upright camera has <C_y, Z> = -1 and costs 0).
+      cam_w_up: 1.0
+      # Camera rotation smoothness: squared second difference of the 6D of R_world_cam, times
+      # fps^2, per frame.
+      cam_w_rot_acc: 0.01
+      # Camera translation smoothness: squared second difference of the camera centre (m), times
+      # fps^2, per frame.
+      cam_w_trans_acc: 0.01
+      # Optional first-order (velocity) rotation smoothness, times fps (the reference code's
+      # form); 0 by default because it biases towards a static camera.
+      cam_w_rot_vel: 0.0
+      # Optional first-order camera-centre smoothness, times fps; 0 by default (see above).
+      cam_w_trans_vel: 0.0
+      # Multiplier of the camera acceleration weights at frames where nobody is visible (< 1 lets
+      # the camera re-lock with a bend inside an unobserved stretch instead of dragging the
+      # people). 1 since session 4: with the learned stage III, whose path through a long gap
+      # reads invented motion, a camera that stays smooth through the gap is the better guess
+      # (validation draws of suite v2, docs/optimizer.md "Session 4"). With the oracle stage III,
+      # 1e-4 was better (causal G-MPJPE orbit_1p 473 -> 177, pan_2p 679 -> 244 mm, 20 s).
+      cam_gap_factor: 1.0
+      # First-difference penalty (times fps) on the camera at frames where nobody is visible: the
+      # paper's "hold the last value when nobody is visible" as a prior, so that a gap without
+      # observations does not extrapolate the camera at constant velocity. 0 by default: measured
+      # on pan_2p (a 4 s stretch with nobody visible while the camera pans) weight 1 raised the
+      # batch G-MPJPE from 250 to 870 mm; the true camera keeps moving.
+      cam_w_hold: 0.0
+      # Geman-McClure scale in pixels for E_2D (reference code: 100).
+      kp_sigma: 100.0
+      # Keypoints with confidence below this are ignored (reference code: 0.3).
+      kp_min_conf: 0.3
+      # Weight holding the first person's start xy (m^2) and heading (rad^2) at their initial
+      # values: the energy is invariant to moving the whole scene in xy / yaw, this fixes it.
+      gauge_weight: 1000000.0
+      # "egocentric" = the paper's E_reg on psi; "global" = the Table-5 ablation that regularises
+      # the global 6-DoF root (velocity and absolute rotation) instead.
+      trajectory_space: egocentric
+      # Weight of E_vo (an extension beyond the paper, as SLAHMR / TRAM use image-based camera
+      # motion): ``|6D(R_world_cam(t-1)^T R_world_cam(t)) - 6D(D_t)|^2`` per frame with a measured
+      # background rotation D_t (glamr_core.types.CameraDelta, stage I's
+      # glamr_core.perception.camera_motion). On whenever frames carry measurements (image input);
+      # observation-level input has none, so the term is absent there. 0 disables it. Measured on
+      # the demo bag (causal, in process, with ``vo_hold_weight`` equal): 1e9 -> 1.9 deg median
+      # camera rotation error, 1e10 -> 0.24, 1e11 -> 0.03 (58 deg without the term): the people's
+      # 2D / trajectory terms pull the camera with forces that only a stiff term resists; the
+      # measurement itself is good to about 0.002 deg per frame there (docs/optimizer.md).
+      lambda_vo: 10000000000.0
+      # Geman-McClure scale on each E_vo residual component (6D units, about 2 deg): a wrong
+      # measurement (a cut, a moving background) is downweighted; None = plain least squares. (-1:
+      # none)
+      vo_sigma: 0.05
+      # Causal smoother with measurements in the window: a committed frame that is still inside
+      # the window keeps its committed camera rotation (6D, squared, this weight). Without it each
+      # solve may turn the whole (rigidly measured) camera chain against the people, and the
+      # committed stream, a concatenation of solves, jumps by that turn. 0 disables it.
+      vo_hold_weight: 10000000000.0
+      # "free" = the paper's 6-DoF camera; "rotation_only" adds the camera-centre prior
+      # ``cam_w_fixed_centre`` (a camera on a pan-tilt head or a tripod).
+      camera_dof: free
+      # With ``camera_dof="rotation_only"``: energy lambda_cam * cam_w_fixed_centre * fps^2 |c_t -
+      # c_{t-1}|^2 per frame (camera centre steps, metres).
+      cam_w_fixed_centre: 1.0
+    # Per-frame factor of an infilled person's confidence since their last observation.
+    confidence_decay: 0.95
+    # Scale each 2D keypoint's confidence by the reliability weight of its SMPL-derived point
+    # (glamr_core.keypoints.keypoint_weights: points approximated from joints count less).
+    keypoint_weights: true
+    batch_solver:
+      # "lm" = Levenberg-Marquardt / IRLS on the banded normal equations (default); "adam" = the
+      # paper's first-order Adam (for comparison).
+      method: lm
+      # LM: maximum accepted + rejected iterations.
+      max_iters: 200
+      # LM: stop when an accepted step lowers the energy by less than this fraction.
+      rel_tol: 1.0e-05
+      # LM: initial damping mu (relative to the diagonal of J^T J).
+      damping_init: 0.0001
+      # Adam: iterations (paper: 500).
+      adam_iters: 500
+      # Adam: learning rate on the tangent-space increments (paper: 1e-3).
+      adam_lr: 0.001
+      # E_pen is only evaluated for pairs of people whose pelvises are closer than this (m) at the
+      # start of a solve.
+      pen_gate_m: 1.5
+      # Threads the BLAS library (OpenBLAS under numpy / scipy) may use during a solve; None
+      # leaves the library's setting. 1 by default: measured on the shared 2-core machine, the
+      # threaded banded Cholesky of a 4-person window (1350 unknowns) took 0.5-2.7 s per call
+      # under load against 1-2 ms on one thread. (-1: none)
+      blas_threads: 1
+    # Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper' (the
+    # paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM from both,
+    # the lower final energy kept; docs/optimizer.md).
+    batch_init: best

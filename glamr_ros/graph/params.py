@@ -1,178 +1,291 @@
-"""Stage node parameters: declared from glamr_ros/config/glamr.yaml, mapped into core configs.
+"""Stage node parameters, derived from the configuration dataclasses (one mechanism).
 
-The YAML holds, per section (``common`` for every stage node, then one per node), each
-parameter's default and description. :func:`declare` declares ``common`` + a node's section on
-a node (with the description as the ParameterDescriptor) and returns the values;
-the ``*_config`` functions here are the only place where ROS parameter values become the core
-configuration dataclasses.
+Every stage node declares three groups of ROS parameters, each from the fields of a frozen
+dataclass (name, default, and the field's docstring as the ParameterDescriptor's description;
+glamr_core.config.specs):
+
+- :class:`CommonConfig`: the transport settings every stage node shares;
+- the node's own ROS-side settings (:data:`NODE_EXTRAS`: output frames, TF, waits);
+- the node's section of the algorithm tree :class:`glamr_core.config.GlamrConfig`
+  (``tracker_hmr`` -> Stage1Config, ``optimizer`` -> OptimizerStageConfig, ...), nested fields
+  as dotted names (``causal.lag``, ``weights.lambda_vo``).
+
+``glamr_ros/config/glamr.yaml`` is generated from the same fields (:func:`params_yaml`,
+``python -m glamr_ros.graph.params --write``) as a ROS parameter file; a test checks it is up to
+date. ``glamr run --param NODE.NAME:=VALUE`` is checked against the same names
+(:func:`check_overrides`) before anything starts.
 """
 
 from __future__ import annotations
 
-import functools
-from dataclasses import dataclass, replace
+import argparse
+import sys
+import textwrap
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 
+from glamr_core import config as cfgmod
+from glamr_core.config import GlamrConfig, ParamSpec
 from glamr_core.errors import ConfigError
-from glamr_core.optimizer.config import CausalConfig, EnergyWeights
-from glamr_core.stages import (
-    InfillerStageConfig,
-    OptimizerStageConfig,
-    TrajectoryStageConfig,
-)
-from glamr_core.types import KeypointFormat
 
 PARAMS_FILE = Path(__file__).resolve().parents[1] / "config" / "glamr.yaml"
-SECTIONS = ("common", "tracker_hmr", "infiller", "traj_pred", "optimizer")
-
-
-@functools.cache
-def schema() -> dict[str, dict[str, tuple[Any, str]]]:
-    """``section -> name -> (default, description)`` from :data:`PARAMS_FILE`."""
-    raw = yaml.safe_load(PARAMS_FILE.read_text())
-    out: dict[str, dict[str, tuple[Any, str]]] = {}
-    for section in SECTIONS:
-        if section not in raw:
-            raise ConfigError(f"{PARAMS_FILE} lacks section {section!r}")
-        out[section] = {k: (v["default"], str(v["description"])) for k, v in raw[section].items()}
-    return out
-
-
-def defaults(section: str) -> dict[str, Any]:
-    """Defaults of ``common`` + ``section``."""
-    s = schema()
-    vals = {k: d for k, (d, _) in s["common"].items()}
-    vals.update({k: d for k, (d, _) in s[section].items()})
-    return vals
-
-
-def declare(node: Any, section: str) -> dict[str, Any]:
-    """Declare ``common`` + ``section`` on ``node``; return the (possibly overridden) values."""
-    from rcl_interfaces.msg import ParameterDescriptor
-
-    s = schema()
-    if section not in s:
-        raise ConfigError(f"unknown parameter section {section!r} (have {list(s)})")
-    values: dict[str, Any] = {}
-    for sec in ("common", section):
-        for name, (default, desc) in s[sec].items():
-            node.declare_parameter(name, default, ParameterDescriptor(description=desc))
-            values[name] = node.get_parameter(name).value
-    return values
+NODES = cfgmod.SECTIONS
+"""The stage nodes (each declares ``common`` + its extras + its GlamrConfig section)."""
 
 
 @dataclass(frozen=True)
 class CommonConfig:
-    """Transport settings every stage node shares (see the ``common`` section)."""
+    """Transport settings every stage node shares."""
 
-    mode: str
-    """offline or live."""
-    lockstep: bool
-    """Ack input frames (offline)."""
-    queue_size: int
-    """Live input queue length."""
-    qos_depth: int
-    """Offline reliable history depth."""
-    diagnostics_period: float
-    """Seconds between /diagnostics messages."""
-    end_idle_timeout: float
-    """Seconds of silence after the announced end before flushing anyway."""
-    exit_on_end: bool
-    """Exit once flushed (offline)."""
-    run_dir: str
-    """Start-marker folder (restart detection); empty = off."""
-    torch_threads: int
-    """torch threads of the process."""
+    mode: Literal["offline", "live"] = "offline"
+    """offline (reliable QoS, lockstep acks, nothing dropped) or live (sensor-data QoS, bounded
+    queue, drops counted)."""
+    lockstep: bool = True
+    """offline: ack every input frame on /glamr/lockstep/ack once it is taken in, so the bag
+    player never outruns the graph."""
+    queue_size: int = 5
+    """live: input frames kept waiting for the stage; when full the oldest is dropped and
+    counted on /diagnostics."""
+    qos_depth: int = 100
+    """offline: history depth of the reliable subscriptions and publishers (>= the player's
+    lockstep window)."""
+    diagnostics_period: float = 1.0
+    """Seconds between /diagnostics messages (rate, latency, queue depth, drops, rejected
+    inputs)."""
+    end_idle_timeout: float = 3.0
+    """After the end of the input stream was announced: flush once nothing arrived for this many
+    seconds, even if frames are missing."""
+    exit_on_end: bool = True
+    """offline: exit (status 0) once the stream has ended and the stage is flushed."""
+    run_dir: str = ""
+    """Folder for the node's start marker; a node that finds its marker there is a restart and
+    rejoins the lockstep run (empty: off)."""
+    torch_threads: int = 1
+    """torch intra-op threads of this process."""
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("offline", "live"):
+            raise ConfigError(f"parameter mode must be 'offline' or 'live', got {self.mode!r}")
+        if self.queue_size < 1 or self.qos_depth < 1:
+            raise ConfigError("queue_size and qos_depth must be >= 1")
+        if self.diagnostics_period <= 0:
+            raise ConfigError("diagnostics_period must be > 0 s")
+        if self.torch_threads < 1:
+            raise ConfigError("torch_threads must be >= 1")
 
     @property
     def offline(self) -> bool:
         return self.mode == "offline"
 
 
-def common_config(v: dict[str, Any]) -> CommonConfig:
-    """The ``common`` values as a checked :class:`CommonConfig`."""
-    if v["mode"] not in ("offline", "live"):
-        raise ConfigError(f"parameter mode must be 'offline' or 'live', got {v['mode']!r}")
-    if int(v["queue_size"]) < 1 or int(v["qos_depth"]) < 1:
-        raise ConfigError("queue_size and qos_depth must be >= 1")
-    if float(v["diagnostics_period"]) <= 0:
-        raise ConfigError("diagnostics_period must be > 0 s")
-    return CommonConfig(
-        mode=str(v["mode"]),
-        lockstep=bool(v["lockstep"]),
-        queue_size=int(v["queue_size"]),
-        qos_depth=int(v["qos_depth"]),
-        diagnostics_period=float(v["diagnostics_period"]),
-        end_idle_timeout=float(v["end_idle_timeout"]),
-        exit_on_end=bool(v["exit_on_end"]),
-        run_dir=str(v["run_dir"]),
-        torch_threads=int(v["torch_threads"]),
+@dataclass(frozen=True)
+class TrackerNodeConfig:
+    """tracker_hmr's ROS-side settings."""
+
+    use_camera_info: bool = True
+    """Take the intrinsics from /camera/camera_info when it has arrived (else the default
+    f = sqrt(W^2 + H^2), centred)."""
+    measure_camera_rotation: bool = True
+    """Measure the camera rotation between consecutive images from the background (corners
+    tracked outside the people's boxes, rotation-only RANSAC; glamr_core.perception.camera_motion)
+    and publish it on /glamr/camera_motion for stage IV's E_vo term."""
+
+
+@dataclass(frozen=True)
+class OptimizerNodeConfig:
+    """optimizer's ROS-side settings (outputs)."""
+
+    camera_motion_wait: float = 10.0
+    """offline: seconds to wait for a frame's /glamr/camera_motion message when that topic has a
+    publisher (it is published before the frame's observations, so it is normally there)."""
+    world_frame: str = "world"
+    """Frame id of the world (z up) in the outputs and TF."""
+    camera_frame: str = "camera"
+    """TF child frame of the camera (T_world_camera)."""
+    path_length: int = 1000
+    """Most recent poses kept in /glamr/camera_path (0: all, grows without bound)."""
+    publish_tf: bool = True
+    """Publish /tf: world -> camera and world -> body_<id>."""
+    publish_markers: bool = True
+    """Publish /glamr/markers (skeleton MarkerArray)."""
+    publish_rep155: bool = True
+    """Publish /humans/bodies/tracked, /humans/bodies/<id>/roi and /skeleton2d (REP-155)."""
+
+
+@dataclass(frozen=True)
+class _NoExtras:
+    """No ROS-side settings beyond the common ones."""
+
+
+NODE_EXTRAS: dict[str, type] = {
+    "tracker_hmr": TrackerNodeConfig,
+    "infiller": _NoExtras,
+    "traj_pred": _NoExtras,
+    "optimizer": OptimizerNodeConfig,
+}
+"""Each stage node's ROS-side settings dataclass."""
+
+
+@dataclass(frozen=True)
+class NodeParams:
+    """What a stage node's parameters decode into."""
+
+    common: CommonConfig
+    extras: Any
+    """The node's :data:`NODE_EXTRAS` dataclass instance."""
+    section: Any
+    """The node's GlamrConfig section (Stage1Config, InfillerStageConfig, ...)."""
+
+
+def section_class(node: str) -> type:
+    """The GlamrConfig section dataclass of a stage node."""
+    if node not in NODES:
+        raise ConfigError(f"unknown stage node {node!r} (have {', '.join(NODES)})")
+    return type(getattr(GlamrConfig(), node))
+
+
+def node_specs(node: str) -> list[tuple[str, list[ParamSpec]]]:
+    """``[(group, specs)]`` of a stage node: common, the node's extras, its section."""
+    return [
+        ("common", cfgmod.specs(CommonConfig)),
+        (node, cfgmod.specs(NODE_EXTRAS[node])),
+        (f"{node} (GlamrConfig.{node})", cfgmod.specs(section_class(node))),
+    ]
+
+
+def _check_unique(node: str) -> None:
+    seen: set[str] = set()
+    for _, group in node_specs(node):
+        for s in group:
+            if s.name in seen:
+                raise ConfigError(f"parameter {node}.{s.name} is declared twice")
+            seen.add(s.name)
+
+
+def declare(node: Any, section: str) -> NodeParams:
+    """Declare every parameter of stage node ``section`` on ``node`` and decode the values
+    (ConfigError naming the parameter if one was given a wrong value)."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    _check_unique(section)
+    values: list[dict[str, Any]] = []
+    for _, group in node_specs(section):
+        vals: dict[str, Any] = {}
+        for s in group:
+            node.declare_parameter(
+                s.name, s.default,
+                ParameterDescriptor(description=s.description, dynamic_typing=True),
+            )  # fmt: skip
+            vals[s.name] = node.get_parameter(s.name).value
+        values.append(vals)
+    return NodeParams(
+        common=cfgmod.from_flat(CommonConfig, values[0], f"{section}"),
+        extras=cfgmod.from_flat(NODE_EXTRAS[section], values[1], f"{section}"),
+        section=cfgmod.from_flat(section_class(section), values[2], f"{section}"),
     )
 
 
-def _seed(v: Any) -> int | None:
-    return None if int(v) < 0 else int(v)
+def ros_only_names() -> dict[str, set[str]]:
+    """Per stage node, the parameter names that are not part of GlamrConfig (common + extras)."""
+    common = {s.name for s in cfgmod.specs(CommonConfig)}
+    return {n: common | {s.name for s in cfgmod.specs(NODE_EXTRAS[n])} for n in NODES}
 
 
-def infiller_config(v: dict[str, Any]) -> InfillerStageConfig:
-    """``infiller`` values -> :class:`InfillerStageConfig`."""
-    return InfillerStageConfig(
-        method=v["method"], weights=str(v["weights"]), lag=int(v["lag"]), seed=_seed(v["seed"])
-    )
+def check_overrides(overrides: dict[str, dict[str, Any]], other_nodes: dict[str, type]
+                    ) -> GlamrConfig:  # fmt: skip
+    """Check ``{node: {name: value}}`` (from ``--param``) against every node's declared
+    parameters, decoding each value (ConfigError naming close matches for a typo); returns
+    the GlamrConfig they give. ``other_nodes``: non-stage nodes (player, recorder) and their
+    parameter dataclasses."""
+    ros_only = ros_only_names()
+    stage = {n: v for n, v in overrides.items() if n in NODES or n not in other_nodes}
+    for n, vals in stage.items():
+        if n not in NODES:
+            continue
+        for name, value in vals.items():
+            if name in ros_only[n]:
+                cls = CommonConfig if name in {s.name for s in cfgmod.specs(CommonConfig)} \
+                    else NODE_EXTRAS[n]  # fmt: skip
+                cfgmod.replace_path(cls(), name, value, f"{n}.{name}")
+    for n, vals in overrides.items():
+        if n in other_nodes:
+            for name, value in vals.items():
+                cfgmod.check_field(other_nodes[n], name, value, f"{n}.{name}")
+    ignore = {**ros_only, **{k: set() for k in other_nodes}}
+    return cfgmod.apply_overrides(GlamrConfig(), stage, ignore=ignore)
 
 
-def trajectory_config(v: dict[str, Any]) -> TrajectoryStageConfig:
-    """``traj_pred`` values -> :class:`TrajectoryStageConfig`."""
-    return TrajectoryStageConfig(
-        method=v["method"], weights=str(v["weights"]), seed=_seed(v["seed"]),
-        resample=bool(v["resample"]),
-    )  # fmt: skip
-
-
-def optimizer_config(v: dict[str, Any]) -> OptimizerStageConfig:
-    """``optimizer`` values -> :class:`OptimizerStageConfig` (causal window + energy weights)."""
-    base = CausalConfig()  # fields not exposed as parameters keep the core defaults
-    solver = replace(base.solver, method=v["solver"], max_iters=int(v["max_iters"]))
-    causal = replace(
-        base, lag=int(v["lag"]), stride=int(v["stride"]), window=int(v["window"]),
-        anchor_weight=float(v["anchor_weight"]), solver=solver,
-    )  # fmt: skip
-    weights = replace(
-        EnergyWeights(),
-        lambda_2d=float(v["lambda_2d"]), lambda_traj=float(v["lambda_traj"]),
-        lambda_reg=float(v["lambda_reg"]), lambda_cam=float(v["lambda_cam"]),
-        lambda_pen=float(v["lambda_pen"]), lambda_vo=float(v["lambda_vo"]),
-        vo_hold_weight=float(v["vo_hold_weight"]), camera_motion=v["camera_motion"],
-    )  # fmt: skip
-    return OptimizerStageConfig(causal=causal, weights=weights)
-
-
-def keypoint_format(v: dict[str, Any]) -> KeypointFormat:
-    """``tracker_hmr.keypoint_format`` -> KeypointFormat."""
-    name = str(v["keypoint_format"]).lower()
-    table = {"coco17": KeypointFormat.COCO17, "openpose18": KeypointFormat.OPENPOSE18}
-    if name not in table:
-        raise ConfigError(f"keypoint_format must be coco17 or openpose18, got {name!r}")
-    return table[name]
-
-
-def stage1_config(v: dict[str, Any]) -> Any:
-    """``tracker_hmr`` values -> glamr_core.perception.stage1.Stage1Config."""
-    from glamr_core.perception.stage1 import Stage1Config
-
-    return Stage1Config(
-        coarse_every=int(v["coarse_every"]), max_people=int(v["max_people"]),
-        edge_tiles_every=int(v["edge_tiles_every"]),
-        edge_tile_budget_ms=float(v["edge_tile_budget_ms"]),
-        min_pose_score=float(v["min_pose_score"]), keypoint_format=keypoint_format(v),
-        landmark_model=str(v["landmark_model"]),
-        model_dir=Path(v["model_dir"]) if v["model_dir"] else None,
-    )  # fmt: skip
-
-
-def total_lag_frames(v_inf: dict[str, Any], v_opt: dict[str, Any], traj_lag: int) -> int:
+def total_lag_frames(config: GlamrConfig, traj_lag: int) -> int:
     """Frames between an input frame and its committed output through stages II-IV."""
-    return int(v_inf["lag"]) + traj_lag + int(v_opt["lag"]) + int(v_opt["stride"]) - 1
+    c = config.optimizer.causal
+    return config.infiller.lag + traj_lag + c.lag + c.stride - 1
+
+
+# --------------------------------------------------------------------------------------------
+# the generated parameter file
+
+
+def _yaml_value(v: Any) -> str:
+    text: str = yaml.safe_dump(v, default_flow_style=True, width=1000).strip()
+    return text.removesuffix("...").strip()
+
+
+def params_yaml() -> str:
+    """glamr_ros/config/glamr.yaml: every stage node's parameters with their defaults and
+    descriptions, as a ROS 2 parameter file (nested maps = dotted names)."""
+    lines = [
+        "# GENERATED from the configuration dataclasses (glamr_core/config.py: GlamrConfig;",
+        "# glamr_ros/graph/params.py: CommonConfig and each node's own settings) by",
+        "#   python -m glamr_ros.graph.params --write",
+        "# Do not edit: change a field there instead (tests/ros/test_params.py checks this file).",
+        "# Use it (or an edited copy) as `--ros-args --params-file FILE`, or override one value",
+        "# with `glamr run BAG --param NODE.NAME:=VALUE`. Numbers set to -1 and empty strings",
+        "# mean 'none' where the description says so.",
+        "",
+    ]
+    for node in NODES:
+        lines += [f"{node}:", "  ros__parameters:"]
+        for group, group_specs in node_specs(node):
+            if not group_specs:
+                continue
+            lines.append(f"    # --- {group}")
+            opened: list[str] = []
+            for s in group_specs:
+                parts = s.name.split(".")
+                k = 0
+                while k < min(len(opened), len(parts) - 1) and opened[k] == parts[k]:
+                    k += 1
+                opened = opened[:k]
+                for p in parts[k:-1]:
+                    lines.append("    " + "  " * len(opened) + f"{p}:")
+                    opened.append(p)
+                ind = "    " + "  " * len(opened)
+                for ln in textwrap.wrap(s.description, 96 - len(ind)) or [""]:
+                    lines.append(f"{ind}# {ln}".rstrip())
+                lines.append(f"{ind}{parts[-1]}: {_yaml_value(s.default)}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m glamr_ros.graph.params",
+        description="Print (or --write) glamr_ros/config/glamr.yaml, the stage nodes' "
+        "parameters generated from the configuration dataclasses.",
+    )
+    p.add_argument("--write", action="store_true", help=f"write {PARAMS_FILE}")
+    a = p.parse_args(argv)
+    text = params_yaml()
+    if a.write:
+        PARAMS_FILE.write_text(text)
+        print(f"wrote {PARAMS_FILE}", file=sys.stderr)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

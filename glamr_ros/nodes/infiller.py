@@ -14,7 +14,6 @@ from glamr_msgs.msg import BodyMotionArray, PersonObservationArray
 from glamr_core import msgconv
 from glamr_core.stages import InfillerStage
 from glamr_core.types import FrameBodyMotion, FrameObservations
-from glamr_ros.graph import params
 from glamr_ros.graph.node_runner import node_main
 from glamr_ros.nodes.stage_node import StageNode
 
@@ -28,7 +27,7 @@ class InfillerNode(StageNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("infiller", "infiller", [(INPUT_TOPIC, PersonObservationArray, True)],
                          **kwargs)  # fmt: skip
-        self.stage = InfillerStage(params.infiller_config(self.values))
+        self.stage = InfillerStage(self.params.section)
         self._make = msgconv.rclpy_factory()
         self._pub = self.create_publisher(BodyMotionArray, OUTPUT_TOPIC, self.out_qos)
         self._frame_id = "camera"

@@ -14,8 +14,8 @@ Published for every committed frame, at the source image's stamp:
 | /humans/bodies/<id>/roi | hri_msgs/NormalizedRegionOfInterest2D | REP-155, observed people |
 | /humans/bodies/<id>/skeleton2d | hri_msgs/Skeleton2D | REP-155, 18 OpenPose points |
 
-/humans/global_poses goes out last for each frame. Parameters: ``common`` + ``optimizer`` of
-glamr_ros/config/glamr.yaml.
+/humans/global_poses goes out last for each frame. Parameters: glamr_ros.graph.params
+(CommonConfig, OptimizerNodeConfig, GlamrConfig.optimizer).
 
 /glamr/camera_motion (glamr_msgs/CameraMotion, from tracker_hmr, one per image) is kept by
 stamp and attached to the matching trajectory frame (``FrameTrajectories.camera_delta``) for
@@ -50,7 +50,7 @@ from glamr_core.types import (
     FrameWorldPoses,
     PersonObservation,
 )
-from glamr_ros.graph import lockstep, params
+from glamr_ros.graph import lockstep
 from glamr_ros.graph.node_runner import node_main
 from glamr_ros.nodes.stage_node import StageNode
 
@@ -69,14 +69,14 @@ class OptimizerNode(StageNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("optimizer", "optimizer", [(INPUT_TOPIC, TrajectoryArray, True)],
                          **kwargs)  # fmt: skip
-        v = self.values
-        self.stage = OptimizerStage(params.optimizer_config(v))
-        self.world_frame = str(v["world_frame"])
-        self.camera_frame = str(v["camera_frame"])
-        self.publish_tf = bool(v["publish_tf"])
-        self.publish_markers = bool(v["publish_markers"])
-        self.publish_rep155 = bool(v["publish_rep155"])
-        n = int(v["path_length"])
+        v = self.params.extras
+        self.stage = OptimizerStage(self.params.section)
+        self.world_frame = v.world_frame
+        self.camera_frame = v.camera_frame
+        self.publish_tf = v.publish_tf
+        self.publish_markers = v.publish_markers
+        self.publish_rep155 = v.publish_rep155
+        n = v.path_length
         self._path: deque[tuple[int, np.ndarray]] = deque(maxlen=n if n > 0 else None)
         self._make = msgconv.rclpy_factory()
         q = self.out_qos
@@ -91,7 +91,7 @@ class OptimizerNode(StageNode):
         self._obs: dict[int, tuple[str, CameraIntrinsics, list[PersonObservation]]] = {}
         # measured camera rotations by image stamp (E_vo), filled in the executor thread
         self.use_camera_motion = self.stage.config.weights.lambda_vo > 0
-        self.camera_motion_wait = float(v["camera_motion_wait"]) if self.common.offline else 0.0
+        self.camera_motion_wait = v.camera_motion_wait if self.common.offline else 0.0
         self._cm: dict[int, CameraDelta | None] = {}
         self._cm_cond = threading.Condition()
         self._cm_rejected = 0

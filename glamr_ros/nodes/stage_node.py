@@ -85,8 +85,10 @@ class StageNode(Node):
         self, node_name: str, section: str, inputs: list[tuple[str, Any, bool]], **kwargs: Any
     ) -> None:
         super().__init__(node_name, **kwargs)
-        self.values = params.declare(self, section)
-        self.common = params.common_config(self.values)
+        self.params = params.declare(self, section)
+        """This node's decoded parameters: ``common``, ``extras`` (its ROS-side settings) and
+        ``section`` (its GlamrConfig section)."""
+        self.common = self.params.common
         self.exit_code: int | None = None
         self._set_threads()
         c = self.common

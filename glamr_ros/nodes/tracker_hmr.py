@@ -1,7 +1,8 @@
 """Stage I node: images (/camera/image_raw sensor_msgs/Image or /camera/image_raw/compressed
 sensor_msgs/CompressedImage) + /camera/camera_info -> /glamr/observations
 (PersonObservationArray), via glamr_core.perception.stage1.Stage1 (detection, tracking with
-re-identification, 2D keypoints, camera-frame SMPL); with ``camera_motion`` (default on) also
+re-identification, 2D keypoints, camera-frame SMPL); with ``measure_camera_rotation`` (default
+on) also
 /glamr/camera_motion (glamr_msgs/CameraMotion, one per image, published before the image's
 observations): the camera rotation since the previous image from the background
 (glamr_core.perception.camera_motion), for stage IV's E_vo term.
@@ -23,7 +24,6 @@ from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 from glamr_core import imageconv, msgconv
 from glamr_core.errors import InputDataError
 from glamr_core.types import CameraIntrinsics, FrameObservations
-from glamr_ros.graph import params
 from glamr_ros.graph.node_runner import node_main
 from glamr_ros.nodes.stage_node import StageNode
 
@@ -46,14 +46,14 @@ class TrackerHmrNode(StageNode):
         )  # fmt: skip
         from glamr_core.perception.stage1 import Stage1
 
-        self.stage = Stage1(params.stage1_config(self.values))
-        self.use_camera_info = bool(self.values["use_camera_info"])
+        self.stage = Stage1(self.params.section)
+        self.use_camera_info = bool(self.params.extras.use_camera_info)
         self.intrinsics: CameraIntrinsics | None = None
         self._make = msgconv.rclpy_factory()
         self._pub = self.create_publisher(PersonObservationArray, OUTPUT_TOPIC, self.out_qos)
         self.camera_motion = None
         self._cm_pub = None
-        if bool(self.values["camera_motion"]):
+        if self.params.extras.measure_camera_rotation:
             from glamr_core.perception.camera_motion import CameraMotionEstimator
 
             self.camera_motion = CameraMotionEstimator()

@@ -14,7 +14,6 @@ from glamr_msgs.msg import BodyMotionArray, TrajectoryArray
 from glamr_core import msgconv
 from glamr_core.stages import TrajectoryStage
 from glamr_core.types import FrameBodyMotion, FrameTrajectories
-from glamr_ros.graph import params
 from glamr_ros.graph.node_runner import node_main
 from glamr_ros.nodes.stage_node import StageNode
 
@@ -28,7 +27,7 @@ class TrajPredNode(StageNode):
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("traj_pred", "traj_pred", [(INPUT_TOPIC, BodyMotionArray, True)],
                          **kwargs)  # fmt: skip
-        self.stage = TrajectoryStage(params.trajectory_config(self.values))
+        self.stage = TrajectoryStage(self.params.section)
         self._make = msgconv.rclpy_factory()
         self._pub = self.create_publisher(TrajectoryArray, OUTPUT_TOPIC, self.out_qos)
         self._frame_id = "camera"

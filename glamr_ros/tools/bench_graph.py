@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from glamr_core.config import GlamrConfig
 from glamr_core.paths import repo_root
 from glamr_ros.graph import params
 from glamr_ros.tools import run_offline
@@ -44,14 +45,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _lag_frames(info: run_offline.BagInfo) -> int:
     from glamr_core.stages import TrajectoryStage
 
-    traj = TrajectoryStage(params.trajectory_config(params.defaults("traj_pred")))
+    cfg = GlamrConfig()
+    traj = TrajectoryStage(cfg.traj_pred)
     ratio = 1
     if traj.predictor is not None and len(info.stamps) > 1:
         dt = (info.stamps[1] - info.stamps[0]) / 1e9
         ratio = max(1, round(30.0 * dt))
-    return params.total_lag_frames(
-        params.defaults("infiller"), params.defaults("optimizer"), -(-traj.lag // ratio)
-    )
+    return params.total_lag_frames(cfg, -(-traj.lag // ratio))
 
 
 def _one(bag: Path, composed: bool, rate: float, latency: bool) -> dict[str, Any]:

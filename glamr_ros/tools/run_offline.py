@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from glamr_core import bagio, msgconv
+from glamr_core import bagio, config, msgconv
 from glamr_core.errors import BagError, GraphError
 from glamr_core.paths import repo_root
 from glamr_core.types import CameraIntrinsics, FrameWorldPoses
@@ -99,14 +99,22 @@ class BagInfo:
 
 
 def _parse_params(items: list[str]) -> dict[str, dict[str, Any]]:
-    out: dict[str, dict[str, Any]] = {}
-    for item in items:
-        key, sep, value = item.partition(":=")
-        node, dot, name = key.partition(".")
-        if not sep or not dot:
-            raise GraphError(f"--param {item!r} is not NODE.NAME:=VALUE")
-        out.setdefault(node, {})[name] = yaml.safe_load(value)
-    return out
+    """``--param`` items as ``{node: {name: value}}``, every name and value checked against
+    the nodes' parameters before anything starts (glamr_ros.graph.params.check_overrides)."""
+    overrides = config.parse_overrides(items)
+    check_params(overrides)
+    return overrides
+
+
+def check_params(overrides: dict[str, dict[str, Any]]) -> config.GlamrConfig:
+    """The GlamrConfig of ``--param`` overrides (ConfigError for an unknown node or name, or
+    a value of the wrong type)."""
+    from glamr_ros.graph import params
+    from glamr_ros.tools.bag_player import PlayerConfig
+    from glamr_ros.tools.recorder import RecorderConfig
+
+    return params.check_overrides(overrides, {"bag_player": PlayerConfig,
+                                              "recorder": RecorderConfig})  # fmt: skip
 
 
 def graph_description(
@@ -393,6 +401,7 @@ def run(args: argparse.Namespace) -> int:
     """``glamr run``: run the graph (or the batch reference), write the outputs."""
     from glamr_core.synth.bags import read_result_bag
 
+    cfg = check_params(config.parse_overrides(args.param))  # before anything starts
     info = BagInfo(args.bag)
     out: Path = args.out
     if out.exists() and any(out.iterdir()):
@@ -402,7 +411,7 @@ def run(args: argparse.Namespace) -> int:
         from glamr_core.synth.bags import write_result_bag
 
         t0 = time.monotonic()
-        frames = run_batch_on_bag(info)
+        frames = run_batch_on_bag(info, cfg)
         timings = {"processing_s": time.monotonic() - t0}
         write_result_bag(frames, out / "outputs")
         method = "batch"
@@ -422,6 +431,7 @@ def run(args: argparse.Namespace) -> int:
             return 130
         method = "causal graph" + (" (composed)" if args.composed else "")
     summary = summarise(info, frames, timings, method)
+    summary["configuration"] = config.describe_text(cfg)
     write_reports(info, out, frames, summary, not args.no_video)
     print(f"glamr run: {summary['frames_in']} frames in, {summary['frames_out']} committed out, "
           f"{len(summary['missing_frames'])} missing; {out}")  # fmt: skip
@@ -435,8 +445,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def run_batch_on_bag(info: BagInfo) -> list[FrameWorldPoses]:
-    """The batch reference over the bag's stage I observations."""
+def run_batch_on_bag(info: BagInfo, cfg: config.GlamrConfig | None = None
+                     ) -> list[FrameWorldPoses]:  # fmt: skip
+    """The batch reference over the bag's stage I observations, configured as the graph's
+    nodes are (``cfg``: the node defaults with ``--param`` overrides)."""
     from glamr_core.stages import run_batch
 
     if info.image_topic is not None and OBS_TOPIC not in info.topics:
@@ -453,4 +465,4 @@ def run_batch_on_bag(info: BagInfo) -> list[FrameWorldPoses]:
                 deltas[msgconv.stamp_ns_of(msg)] = msgconv.msg_to_camera_delta(msg)
             for f in obs:
                 f.camera_delta = deltas.get(f.stamp_ns)
-    return run_batch(obs)
+    return run_batch(obs, cfg).frames

@@ -1,4 +1,5 @@
-"""The streaming and batch pipelines (stages II-IV) on a small generated sequence."""
+"""The one streaming algorithm (StreamingChain) and the one batch algorithm (run_batch) of
+stages II-IV on a small generated sequence, with the node configuration."""
 
 from __future__ import annotations
 
@@ -6,8 +7,8 @@ import numpy as np
 import pytest
 
 from glamr_core.bench.pipeline import OracleTrajectorySource
-from glamr_core.errors import ConfigError
-from glamr_core.pipeline import BatchPipeline, PipelineConfig, StreamingPipeline
+from glamr_core.config import GlamrConfig, TrajectoryStageConfig, apply_overrides
+from glamr_core.stages import StreamingChain, run_batch
 from glamr_core.synth.bodyfns import joints_fn
 from glamr_core.synth.camera import CameraPathConfig
 from glamr_core.synth.scene import SequenceSpec, SynthSequence, generate_sequence
@@ -37,34 +38,65 @@ def check_outputs(seq: SynthSequence, out: list[FrameWorldPoses]) -> None:
             np.testing.assert_allclose(h.joints[0], h.root_position, atol=1e-9)
 
 
-def test_streaming_and_batch_run_with_the_fallback_and_agree_on_types(seq: SynthSequence) -> None:
-    stream = StreamingPipeline(PipelineConfig())
+def test_streaming_and_batch_run_with_the_node_defaults_and_agree_on_types(
+    seq: SynthSequence,
+) -> None:
+    """GlamrConfig() (what the nodes run: the trained stage II / III networks)."""
+    stream = StreamingChain(GlamrConfig())
+    assert stream.stage2.method == "cvae" and stream.stage3.method == "cvae"
     out = stream.run(seq.observations)
     check_outputs(seq, out)
-    batch = BatchPipeline(PipelineConfig()).run(seq.observations)
+    batch = run_batch(seq.observations, GlamrConfig()).frames
     check_outputs(seq, batch)
     assert type(out[0]) is type(batch[0])
+    # the same output semantics in both: observed = seen and not infilled
+    obs = {(f.frame_index, o.track_id): o.visible for f in seq.observations for o in f.people}
+    for frames in (out, batch):
+        for f in frames:
+            for h in f.humans:
+                assert h.observed == obs[(f.frame_index, h.track_id)]
+
+
+def test_the_camera_frame_ablation_is_a_stage3_method(seq: SynthSequence) -> None:
+    cfg = GlamrConfig(traj_pred=TrajectoryStageConfig(method="camera_frame"))
+    chain = StreamingChain(cfg)
+    assert chain.stage3.method == "camera_frame"
+    check_outputs(seq, chain.run(seq.observations))
+    check_outputs(seq, run_batch(seq.observations, cfg).frames)
+
+
+def test_batch_honours_the_configuration(seq: SynthSequence) -> None:
+    """A changed parameter changes the batch result (glamr run --batch --param ... relies on it)."""
+    base = run_batch(seq.observations, GlamrConfig())
+    one = run_batch(seq.observations,
+                    apply_overrides(GlamrConfig(), ["optimizer.batch_solver.max_iters:=1",
+                                                    "optimizer.batch_init:=paper"]))  # fmt: skip
+    assert one.stats.iterations <= 1 < base.stats.iterations
+    d = max(np.abs(a.T_world_cam - b.T_world_cam).max()
+            for a, b in zip(base.frames, one.frames, strict=True))  # fmt: skip
+    assert d > 1e-3
 
 
 def test_streaming_deterministic_and_stepwise_equals_run(seq: SynthSequence) -> None:
     gt = seq.ground_truth_frames()
-    a = StreamingPipeline(trajectory_source=OracleTrajectorySource(gt)).run(seq.observations)
-    p = StreamingPipeline(trajectory_source=OracleTrajectorySource(gt))
+    a = StreamingChain(trajectory_source=OracleTrajectorySource(gt)).run(seq.observations)
+    p = StreamingChain(trajectory_source=OracleTrajectorySource(gt))
     b: list[FrameWorldPoses] = []
     for f in seq.observations:
         got = p.step(f)
         assert all(g.frame_index <= f.frame_index - 10 for g in got)  # lag of stages II-IV
         b += got
-    b += p.finish()
+    b += p.flush()
     for fa, fb in zip(a, b, strict=True):
         np.testing.assert_array_equal(fa.T_world_cam, fb.T_world_cam)
         for ha, hb in zip(fa.humans, fb.humans, strict=True):
             np.testing.assert_array_equal(ha.joints, hb.joints)
+    assert p.cpu_s["stage4"] > 0 and p.cpu_s["stage2"] > 0
 
 
 def test_batch_recovers_the_camera_motion_given_a_good_trajectory(seq: SynthSequence) -> None:
     gt = seq.ground_truth_frames()
-    out = BatchPipeline(trajectory_source=OracleTrajectorySource(gt)).run(seq.observations)
+    out = run_batch(seq.observations, trajectory_source=OracleTrajectorySource(gt)).frames
     # the per-frame camera motion (independent of the world gauge) against the truth; stage I's
     # depth noise (10 % AR) would make a camera initialised from it jump by decimetres
     cam = np.stack([f.T_world_cam[:3, 3] for f in out])
@@ -73,49 +105,23 @@ def test_batch_recovers_the_camera_motion_given_a_good_trajectory(seq: SynthSequ
     assert d.mean() < 0.02, d.mean()
 
 
-def test_unknown_method_is_a_config_error() -> None:
-    with pytest.raises(ConfigError, match="infiller_weights"):
-        StreamingPipeline(PipelineConfig(infiller="cvae"))
+def test_benchmark_runs_the_node_defaults_unless_told_otherwise() -> None:
+    import argparse
+
+    from glamr_core.bench import pipeline as bench
+
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    assert bench.bench_config(p.parse_args([])) == GlamrConfig()
+    got = bench.bench_config(p.parse_args(["--param", "infiller.method:=linear"]))
+    assert got.infiller.method == "linear" and got.optimizer == GlamrConfig().optimizer
 
 
-def test_single_frame_kinematic_chain_equals_the_body_model() -> None:
-    import torch
-
-    from glamr_core.body_model import BodyModel
-    from glamr_core.pipeline import BodyPoints
-
-    bp = BodyPoints(BodyModel.default(dtype=torch.float64))
-    pose = np.random.default_rng(1).normal(0, 0.4, (6, 23, 3))
-    batched = bp.trajectory_joints(pose)  # body model path
-    single = np.concatenate([bp.trajectory_joints(p[None]) for p in pose])  # numpy chain
-    np.testing.assert_allclose(single, batched, atol=1e-12)
-
-
-def test_images_go_through_stage1_then_stages_2_to_4(seq: SynthSequence) -> None:
-    class ReplayStage1:
-        """Stands in for the BlazePose-based Stage1 (its model files are fetched separately):
-        returns the synthetic observation of the frame index it is asked for."""
-
-        def step(self, image: np.ndarray, stamp_ns: int, frame_index: int,
-                 intrinsics: object = None) -> object:  # fmt: skip
-            assert image.shape == (4, 4, 3) and image.dtype == np.uint8
-            return seq.observations[frame_index]
-
-    p = StreamingPipeline(stage1=ReplayStage1())  # type: ignore[arg-type]
-    out: list[FrameWorldPoses] = []
-    for f in seq.observations:
-        out += p.step_image(np.zeros((4, 4, 3), np.uint8), f.stamp_ns)
-    out += p.finish()
-    check_outputs(seq, out)
-    with pytest.raises(ConfigError, match="stage1"):
-        StreamingPipeline().step_image(np.zeros((4, 4, 3), np.uint8), 0)
-
-
-def test_streaming_pipeline_runs_the_node_stage_classes(seq: SynthSequence) -> None:
-    """The pipeline composes the glamr_core.stages classes the ROS nodes wrap: an injected
+def test_streaming_chain_runs_the_node_stage_classes(seq: SynthSequence) -> None:
+    """The chain composes the glamr_core.stages classes the ROS nodes wrap: an injected
     stage III source's ego reaches stage IV unchanged (not recomputed from its root pose)."""
     from glamr_core import stages
-    from glamr_core.pipeline import TrajectoryFrame
+    from glamr_core.trajectory import CommittedTrajectory as TrajectoryFrame
     from glamr_core.types import BodyMotion
 
     ego = np.arange(11, dtype=np.float64) * 0.01
@@ -126,7 +132,7 @@ def test_streaming_pipeline_runs_the_node_stage_classes(seq: SynthSequence) -> N
 
         def step(self, motion: BodyMotion) -> list[TrajectoryFrame]:
             self.n += 1
-            return [TrajectoryFrame(self.n - 1, ego + self.n, np.eye(3), np.zeros(3))]
+            return [TrajectoryFrame(self.n - 1, ego + self.n, np.zeros(3), np.eye(3))]
 
         def flush(self) -> list[TrajectoryFrame]:
             return []
@@ -141,7 +147,7 @@ def test_streaming_pipeline_runs_the_node_stage_classes(seq: SynthSequence) -> N
         def batch(self, track_id: str, start: int, motions: list[BodyMotion]) -> np.ndarray:
             return np.stack([ego] * len(motions))
 
-    p = StreamingPipeline(trajectory_source=FixedSource())
+    p = StreamingChain(trajectory_source=FixedSource())
     assert isinstance(p.stage2, stages.InfillerStage)
     assert isinstance(p.stage3, stages.TrajectoryStage) and p.stage3.method == "fixed"
     assert isinstance(p.stage4, stages.OptimizerStage)

@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from glamr_core.errors import ConfigError, InputDataError, ModelError
+from glamr_core.config import GlamrConfig
 from glamr_core.stages import (
-    ChainConfig,
     InfillerStage,
     InfillerStageConfig,
     StreamingChain,
@@ -97,7 +97,8 @@ def test_static_trajectory_and_bad_configs() -> None:
 def test_chain_commits_each_frame_once_and_batch_covers_all() -> None:
     torch.set_num_threads(1)
     frames = _frames(30, {"a": range(30), "b": range(5, 20)}, {"a": range(10, 14)})
-    cfg = ChainConfig(InfillerStageConfig(method="linear"), TrajectoryStageConfig(method="static"))
+    cfg = GlamrConfig(infiller=InfillerStageConfig(method="linear"),
+                      traj_pred=TrajectoryStageConfig(method="static"))
     out = StreamingChain(cfg).run(frames)
     assert [f.frame_index for f in out] == list(range(30))
     assert all(f.committed for f in out)
@@ -105,7 +106,7 @@ def test_chain_commits_each_frame_once_and_batch_covers_all() -> None:
         assert sorted(h.track_id for h in f.humans) == sorted(o.track_id for o in src.people)
         assert all(np.isfinite(h.joints).all() for h in f.humans)
         assert np.isfinite(f.T_world_cam).all()
-    b = run_batch(frames, cfg)
+    b = run_batch(frames, cfg).frames
     assert [f.frame_index for f in b] == list(range(30))
     assert [len(f.humans) for f in b] == [len(f.people) for f in frames]
 

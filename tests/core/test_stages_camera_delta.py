@@ -11,8 +11,8 @@ import torch
 
 from glamr_core.geometry import axis_angle_to_matrix
 from glamr_core.report import camera_rotation_errors
+from glamr_core.config import GlamrConfig
 from glamr_core.stages import (
-    ChainConfig,
     InfillerStageConfig,
     StreamingChain,
     TrajectoryStageConfig,
@@ -22,8 +22,9 @@ from glamr_core.stages import (
 from glamr_core.types import CameraDelta, FrameObservations
 from tests.core.test_stages import _frames
 
-CFG = ChainConfig(
-    InfillerStageConfig(method="linear", lag=3), TrajectoryStageConfig(method="static")
+CFG = GlamrConfig(
+    infiller=InfillerStageConfig(method="linear", lag=3),
+    traj_pred=TrajectoryStageConfig(method="static"),
 )
 STEP = axis_angle_to_matrix(np.array([0.0, np.radians(0.5), 0.0]))  # a 0.5 deg pan per frame
 
@@ -82,6 +83,6 @@ def test_a_delta_not_relative_to_the_previous_frame_is_ignored() -> None:
 def test_batch_follows_the_deltas() -> None:
     torch.set_num_threads(1)
     frames = _with_deltas(_frames(30, {"a": range(30), "b": range(5, 20)}))
-    out = run_batch(frames, CFG)
+    out = run_batch(frames, CFG).frames
     err = camera_rotation_errors([f.T_world_cam for f in out], _truth(30))
     assert err.max() < 0.02, err

@@ -320,3 +320,33 @@ def test_demo_bag_camera_rotation_follows_the_recorded_virtual_rotation(demo_run
     median error of at most 3 degrees."""
     s = json.loads((demo_run / "summary.json").read_text())
     assert s["camera_rotation_error_deg"]["median"] <= 3.0, s["camera_rotation_error_deg"]
+
+
+def test_batch_run_honours_param_and_a_typo_stops_before_anything_runs(tmp_path: Path) -> None:
+    """`glamr run --batch` runs the node configuration with the --param overrides (it ignored
+    them before), writes the configuration it ran into summary.json, and a misspelt parameter
+    is an error naming the right one, before any output folder is made."""
+    bag = _synth_bag(tmp_path / "seq", seconds=2.0, people=1)
+
+    def batch(out: Path, *params: str) -> subprocess.CompletedProcess[str]:
+        cmd = [sys.executable, "-m", "glamr_ros.tools.cli", "run", str(bag), "--out", str(out),
+               "--batch", "--quiet", "--no-video"]  # fmt: skip
+        for p in params:
+            cmd += ["--param", p]
+        return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+
+    a = batch(tmp_path / "a")
+    b = batch(tmp_path / "b", "optimizer.batch_solver.max_iters:=1", "optimizer.batch_init:=paper")
+    assert a.returncode == 0 and b.returncode == 0, a.stderr + b.stderr
+    fa = read_result_bag(tmp_path / "a" / "outputs")
+    fb = read_result_bag(tmp_path / "b" / "outputs")
+    d = max(float(np.abs(x.T_world_cam - y.T_world_cam).max()) for x, y in zip(fa, fb, strict=True))
+    assert d > 1e-3, d
+    conf = json.loads((tmp_path / "b" / "summary.json").read_text())["configuration"]
+    assert "optimizer.batch_solver.max_iters:=1" in conf
+    assert json.loads((tmp_path / "a" / "summary.json").read_text())["configuration"] == (
+        "node defaults"
+    )
+    bad = batch(tmp_path / "c", "optimizer.batch_solver.max_iter:=1")
+    assert bad.returncode != 0 and "did you mean batch_solver.max_iters" in bad.stderr, bad.stderr
+    assert not (tmp_path / "c").exists()

@@ -84,7 +84,7 @@ def test_rotation_only_prior_penalises_camera_centre_steps() -> None:
     cfg = only(EnergyWeights(), lambda_cam=10.0)
     cfg = EnergyWeights(**{**cfg.__dict__, "cam_w_up": 0.0, "cam_w_rot_acc": 0.0,
                            "cam_w_trans_acc": 0.0})  # fmt: skip
-    fixed = EnergyWeights(**{**cfg.__dict__, "camera_motion": "rotation_only",
+    fixed = EnergyWeights(**{**cfg.__dict__, "camera_dof": "rotation_only",
                              "cam_w_fixed_centre": 2.0})  # fmt: skip
     assert energy(w, fixed) == pytest.approx(0.0, abs=1e-20)
     w.cam_t[2, 1] = 0.1
@@ -98,7 +98,7 @@ def test_vo_and_centre_step_jacobians_match_central_differences() -> None:
     w.vo_R = torch.from_numpy(axis_angle_to_matrix(g.normal(0, 0.05, (5, 3))))
     w.vo_ok[1:] = True
     w.n_fixed = 1  # a frozen first frame: its block still couples to frame 1
-    cfg = EnergyWeights(camera_motion="rotation_only", vo_sigma=0.05)
+    cfg = EnergyWeights(camera_dof="rotation_only", vo_sigma=0.05)
     blocks = [b for b in build_blocks(w, cfg) if b.fn in (res_vo, res_cam_step)]
     assert {b.fn for b in blocks} == {res_vo, res_cam_step}
     assert res_vo in ANALYTIC and res_cam_step in ANALYTIC

@@ -1,0 +1,498 @@
+"""The one configuration tree of GLAMR-ROS, and the one way to override it.
+
+:class:`GlamrConfig` holds every algorithm setting of the four stages, one section per stage
+node (``tracker_hmr``, ``infiller``, ``traj_pred``, ``optimizer``). Every section is a frozen
+dataclass with a docstring per field, validated in ``__post_init__``; each default lives in
+exactly one place, the field. Everything else is derived from it:
+
+- the ROS parameters of the stage nodes (glamr_ros.graph.params declares :func:`flatten`'s
+  dotted names, with the field docstrings as descriptions) and the generated parameter file
+  ``glamr_ros/config/glamr.yaml`` (checked against the tree by a test);
+- ``glamr run``, ``glamr run --batch`` and every benchmark, which start from ``GlamrConfig()``
+  (the node defaults) and apply ``--param NODE.PATH:=VALUE`` overrides with
+  :func:`apply_overrides`.
+
+Parameter encoding (ROS parameters have no "None" and no nested values): a nested dataclass
+becomes dotted names (``optimizer.causal.lag``); ``X | None`` is encoded as ``-1`` for numbers
+and ``""`` for strings and paths; an Enum by its lower-case name; a tuple as a list.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import enum
+import functools
+import inspect
+import itertools
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, TypeVar, Union
+
+import yaml
+
+from glamr_core.errors import ConfigError
+from glamr_core.optimizer.batch import BatchInit
+from glamr_core.optimizer.config import (
+    CausalConfig,
+    EnergyWeights,
+    SolverConfig,
+    batch_solver_config,
+)
+from glamr_core.perception.stage1 import Stage1Config
+
+C = TypeVar("C")
+
+InfillerMethod = Literal["auto", "cvae", "linear", "last_pose"]
+"""Stage II methods (glamr_core.stages.make_infiller)."""
+TrajectoryMethod = Literal["auto", "cvae", "static", "camera_frame"]
+"""Stage III methods (glamr_core.stages.TrajectoryStage)."""
+
+
+def _choices(lit: Any) -> tuple[str, ...]:
+    return tuple(typing.get_args(lit))
+
+
+@dataclass(frozen=True)
+class InfillerStageConfig:
+    """Stage II (motion infilling)."""
+
+    method: InfillerMethod = "auto"
+    """'cvae' (trained CVAE Transformer), 'linear' (linear interpolation baseline),
+    'last_pose' (hold baseline), or 'auto': 'cvae' if ``weights`` exists, else 'linear'."""
+    weights: str = ""
+    """Infiller checkpoint; empty = glamr_core/weights/infiller.pt."""
+    lag: int = 10
+    """Fixed lag L in frames: frame t is committed once frame t + L has been seen."""
+    seed: int | None = None
+    """None = decode from the prior mean (deterministic); an int = seeded samples."""
+
+    def __post_init__(self) -> None:
+        if self.method not in _choices(InfillerMethod):
+            raise ConfigError(
+                f"infiller method must be one of {', '.join(_choices(InfillerMethod))}, "
+                f"got {self.method!r}"
+            )
+        if self.lag < 0:
+            raise ConfigError(f"infiller lag must be >= 0 frames, got {self.lag}")
+
+
+@dataclass(frozen=True)
+class TrajectoryStageConfig:
+    """Stage III (global trajectory prediction)."""
+
+    method: TrajectoryMethod = "auto"
+    """'cvae' (trained CVAE LSTM: the causal net streaming, the bidirectional one in batch),
+    'static' (the no-predictor baseline: every person stands upright where they are, the
+    optimiser moves them), 'camera_frame' (the "without trajectory predictor" ablation: stage
+    I's camera-frame root under a static, level camera), or 'auto': 'cvae' if ``weights``
+    exists, else 'static'."""
+    weights: str = ""
+    """Causal trajectory checkpoint (streaming); empty = glamr_core/weights/traj_causal.pt."""
+    batch_weights: str = ""
+    """Trajectory checkpoint of the batch reference (non-causal: whole tracks at once); empty =
+    glamr_core/weights/trajectory.pt (the paper's bidirectional net) if it exists, else the
+    causal net of ``weights``."""
+    seed: int | None = None
+    """None = the prior mean (deterministic); an int = a seeded sample."""
+    resample: bool = True
+    """Upsample slower input to the network's 30 fps by an integer factor (glamr_core.stages)."""
+
+    def __post_init__(self) -> None:
+        if self.method not in _choices(TrajectoryMethod):
+            raise ConfigError(
+                f"trajectory method must be one of {', '.join(_choices(TrajectoryMethod))}, "
+                f"got {self.method!r}"
+            )
+
+
+@dataclass(frozen=True)
+class OptimizerStageConfig:
+    """Stage IV (global optimisation)."""
+
+    causal: CausalConfig = field(default_factory=CausalConfig)
+    """Window W, stride S, lag L, anchors, solver of the streaming smoother."""
+    weights: EnergyWeights = field(default_factory=EnergyWeights)
+    """Energy weights (paper defaults)."""
+    confidence_decay: float = 0.95
+    """Per-frame factor of an infilled person's confidence since their last observation."""
+    keypoint_weights: bool = True
+    """Scale each 2D keypoint's confidence by the reliability weight of its SMPL-derived point
+    (glamr_core.keypoints.keypoint_weights: points approximated from joints count less)."""
+    batch_solver: SolverConfig = field(default_factory=batch_solver_config)
+    """Solver of the batch reference (glamr_core.stages.run_batch; why 200 iterations:
+    glamr_core.optimizer.config.batch_solver_config)."""
+    batch_init: BatchInit = "best"
+    """Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper'
+    (the paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM
+    from both, the lower final energy kept; docs/optimizer.md)."""
+
+    def __post_init__(self) -> None:
+        if self.batch_init not in ("paper", "causal", "best"):
+            raise ConfigError(f"batch_init must be paper, causal or best, got {self.batch_init!r}")
+        if not 0.0 <= self.confidence_decay <= 1.0:
+            raise ConfigError(f"confidence_decay must be in [0, 1], got {self.confidence_decay}")
+
+
+@dataclass(frozen=True)
+class GlamrConfig:
+    """Every algorithm setting of the four stages: one section per stage node."""
+
+    tracker_hmr: Stage1Config = field(default_factory=Stage1Config)
+    """Stage I: detection, tracking, camera-frame human mesh recovery."""
+    infiller: InfillerStageConfig = field(default_factory=InfillerStageConfig)
+    """Stage II: motion infilling."""
+    traj_pred: TrajectoryStageConfig = field(default_factory=TrajectoryStageConfig)
+    """Stage III: global trajectory prediction."""
+    optimizer: OptimizerStageConfig = field(default_factory=OptimizerStageConfig)
+    """Stage IV: the global optimiser (streaming smoother and batch reference)."""
+
+
+SECTIONS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(GlamrConfig))
+"""The stage nodes' names, which are also the sections of :class:`GlamrConfig`."""
+
+
+# --------------------------------------------------------------------------------------------
+# dataclass <-> flat parameters
+
+
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
+
+
+@functools.cache
+def field_docs(cls: type) -> dict[str, str]:
+    """Attribute docstrings of a dataclass's fields, whitespace-normalised."""
+    import ast
+    import textwrap
+
+    out: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        out.update(_attributes_section(inspect.getdoc(klass) or ""))
+        try:
+            src = textwrap.dedent(inspect.getsource(klass))
+        except (OSError, TypeError):
+            continue
+        body = ast.parse(src).body[0].body  # type: ignore[attr-defined]
+        for prev, node in itertools.pairwise(body):
+            if (
+                isinstance(prev, ast.AnnAssign)
+                and isinstance(prev.target, ast.Name)
+                and isinstance(node, ast.Expr)
+                and isinstance(node.value, ast.Constant)
+                and isinstance(node.value.value, str)
+            ):
+                out[prev.target.id] = " ".join(node.value.value.split())
+    return out
+
+
+def _attributes_section(doc: str) -> dict[str, str]:
+    """``name: text`` entries of a Google-style ``Attributes:`` section."""
+    import re
+
+    out: dict[str, str] = {}
+    lines = doc.splitlines()
+    try:
+        i = next(k for k, ln in enumerate(lines) if ln.strip() == "Attributes:")
+    except StopIteration:
+        return out
+    indent = None
+    name = None
+    for ln in lines[i + 1:]:
+        if not ln.strip():
+            continue
+        lead = len(ln) - len(ln.lstrip())
+        if indent is None:
+            indent = lead
+        if lead < indent:
+            break
+        m = re.match(r"(\w+)(?: \(.*?\))?: (.*)", ln.strip())
+        if lead == indent and m:
+            name = m.group(1)
+            out[name] = m.group(2)
+        elif name is not None:
+            out[name] += " " + ln.strip()
+    return {k: " ".join(v.split()) for k, v in out.items()}
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One leaf of a configuration tree as a flat (ROS) parameter."""
+
+    name: str
+    """Dotted path below the section, e.g. ``causal.solver.max_iters``."""
+    annotation: Any
+    """The field's type."""
+    default: Any
+    """The default, encoded as a parameter value (:func:`encode`)."""
+    description: str
+    """The field's docstring (and the encoding of None, where there is one)."""
+
+
+def _optional(tp: Any) -> Any | None:
+    """``X`` for ``X | None`` (else None)."""
+    if typing.get_origin(tp) in (Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1 and len(typing.get_args(tp)) == 2:
+            return args[0]
+    return None
+
+
+def _is_dataclass_type(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def specs(cls: type, prefix: str = "", default_obj: Any = None) -> list[ParamSpec]:
+    """Every leaf field of dataclass ``cls`` (recursively), in declaration order; defaults
+    from ``default_obj`` (else ``cls()``), so a nested section's default is its parent's."""
+    out: list[ParamSpec] = []
+    docs = field_docs(cls)
+    default_obj = cls() if default_obj is None else default_obj
+    for f in dataclasses.fields(cls):
+        tp = _hints(cls)[f.name]
+        name = prefix + f.name
+        value = getattr(default_obj, f.name)
+        if _is_dataclass_type(tp):
+            out.extend(specs(tp, name + ".", value))
+            continue
+        desc = docs.get(f.name, "")
+        inner = _optional(tp)
+        if inner is not None:
+            desc += ' (-1: none)' if inner in (int, float) else ' (empty: none)'
+        out.append(ParamSpec(name, tp, encode(tp, value), desc.strip()))
+    return out
+
+
+def encode(tp: Any, value: Any) -> Any:
+    """A field value as a ROS parameter value (module docstring)."""
+    inner = _optional(tp)
+    if inner is not None:
+        if value is None:
+            return -1 if inner is int else (-1.0 if inner is float else "")
+        return encode(inner, value)
+    if isinstance(value, enum.Enum):
+        return value.name.lower()
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, tuple):
+        return [encode(type(v), v) for v in value]
+    if isinstance(value, float):
+        return float(value)
+    return value
+
+
+def _fail(where: str, tp: Any, value: Any, why: str = "") -> ConfigError:
+    name = getattr(tp, "__name__", str(tp))
+    return ConfigError(f"{where}: {value!r} is not a valid {name}{': ' + why if why else ''}")
+
+
+def decode(tp: Any, value: Any, where: str) -> Any:
+    """A parameter value back into a field value of type ``tp`` (ConfigError if it is not one)."""
+    inner = _optional(tp)
+    if inner is not None:
+        if (inner in (int, float) and isinstance(value, int | float) and not isinstance(
+                value, bool) and value < 0) or (value == "" and inner in (str, Path)):  # fmt: skip
+            return None
+        if value is None:
+            return None
+        return decode(inner, value, where)
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        if value not in choices:
+            raise _fail(where, tp, value, "choose " + " | ".join(map(str, choices)))
+        return value
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise _fail(where, tp, value, "a list")
+        args = typing.get_args(tp)
+        elem = args[0]
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(decode(elem, v, where) for v in value)
+        if len(value) != len(args):
+            raise _fail(where, tp, value, f"{len(args)} entries")
+        return tuple(decode(a, v, where) for a, v in zip(args, value, strict=True))
+    if isinstance(tp, type) and issubclass(tp, enum.Enum):
+        names = {m.name.lower(): m for m in tp}
+        key = str(value).lower()
+        if key not in names:
+            raise _fail(where, tp, value, "choose " + " | ".join(names))
+        return names[key]
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _fail(where, tp, value, "true or false")
+        return value
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise _fail(where, tp, value)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise _fail(where, tp, value)
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise _fail(where, tp, value, "a string")
+        return value
+    if tp is Path:
+        if not isinstance(value, str | Path):
+            raise _fail(where, tp, value, "a path")
+        return Path(value)
+    raise ConfigError(f"{where}: fields of type {tp} cannot be set as parameters")
+
+
+def flatten(cfg: Any) -> dict[str, Any]:
+    """``{dotted name: parameter value}`` of a configuration dataclass instance."""
+    out: dict[str, Any] = {}
+    for s in specs(type(cfg)):
+        obj = cfg
+        for part in s.name.split("."):
+            obj = getattr(obj, part)
+        out[s.name] = encode(s.annotation, obj)
+    return out
+
+
+def _suggest(name: str, known: list[str]) -> str:
+    close = difflib.get_close_matches(name, known, n=3, cutoff=0.6)
+    return f" (did you mean {', '.join(close)}?)" if close else ""
+
+
+def replace_path(cfg: C, name: str, value: Any, where: str = "") -> C:
+    """``cfg`` with the leaf at dotted ``name`` set to parameter ``value`` (decoded and
+    validated; ConfigError naming close matches for an unknown name)."""
+    parts = name.split(".")
+    cls: type = type(cfg)
+    fields = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    where = where or name
+    if parts[0] not in fields:
+        known = [s.name for s in specs(cls)]
+        raise ConfigError(f"unknown parameter {where!r}{_suggest(name, known)}")
+    tp = _hints(cls)[parts[0]]
+    if _is_dataclass_type(tp):
+        if len(parts) == 1:
+            raise ConfigError(f"{where!r} is a group of parameters; set one of its fields")
+        new: Any = replace_path(getattr(cfg, parts[0]), ".".join(parts[1:]), value, where)
+    else:
+        if len(parts) > 1:
+            raise ConfigError(f"unknown parameter {where!r}: {parts[0]} has no fields")
+        new = decode(tp, value, where)
+    try:
+        return dataclasses.replace(cfg, **{parts[0]: new})  # type: ignore[type-var]
+    except ConfigError as err:
+        raise ConfigError(f"{where}: {err}") from None
+    except (TypeError, ValueError) as err:
+        raise ConfigError(f"{where}: {err}") from None
+
+
+def check_field(cls: type, name: str, value: Any, where: str) -> Any:
+    """Decode ``value`` for the (non-nested) field ``name`` of dataclass ``cls`` without an
+    instance (for classes with required fields); ConfigError for an unknown name or a bad
+    value."""
+    hints = _hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    if name not in names:
+        raise ConfigError(f"unknown parameter {where!r}{_suggest(name, names)}")
+    return decode(hints[name], value, where)
+
+
+def from_flat(cls: type[C], values: dict[str, Any], where: str = "") -> C:
+    """A ``cls`` from defaults overridden by ``{dotted name: parameter value}``."""
+    cfg: C = cls()
+    for name, value in values.items():
+        cfg = replace_path(cfg, name, value, f"{where}.{name}" if where else name)
+    return cfg
+
+
+# --------------------------------------------------------------------------------------------
+# overrides: NODE.PATH:=VALUE
+
+
+def parse_value(text: str, where: str) -> Any:
+    """A command-line value, read as YAML as ``ros2 param`` does (``5``, ``0.5``, ``true``,
+    ``[1, 2]``, ``linear``); an empty value is an error (quote it: ``''``)."""
+    if text.strip() == "":
+        raise ConfigError(f"{where}: empty value (write '' for an empty string)")
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{where}: cannot read value {text!r}: {err}") from None
+
+
+def parse_override(item: str) -> tuple[str, str, Any]:
+    """``NODE.PATH:=VALUE`` -> (node, path, value)."""
+    key, sep, text = item.partition(":=")
+    node, dot, path = key.strip().partition(".")
+    if not sep or not dot or not path:
+        raise ConfigError(f"--param {item!r} is not NODE.NAME:=VALUE (e.g. infiller.lag:=5)")
+    return node, path, parse_value(text, f"--param {item!r}")
+
+
+def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
+    """Several ``NODE.PATH:=VALUE`` -> ``{node: {path: value}}`` (later items win)."""
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        node, path, value = parse_override(item)
+        out.setdefault(node, {})[path] = value
+    return out
+
+
+def apply_overrides(cfg: GlamrConfig, overrides: dict[str, dict[str, Any]] | list[str],
+                    ignore: dict[str, set[str]] | None = None) -> GlamrConfig:  # fmt: skip
+    """``cfg`` with ``{node: {path: value}}`` (or ``NODE.PATH:=VALUE`` strings) applied.
+
+    ``ignore``: per node, names that are valid but not part of the tree (a ROS node's own
+    transport / output parameters, checked elsewhere). Unknown nodes and names raise
+    ConfigError with the closest known names."""
+    if isinstance(overrides, list):
+        overrides = parse_overrides(overrides)
+    ignore = ignore or {}
+    for node, values in overrides.items():
+        if node not in SECTIONS:
+            if node in ignore:
+                continue
+            raise ConfigError(
+                f"--param: unknown node {node!r}{_suggest(node, [*SECTIONS, *ignore])}; "
+                f"nodes with parameters: {', '.join([*SECTIONS, *ignore])}"
+            )
+        skip = ignore.get(node, set())
+        section = getattr(cfg, node)
+        for path, value in values.items():
+            if path in skip:
+                continue
+            try:
+                section = replace_path(section, path, value, f"{node}.{path}")
+            except ConfigError as err:
+                if "unknown parameter" in str(err) and skip:
+                    known = [s.name for s in specs(type(section))] + sorted(skip)
+                    raise ConfigError(
+                        f"unknown parameter '{node}.{path}'{_suggest(path, known)}"
+                    ) from None
+                raise
+        cfg = dataclasses.replace(cfg, **{node: section})
+    return cfg
+
+
+def describe(cfg: GlamrConfig, only_changed: bool = False) -> dict[str, dict[str, Any]]:
+    """``{section: {name: value}}`` of a configuration (for reports: what a benchmark ran);
+    ``only_changed``: just the values that differ from the defaults."""
+    out: dict[str, dict[str, Any]] = {}
+    base = GlamrConfig()
+    for sec in SECTIONS:
+        vals = flatten(getattr(cfg, sec))
+        if only_changed:
+            ref = flatten(getattr(base, sec))
+            vals = {k: v for k, v in vals.items() if ref.get(k) != v}
+        out[sec] = vals
+    return out
+
+
+def describe_text(cfg: GlamrConfig) -> str:
+    """One line: the configuration as overrides of the node defaults (``defaults`` if none)."""
+    ch = describe(cfg, only_changed=True)
+    items = [f"{s}.{k}:={v}" for s, d in ch.items() for k, v in d.items()]
+    return "node defaults" + (" with " + " ".join(items) if items else "")
