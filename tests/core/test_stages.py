@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from glamr_core.errors import ConfigError, InputDataError, ModelError
 from glamr_core.config import GlamrConfig
+from glamr_core.errors import ConfigError, InputDataError, ModelError
 from glamr_core.stages import (
     InfillerStage,
     InfillerStageConfig,

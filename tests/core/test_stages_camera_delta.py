@@ -9,9 +9,9 @@ import dataclasses
 import numpy as np
 import torch
 
+from glamr_core.config import GlamrConfig
 from glamr_core.geometry import axis_angle_to_matrix
 from glamr_core.report import camera_rotation_errors
-from glamr_core.config import GlamrConfig
 from glamr_core.stages import (
     InfillerStageConfig,
     StreamingChain,
