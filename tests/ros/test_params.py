@@ -48,7 +48,7 @@ def test_a_nested_override_reaches_the_core_config_and_a_bad_one_is_named() -> N
     assert got.section.causal.lag == 4
     assert got.section.weights.lambda_vo == 0.0  # an int accepted for a float
     assert got.extras.world_frame == "odom"
-    with pytest.raises(ConfigError, match="optimizer.causal.lag"):
+    with pytest.raises(ConfigError, match=r"optimizer\.causal\.lag"):
         _declared("optimizer", {"causal.lag": "ten"})
     with pytest.raises(ConfigError, match="window"):  # the dataclass's own validation
         _declared("optimizer", {"causal.window": 3})
