@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -57,6 +58,12 @@ from glamr_core.infiller import (
 )
 from glamr_core.keypoints import keypoint_names, keypoint_weights, smpl_to_keypoints
 from glamr_core.optimizer.causal import CausalOptimizer, CommittedFrame, PersonFrameInput
+from glamr_core.optimizer.evidence import (
+    CameraEvidence,
+    CentreHold,
+    FrameEvidence,
+    RelativeRotation,
+)
 from glamr_core.optimizer.problem import SPHERE_JOINTS
 from glamr_core.paths import repo_root
 from glamr_core.trajectory import (
@@ -70,6 +77,7 @@ from glamr_core.types import (
     INTERNAL_FPS,
     NUM_BETAS,
     BodyMotion,
+    CameraDelta,
     FrameBodyMotion,
     FrameObservations,
     FrameTrajectories,
@@ -121,6 +129,14 @@ def axis_angle_to_rotation(aa: FloatArray) -> FloatArray:
 
     R, _ = cv2.Rodrigues(np.asarray(aa, np.float64).reshape(3, 1))
     return np.asarray(R, np.float64)
+
+
+def measured_rotation(delta: CameraDelta | None) -> FrameEvidence:
+    """Stage I's measured camera rotation of a frame (FrameObservations.camera_delta, or the
+    /glamr/camera_motion message) as stage IV camera evidence."""
+    if delta is None:
+        return ()
+    return (RelativeRotation(np.asarray(delta.rotation, np.float64), delta.prev_stamp_ns),)
 
 
 def _resolve(path: str, default_name: str) -> Path:
@@ -194,8 +210,7 @@ class InfillerStage:
             if len(people) != len(f.people):  # a stream must have committed everybody
                 missing = [o.track_id for o in f.people if o.track_id not in p.done]
                 raise RuntimeError(f"stage II: frame {f.frame_index} lacks {missing}")
-            out.append(FrameBodyMotion(f.stamp_ns, f.frame_index, f.intrinsics, people,
-                                       f.camera_delta))  # fmt: skip
+            out.append(FrameBodyMotion(f.stamp_ns, f.frame_index, f.intrinsics, people))
         return out
 
     def step(self, frame: FrameObservations) -> list[FrameBodyMotion]:
@@ -514,8 +529,7 @@ class TrajectoryStage:
                       if m.observation.track_id in done]  # fmt: skip
             if len(people) != len(f.people):
                 raise RuntimeError(f"stage III: frame {f.frame_index} incomplete")
-            out.append(FrameTrajectories(f.stamp_ns, f.frame_index, f.intrinsics, people,
-                                         f.camera_delta))  # fmt: skip
+            out.append(FrameTrajectories(f.stamp_ns, f.frame_index, f.intrinsics, people))
         return out
 
     def step(self, frame: FrameBodyMotion) -> list[FrameTrajectories]:
@@ -617,7 +631,7 @@ class OptimizerStage:
         self._last = -1
         self._last_stamp = -1
         self.camera_deltas = 0
-        """Frames whose measured camera rotation (FrameTrajectories.camera_delta) stage IV used."""
+        """Frames whose measured camera rotation (RelativeRotation evidence) stage IV used."""
         self.gaps: list[tuple[int, int]] = []
 
     def joints_local(self, body_pose: FloatArray, betas: FloatArray) -> FloatArray:
@@ -710,16 +724,31 @@ class OptimizerStage:
                                        c.T_world_cam.copy(), humans))  # fmt: skip
         return out
 
-    def step(self, frame: FrameTrajectories) -> list[FrameWorldPoses]:
-        """One frame of stage III output -> the committed world poses it made final."""
+    def frame_evidence(self, given: Sequence[CameraEvidence]) -> FrameEvidence:
+        """The camera evidence stage IV uses for the next frame: ``given`` without relative
+        rotations measured from a frame other than the last one it saw (a frame lost between
+        the stages), plus a held centre when ``camera_dof`` is 'rotation_only'."""
+        out: list[CameraEvidence] = [
+            e for e in given
+            if not (isinstance(e, RelativeRotation) and e.prev_stamp_ns is not None
+                    and e.prev_stamp_ns != self._last_stamp)
+        ]  # fmt: skip
+        if self.config.camera_dof == "rotation_only" and not any(
+                isinstance(e, CentreHold) for e in out):  # fmt: skip
+            out.append(CentreHold())
+        return tuple(out)
+
+    def step(self, frame: FrameTrajectories, camera: Sequence[CameraEvidence] = ()
+             ) -> list[FrameWorldPoses]:  # fmt: skip
+        """One frame of stage III output and its camera evidence (glamr_core.optimizer.evidence,
+        e.g. :func:`measured_rotation` of stage I's CameraDelta) -> the committed world poses it
+        made final."""
         if _check_order(self._last, frame.frame_index, "stage IV"):
             self.gaps.append((self._last, frame.frame_index))
         self._last = frame.frame_index
-        # E_vo: the measured camera rotation, if it is relative to the previous frame stage IV saw
-        cd = frame.camera_delta
-        delta = cd.rotation if cd is not None and cd.prev_stamp_ns == self._last_stamp else None
+        evidence = self.frame_evidence(camera)
         self._last_stamp = frame.stamp_ns
-        if delta is not None:
+        if any(isinstance(e, RelativeRotation) for e in evidence):
             self.camera_deltas += 1
         if self.optimizer is None:
             self.optimizer = CausalOptimizer(frame.intrinsics, self.config.causal,
@@ -728,7 +757,7 @@ class OptimizerStage:
         present = {p.track_id for p in people}
         self._since = {k: v for k, v in self._since.items() if k in present}
         self._index[self._n] = frame.frame_index
-        committed = self.optimizer.step(self._n, frame.stamp_ns, people, delta)
+        committed = self.optimizer.step(self._n, frame.stamp_ns, people, evidence)
         self._n += 1
         return self._world(committed)
 
@@ -770,28 +799,32 @@ class StreamingChain:
         self.stage3 = TrajectoryStage(self.config.traj_pred, bm, trajectory_source)
         self.stage4 = OptimizerStage(self.config.optimizer, bm)
         self.cpu_s = {"stage2": 0.0, "stage3": 0.0, "stage4": 0.0}
+        self._deltas: dict[int, CameraDelta] = {}  # stage I's measured rotations by stamp
 
     def _m(self, f: FrameBodyMotion) -> FrameBodyMotion:
         if not self.message_precision:
             return f
         from glamr_core import msgconv
 
-        out = msgconv.msg_to_body_motion(msgconv.body_motion_to_msg(f))
-        out.camera_delta = f.camera_delta  # the graph sends it to stage IV directly (see _t)
-        return out
+        return msgconv.msg_to_body_motion(msgconv.body_motion_to_msg(f))
 
     def _t(self, f: FrameTrajectories) -> FrameTrajectories:
         if not self.message_precision:
             return f
         from glamr_core import msgconv
 
-        out = msgconv.msg_to_trajectories(msgconv.trajectories_to_msg(f))
-        if f.camera_delta is not None:  # the graph carries it on /glamr/camera_motion
-            cm = msgconv.camera_motion_to_msg(
-                FrameObservations(f.stamp_ns, f.frame_index, f.intrinsics, [], f.camera_delta)
-            )
-            out.camera_delta = msgconv.msg_to_camera_delta(cm)
-        return out
+        return msgconv.msg_to_trajectories(msgconv.trajectories_to_msg(f))
+
+    def _camera(self, f: FrameObservations) -> None:
+        """Keep stage I's measured rotation of a frame for stage IV (the graph sends it from
+        tracker_hmr to the optimizer directly, on /glamr/camera_motion)."""
+        cd = f.camera_delta
+        if cd is not None and self.message_precision:
+            from glamr_core import msgconv
+
+            cd = msgconv.msg_to_camera_delta(msgconv.camera_motion_to_msg(f))
+        if cd is not None:
+            self._deltas[f.stamp_ns] = cd
 
     def _w(self, frames: list[FrameWorldPoses]) -> list[FrameWorldPoses]:
         if not self.message_precision:
@@ -806,7 +839,8 @@ class StreamingChain:
         t0 = time.thread_time()
         out: list[FrameWorldPoses] = []
         for t in trs:
-            out.extend(self.stage4.step(self._t(t)))
+            ev = measured_rotation(self._deltas.pop(t.stamp_ns, None))
+            out.extend(self.stage4.step(self._t(t), ev))
         self.cpu_s["stage4"] += time.thread_time() - t0
         return out
 
@@ -821,6 +855,7 @@ class StreamingChain:
 
     def step(self, frame: FrameObservations) -> list[FrameWorldPoses]:
         """One frame of observations -> committed world poses."""
+        self._camera(frame)
         t0 = time.thread_time()
         motions = self.stage2.step(frame)
         self.cpu_s["stage2"] += time.thread_time() - t0
@@ -854,19 +889,16 @@ class StreamingChain:
 # --------------------------------------------------------------------------------------------
 
 
-def camera_delta_series(frames: list[FrameObservations]
-                        ) -> tuple[FloatArray, npt.NDArray[np.bool_]] | None:  # fmt: skip
-    """The frames' measured camera rotations as batch stage IV input: D (T, 3, 3) with D[t] =
-    R_{cam t-1 <- cam t} and ok (T,) where frame t's CameraDelta is relative to frame t-1;
-    None when no frame has one (observation-level input: E_vo is absent)."""
-    T = len(frames)
-    D = np.tile(np.eye(3), (T, 1, 1))
-    ok = np.zeros(T, bool)
-    for t in range(1, T):
-        cd = frames[t].camera_delta
-        if cd is not None and cd.prev_stamp_ns == frames[t - 1].stamp_ns:
-            D[t], ok[t] = cd.rotation, True
-    return (D, ok) if ok.any() else None
+def camera_evidence_series(frames: list[FrameObservations], stage4: OptimizerStage
+                           ) -> list[FrameEvidence]:  # fmt: skip
+    """Per frame, the camera evidence of the batch reference, as the streaming stage IV makes
+    it (:meth:`OptimizerStage.frame_evidence`): stage I's measured rotation where it is relative
+    to the previous frame, a held centre with ``camera_dof: rotation_only``."""
+    out = []
+    for f in frames:
+        out.append(stage4.frame_evidence(measured_rotation(f.camera_delta)))
+        stage4._last_stamp = f.stamp_ns
+    return out
 
 
 def _invisible_copy(ob: PersonObservation) -> PersonObservation:
@@ -945,10 +977,8 @@ def run_batch(frames: list[FrameObservations], config: GlamrConfig | None = None
             spheres_local=np.stack([i.spheres_local for i in inputs]),
         ))  # fmt: skip
         payloads.append(inputs)
-    seq = SequenceInput(frames[0].intrinsics, len(frames), persons)
-    vo = camera_delta_series(frames)
-    if vo is not None:
-        seq.camera_deltas, seq.camera_delta_ok = vo
+    seq = SequenceInput(frames[0].intrinsics, len(frames), persons,
+                        camera_evidence_series(frames, stage4))  # fmt: skip
     oc = cfg.optimizer
     sol = solve_batch(seq, oc.weights, oc.batch_solver, init=oc.batch_init, causal=oc.causal)
     out = [FrameWorldPoses(f.stamp_ns, f.frame_index, True, sol.T_world_cam[t].copy(), [])

@@ -150,8 +150,6 @@ class FrameBodyMotion:
     frame_index: int
     intrinsics: CameraIntrinsics
     people: list[BodyMotion] = field(default_factory=list)
-    camera_delta: CameraDelta | None = None
-    """Forwarded from the frame's FrameObservations (stage I)."""
 
 
 @dataclass
@@ -176,8 +174,6 @@ class FrameTrajectories:
     frame_index: int
     intrinsics: CameraIntrinsics
     people: list[PersonTrajectory] = field(default_factory=list)
-    camera_delta: CameraDelta | None = None
-    """Forwarded from the frame's FrameObservations (stage I)."""
 
 
 @dataclass

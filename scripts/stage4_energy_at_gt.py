@@ -64,7 +64,7 @@ def main() -> None:
     oc = cfg.optimizer
     oc = replace(oc, batch_solver=replace(oc.batch_solver, max_iters=a.iters))
     if a.rotation_only:
-        oc = replace(oc, weights=replace(oc.weights, camera_dof="rotation_only"))
+        oc = replace(oc, camera_dof="rotation_only")
     cfg = replace(cfg, optimizer=oc)
     cap: dict[str, Any] = {}
     orig = batch.solve_batch
@@ -99,10 +99,7 @@ def main() -> None:
             w.prior_R[i, sl] = torch.from_numpy(sol.priors[i].root_R)
             w.prior_p[i, sl] = torch.from_numpy(sol.priors[i].root_p)
         w.gauge[int(np.argmin([p.start for p in seq.persons]))] = True
-        if seq.camera_deltas is not None and seq.camera_delta_ok is not None:
-            w.vo_R = torch.from_numpy(np.asarray(seq.camera_deltas, np.float64).copy())
-            w.vo_ok = torch.from_numpy(np.asarray(seq.camera_delta_ok, bool).copy())
-            w.vo_ok[0] = False
+        w.camera_evidence = [seq.evidence(t) for t in range(seq.num_frames)]
         return w
 
     def report(tag: str, w: Window) -> None:

@@ -21,7 +21,7 @@ import os
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -155,8 +155,8 @@ def run(args: argparse.Namespace) -> int:
     for f in no_vo:
         f.camera_delta = None
 
-    def chain(weights: EnergyWeights) -> Any:
-        cfg = replace(base, optimizer=replace(base.optimizer, weights=weights))
+    def chain(weights: EnergyWeights, dof: Literal["free", "rotation_only"] = "free") -> Any:
+        cfg = replace(base, optimizer=replace(base.optimizer, weights=weights, camera_dof=dof))
         return lambda fr: StreamingChain(cfg).run(copy.deepcopy(fr))
 
     def batch(weights: EnergyWeights) -> Any:
@@ -167,7 +167,7 @@ def run(args: argparse.Namespace) -> int:
     variants: list[tuple[str, list[Any], Any]] = [
         ("causal, paper energy (no E_vo)", no_vo, chain(w)),
         ("causal + E_vo (default)", frames, chain(w)),
-        ("causal + E_vo, rotation_only", frames, chain(replace(w, camera_dof="rotation_only"))),
+        ("causal + E_vo, rotation_only", frames, chain(w, "rotation_only")),
         ("causal + E_vo, lambda_vo 1e9", frames,
          chain(replace(w, lambda_vo=1e9, vo_hold_weight=1e9))),
         ("causal + E_vo, lambda_vo 1e11", frames,

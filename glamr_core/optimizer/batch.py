@@ -19,6 +19,7 @@ from glamr_core.errors import InputDataError
 from glamr_core.geometry import project_to_so3
 from glamr_core.optimizer.causal import CausalOptimizer, PersonFrameInput
 from glamr_core.optimizer.config import CausalConfig, EnergyWeights, SolverConfig
+from glamr_core.optimizer.evidence import FrameEvidence, relative_rotation
 from glamr_core.optimizer.init import (
     DEFAULT_T_WORLD_CAM,
     align_to,
@@ -41,22 +42,20 @@ class SequenceInput:
     intrinsics: CameraIntrinsics
     num_frames: int
     persons: list[PersonSeries]
-    camera_deltas: FloatArray | None = None
-    """(T, 3, 3) measured camera rotation R_{cam t-1 <- cam t} from frame t-1 to t
-    (glamr_core.types.CameraDelta), for E_vo and the camera initialisation; None = none."""
-    camera_delta_ok: npt.NDArray[np.bool_] | None = None
-    """(T,) where ``camera_deltas`` holds a measurement (entry 0 is never used)."""
+    camera_evidence: list[FrameEvidence] | None = None
+    """Per frame, the camera evidence items (glamr_core.optimizer.evidence: e.g. the measured
+    rotation since the previous frame, for E_vo and the camera initialisation); None = none."""
+
+    def evidence(self, t: int) -> FrameEvidence:
+        """Frame ``t``'s camera evidence (empty when there is none)."""
+        return () if self.camera_evidence is None else self.camera_evidence[t]
 
     def validate(self) -> None:
-        if (self.camera_deltas is None) != (self.camera_delta_ok is None):
-            raise InputDataError("SequenceInput: give camera_deltas and camera_delta_ok together")
-        if self.camera_deltas is not None and self.camera_delta_ok is not None:
-            T = self.num_frames
-            if self.camera_deltas.shape != (T, 3, 3) or self.camera_delta_ok.shape != (T,):
-                raise InputDataError(
-                    f"SequenceInput: camera_deltas must be ({T}, 3, 3) and camera_delta_ok "
-                    f"({T},), got {self.camera_deltas.shape} and {self.camera_delta_ok.shape}"
-                )
+        if self.camera_evidence is not None and len(self.camera_evidence) != self.num_frames:
+            raise InputDataError(
+                f"SequenceInput: camera_evidence must have one entry per frame "
+                f"({self.num_frames}), got {len(self.camera_evidence)}"
+            )
         for p in self.persons:
             p.validate()
             if p.start < 0 or p.start + p.n > self.num_frames:
@@ -120,14 +119,12 @@ def initialise(seq: SequenceInput, use_camera_deltas: bool = True) -> BatchSolut
                 out.append((R[k], pp[k], s.cam_rot[k], s.cam_pos[k]))
         return out
 
-    vo = seq.camera_deltas if use_camera_deltas else None
-    vo_ok = seq.camera_delta_ok
-
     def camera(t: int) -> FloatArray | None:
         cam = initial_camera(t, visible_people(t), last)
-        if vo is not None and vo_ok is not None and vo_ok[t] and last is not None:
+        vo = relative_rotation(seq.evidence(t)) if use_camera_deltas and t > 0 else None
+        if vo is not None and last is not None:
             centre = (cam if cam is not None else last)[:3, 3]
-            cam = pose(project_to_so3(last[:3, :3] @ vo[t]), centre)
+            cam = pose(project_to_so3(last[:3, :3] @ vo), centre)
         return cam
 
     for t in range(T):
@@ -214,11 +211,9 @@ def initialise_causal(
     priors and gauge are reused; computed here otherwise)."""
     paper = paper or initialise(seq, weights.lambda_vo > 0)
     opt = CausalOptimizer(seq.intrinsics, causal or CausalConfig(), weights)
-    vo, vo_ok = seq.camera_deltas, seq.camera_delta_ok
     committed = []
     for t in range(seq.num_frames):
-        d = vo[t] if vo is not None and vo_ok is not None and vo_ok[t] else None
-        committed += opt.step(t, t, frame_inputs(seq, t), d)
+        committed += opt.step(t, t, frame_inputs(seq, t), seq.evidence(t))
     committed += opt.finish()
     by_t = {f.index: f for f in committed}
     gi = int(np.argmin([p.start for p in seq.persons]))
@@ -288,10 +283,7 @@ def _solve_from(
     K = seq.persons[0].points_local.shape[1]
     w = empty_window(len(seq.persons), seq.num_frames, K)
     fill_window(w, seq.persons, 0, seq.intrinsics, weights)
-    if seq.camera_deltas is not None and seq.camera_delta_ok is not None:
-        w.vo_R = torch.from_numpy(np.asarray(seq.camera_deltas, np.float64).copy())
-        w.vo_ok = torch.from_numpy(np.asarray(seq.camera_delta_ok, bool).copy())
-        w.vo_ok[0] = False
+    w.camera_evidence = [seq.evidence(t) for t in range(seq.num_frames)]
     w.cam_R = torch.from_numpy(init.T_world_cam[:, :3, :3].copy())
     w.cam_t = torch.from_numpy(init.T_world_cam[:, :3, 3].copy())
     for i, (pr, prior) in enumerate(zip(init.persons, init.priors, strict=True)):

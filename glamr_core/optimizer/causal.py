@@ -26,6 +26,7 @@ for the initial value); the first person ever seen defines the world frame.
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -35,6 +36,12 @@ import torch
 
 from glamr_core.geometry import project_to_so3
 from glamr_core.optimizer.config import CausalConfig, EnergyWeights
+from glamr_core.optimizer.evidence import (
+    CameraEvidence,
+    FrameEvidence,
+    holds_centre,
+    relative_rotation,
+)
 from glamr_core.optimizer.init import (
     DEFAULT_T_WORLD_CAM,
     align_to,
@@ -95,7 +102,7 @@ class _Frame:
     cam_t: FloatArray
     people: dict[str, _PersonFrame] = field(default_factory=dict)
     committed_T: FloatArray | None = None
-    vo: FloatArray | None = None  # (3, 3) measured R_{cam t-1 <- cam t}, E_vo
+    evidence: FrameEvidence = ()  # camera evidence of this frame (optimizer.evidence)
 
 
 @dataclass
@@ -155,10 +162,11 @@ class CausalOptimizer:
         ]
 
     def _append(self, index: int, stamp_ns: int, people: list[PersonFrameInput],
-                vo: FloatArray | None = None) -> None:  # fmt: skip
+                evidence: FrameEvidence = ()) -> None:  # fmt: skip
         prev = self.frames[-1] if self.frames else None
         last_cam = pose(prev.cam_R, prev.cam_t) if prev is not None else None
-        fr = _Frame(index, stamp_ns, np.eye(3), np.zeros(3), vo=vo)
+        fr = _Frame(index, stamp_ns, np.eye(3), np.zeros(3), evidence=evidence)
+        vo = relative_rotation(evidence)
         cont, new = [], []
         ext: list[tuple[PersonFrameInput, _PersonFrame]] = []
         for inp in people:
@@ -188,7 +196,7 @@ class CausalOptimizer:
         elif len(self.frames) >= 2 and self.frames[-2].index >= self.world_frame0 >= 0:
             f1, f2 = self.frames[-2], self.frames[-1]
             rot = f2.cam_R @ (vo_rot if vo_rot is not None else f1.cam_R.T @ f2.cam_R)
-            still = self.weights.camera_dof == "rotation_only"
+            still = holds_centre(evidence)
             cam = pose(rot, f2.cam_t.copy() if still else 2 * f2.cam_t - f1.cam_t)
             cam[:3, :3] = project_to_so3(cam[:3, :3])
         else:
@@ -260,13 +268,9 @@ class CausalOptimizer:
         sph = np.zeros((P, T, S, 3))
         gauge = np.zeros(P, bool)
         anchored = np.zeros(T, bool)
-        vo_R = np.tile(np.eye(3), (T, 1, 1))
-        vo_ok = np.zeros(T, bool)
         a_cR, a_ct = cam_R.copy(), cam_t.copy()
         a_rR, a_rp = root_R.copy(), root_p.copy()
         for t, f in enumerate(frames):
-            if t > 0 and f.vo is not None:  # frames are consecutive: vo links t-1 and t
-                vo_R[t], vo_ok[t] = f.vo, True
             if f.committed_T is not None:
                 anchored[t] = True
                 a_cR[t], a_ct[t] = f.committed_T[:3, :3], f.committed_T[:3, 3]
@@ -304,7 +308,7 @@ class CausalOptimizer:
         w.anchored = tt(anchored)
         w.anchor_cam_R, w.anchor_cam_t = tt(a_cR), tt(a_ct)
         w.anchor_root_R, w.anchor_root_p = tt(a_rR), tt(a_rp)
-        w.vo_R, w.vo_ok = tt(vo_R), tt(vo_ok)
+        w.camera_evidence = [f.evidence for f in frames]  # frames are consecutive
         self.stats.append(
             solve_window(w, self.weights, self.config.solver, self.config.anchor_weight)
         )
@@ -338,11 +342,12 @@ class CausalOptimizer:
 
     # ------------------------------------------------------------------ public API
     def step(self, index: int, stamp_ns: int, people: list[PersonFrameInput],
-             camera_delta: FloatArray | None = None) -> list[CommittedFrame]:  # fmt: skip
+             evidence: Sequence[CameraEvidence] = ()) -> list[CommittedFrame]:  # fmt: skip
         """Add frame ``index`` (must be newest + 1); return the frames committed by it.
 
-        ``camera_delta`` (3, 3): the measured camera rotation R_{cam index-1 <- cam index}
-        (glamr_core.types.CameraDelta.rotation) for E_vo and the warm start, or None."""
+        ``evidence``: the frame's camera evidence (glamr_core.optimizer.evidence, e.g. the
+        measured rotation since frame ``index - 1``), for its energy terms and the warm
+        start."""
         if self.newest >= 0 and index != self.newest + 1:
             from glamr_core.errors import InputDataError
 
@@ -350,7 +355,7 @@ class CausalOptimizer:
                 f"CausalOptimizer.step expects frame {self.newest + 1}, got {index}: feed every "
                 "frame in order (an empty people list for frames without anyone)"
             )
-        self._append(index, stamp_ns, people, camera_delta)
+        self._append(index, stamp_ns, people, tuple(evidence))
         self.newest = index
         self.since_solve += 1
         if self.since_solve >= self.config.stride:

@@ -118,11 +118,10 @@ class EnergyWeights:
     the window keeps its committed camera rotation (6D, squared, this weight). Without it each
     solve may turn the whole (rigidly measured) camera chain against the people, and the
     committed stream, a concatenation of solves, jumps by that turn. 0 disables it."""
-    camera_dof: Literal["free", "rotation_only"] = "free"
-    """"free" = the paper's 6-DoF camera; "rotation_only" adds the camera-centre prior
-    ``cam_w_fixed_centre`` (a camera on a pan-tilt head or a tripod)."""
     cam_w_fixed_centre: float = 1.0
-    """With ``camera_dof="rotation_only"``: energy lambda_cam * cam_w_fixed_centre *
+    """Weight of the held-centre camera evidence (glamr_core.optimizer.evidence.CentreHold; the
+    optimizer's ``camera_dof: rotation_only`` adds it to every frame): energy lambda_cam *
+    cam_w_fixed_centre *
     fps^2 |c_t - c_{t-1}|^2 per frame (camera centre steps, metres)."""
 
     def __post_init__(self) -> None:
@@ -155,10 +154,6 @@ class EnergyWeights:
             raise ConfigError(f"EnergyWeights.kp_sigma must be > 0 pixels, got {self.kp_sigma}")
         if self.vo_sigma is not None and self.vo_sigma <= 0:
             raise ConfigError(f"EnergyWeights.vo_sigma must be > 0 or None, got {self.vo_sigma}")
-        if self.camera_dof not in ("free", "rotation_only"):
-            raise ConfigError(
-                f"camera_dof must be 'free' or 'rotation_only', got {self.camera_dof!r}"
-            )
         if self.trajectory_space not in ("egocentric", "global"):
             raise ConfigError(
                 f"trajectory_space must be 'egocentric' or 'global', got {self.trajectory_space!r}"

@@ -26,12 +26,13 @@ in one batched call (see :func:`block_linearise`). Terms (the window: problem.Wi
   over body-sphere pairs (problem.SPHERE_JOINTS / SPHERE_RADII).
 - Gauge: the first person's start xy / heading held at the initial value (the energy is
   invariant to moving the whole scene in xy / yaw).
-- E_vo (optional extension beyond the paper, as SLAHMR / TRAM use image-based camera motion):
-  for frames with a measured background rotation D_t = R_{cam t-1 <- cam t}
-  (glamr_core.perception.camera_motion), ``|6D(R_world_cam(t-1)^T R_world_cam(t)) - 6D(D_t)|^2``,
-  Geman-McClure with scale ``vo_sigma``; with ``camera_dof="rotation_only"`` also the camera
-  centre steps ``fps^2 |c_t - c_{t-1}|^2`` (counted in E_cam). In a causal window with
-  measurements, committed cameras keep their committed rotation (``vo_hold_weight``).
+- Camera evidence (glamr_core.optimizer.evidence; one registered term per kind,
+  :data:`EVIDENCE_TERMS`): E_vo (an extension beyond the paper, as SLAHMR / TRAM use
+  image-based camera motion) for frames with a measured background rotation D_t =
+  R_{cam t-1 <- cam t}, ``|6D(R_world_cam(t-1)^T R_world_cam(t)) - 6D(D_t)|^2``, Geman-McClure
+  with scale ``vo_sigma`` (in a causal window with measurements, committed cameras keep their
+  committed rotation, ``vo_hold_weight``); a held camera centre, ``fps^2 |c_t - c_{t-1}|^2``
+  (counted in E_cam).
 """
 
 from __future__ import annotations
@@ -40,9 +41,11 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import Tensor
 
+from glamr_core.errors import ConfigError
 from glamr_core.geometry import (
     axis_angle_to_matrix,
     heading,
@@ -52,6 +55,7 @@ from glamr_core.geometry import (
     rotation_z,
 )
 from glamr_core.optimizer.config import EnergyWeights
+from glamr_core.optimizer.evidence import CameraEvidence, CentreHold, RelativeRotation
 from glamr_core.optimizer.problem import Window
 
 ResidualFn = Callable[..., Tensor]
@@ -592,6 +596,77 @@ def hidden_reg_scale(visible: Tensor, factor: float, ramp: float) -> Tensor:
     return torch.where(visible, torch.ones_like(m), m).sqrt()
 
 
+AddBlock = Callable[..., None]
+"""``add(term, fn, slot_cam, sp, st, data, scale, sigma=None)`` of :func:`build_blocks`."""
+EvidenceTerm = Callable[[Window, list[tuple[int, CameraEvidence]], EnergyWeights, AddBlock, Tensor],
+                        None]  # fmt: skip
+"""Adds the residual blocks of one kind of camera evidence: (window, [(frame, item)], weights,
+add, free (T,) bool)."""
+
+EVIDENCE_TERMS: dict[type, EvidenceTerm] = {}
+"""Energy term per camera evidence class (glamr_core.optimizer.evidence); :func:`evidence_term`
+registers one."""
+
+
+def evidence_term(kind: type[CameraEvidence]) -> Callable[[EvidenceTerm], EvidenceTerm]:
+    """Decorator: register the energy term of camera evidence ``kind``."""
+
+    def reg(fn: EvidenceTerm) -> EvidenceTerm:
+        EVIDENCE_TERMS[kind] = fn
+        return fn
+
+    return reg
+
+
+def _after_first(found: list[tuple[int, CameraEvidence]], free: Tensor
+                 ) -> tuple[Tensor, list[CameraEvidence]]:  # fmt: skip
+    """The items at free frames t >= 1 (relative items need frame t - 1 in the window)."""
+    keep = [(t, e) for t, e in found if t >= 1 and bool(free[t])]
+    return torch.tensor([t for t, _ in keep], dtype=torch.long), [e for _, e in keep]
+
+
+@evidence_term(RelativeRotation)
+def _relative_rotation_term(w: Window, found: list[tuple[int, CameraEvidence]],
+                            cfg: EnergyWeights, add: AddBlock, free: Tensor) -> None:  # fmt: skip
+    """E_vo: ``|6D(R_world_cam(t-1)^T R_world_cam(t)) - 6D(D_t)|^2``, Geman-McClure
+    ``vo_sigma``; in a causal window, committed cameras keep their rotation (vo_hold_weight)."""
+    if cfg.lambda_vo <= 0:
+        return
+    tvo, items = _after_first(found, free)
+    if not items:
+        return
+    dt = w.cam_R.dtype
+    D = torch.from_numpy(np.stack([np.asarray(e.rotation, np.float64)  # type: ignore[attr-defined]
+                                   for e in items])).to(dt)  # fmt: skip
+    zo = torch.zeros_like(tvo)
+    add("vo", res_vo, (True, True), torch.stack([zo, zo], 1), torch.stack([tvo - 1, tvo], 1),
+        (D,), torch.full((tvo.numel(), 6), math.sqrt(cfg.lambda_vo), dtype=dt),
+        cfg.vo_sigma)  # fmt: skip
+    if cfg.vo_hold_weight > 0:  # committed cameras inside a causal window keep their rotation
+        th = torch.nonzero(w.anchored & free, as_tuple=True)[0]
+        sh9 = torch.zeros(th.numel(), 9, dtype=dt)
+        sh9[:, :6] = math.sqrt(cfg.vo_hold_weight)
+        add("vo", res_anchor, (True,), torch.zeros_like(th)[:, None], th[:, None],
+            (w.anchor_cam_R[th], w.anchor_cam_t[th]), sh9)  # fmt: skip
+
+
+@evidence_term(CentreHold)
+def _centre_hold_term(w: Window, found: list[tuple[int, CameraEvidence]], cfg: EnergyWeights,
+                      add: AddBlock, free: Tensor) -> None:  # fmt: skip
+    """``lambda_cam * cam_w_fixed_centre * weight * fps^2 |c_t - c_{t-1}|^2`` (counted in E_cam)."""
+    if cfg.lambda_cam <= 0 or cfg.cam_w_fixed_centre <= 0:
+        return
+    tc, items = _after_first(found, free)
+    if not items:
+        return
+    dt = w.cam_R.dtype
+    wt = torch.tensor([e.weight for e in items], dtype=dt)  # type: ignore[attr-defined]
+    sc = torch.sqrt(cfg.lambda_cam * cfg.cam_w_fixed_centre * wt) * cfg.fps_scale
+    zc = torch.zeros_like(tc)
+    add("cam", res_cam_step, (True, True), torch.stack([zc, zc], 1), torch.stack([tc - 1, tc], 1),
+        (), sc[:, None].expand(tc.numel(), 3))  # fmt: skip
+
+
 def build_blocks(
     w: Window, cfg: EnergyWeights, pen_gate_m: float = 1.5, anchor_weight: float = 0.0
 ) -> list[Block]:
@@ -791,27 +866,15 @@ def build_blocks(
         add("cam", res_cam_vel, (True, True), torch.stack([zh, zh], 1),
             torch.stack([th - 1, th], 1), (), sh)  # fmt: skip
 
-    # E_vo (extension): relative camera rotation vs the image-based measurement
-    if cfg.lambda_vo > 0 and w.vo_ok is not None and w.vo_R is not None and bool(w.vo_ok.any()):
-        tvo = tf[(tf >= 1) & w.vo_ok[tf]]
-        zo = torch.zeros_like(tvo)
-        add("vo", res_vo, (True, True), torch.stack([zo, zo], 1),
-            torch.stack([tvo - 1, tvo], 1), (w.vo_R[tvo],),
-            torch.full((tvo.numel(), 6), math.sqrt(cfg.lambda_vo), dtype=dt),
-            cfg.vo_sigma)  # fmt: skip
-        if cfg.vo_hold_weight > 0:  # committed cameras inside a causal window keep their rotation
-            th = torch.nonzero(w.anchored & free_t, as_tuple=True)[0]
-            sh9 = torch.zeros(th.numel(), 9, dtype=dt)
-            sh9[:, :6] = math.sqrt(cfg.vo_hold_weight)
-            add("vo", res_anchor, (True,), torch.zeros_like(th)[:, None], th[:, None],
-                (w.anchor_cam_R[th], w.anchor_cam_t[th]), sh9)  # fmt: skip
-    if cfg.camera_dof == "rotation_only" and cfg.lambda_cam > 0 and cfg.cam_w_fixed_centre > 0:
-        tc1 = tf[tf >= 1]
-        zc = torch.zeros_like(tc1)
-        sc = math.sqrt(cfg.lambda_cam * cfg.cam_w_fixed_centre) * fps
-        add("cam", res_cam_step, (True, True), torch.stack([zc, zc], 1),
-            torch.stack([tc1 - 1, tc1], 1), (),
-            torch.full((tc1.numel(), 3), sc, dtype=dt))  # fmt: skip
+    # camera evidence (glamr_core.optimizer.evidence): each kind's registered term
+    by_kind: dict[type, list[tuple[int, CameraEvidence]]] = {}
+    for t, items in enumerate(w.camera_evidence):
+        for e in items:
+            by_kind.setdefault(type(e), []).append((t, e))
+    for kind, found in by_kind.items():
+        if kind not in EVIDENCE_TERMS:
+            raise ConfigError(f"no energy term is registered for camera evidence {kind.__name__}")
+        EVIDENCE_TERMS[kind](w, found, cfg, add, free_t)
 
     # E_pen: pairs present in the same free frame with pelvises closer than the gate
     if cfg.lambda_pen > 0 and P >= 2:

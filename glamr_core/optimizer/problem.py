@@ -11,7 +11,7 @@ in root-pose coordinates, where every residual touches at most three frames (a b
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -19,6 +19,7 @@ import torch
 from torch import Tensor
 
 from glamr_core.errors import InputDataError
+from glamr_core.optimizer.evidence import FrameEvidence
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -107,8 +108,9 @@ class Window:
         anchored: (Tw,) bool, frames already committed (causal): their camera and roots are
             pulled towards anchor_cam_R / anchor_cam_t / anchor_root_R / anchor_root_p (the
             committed values) by the anchor prior.
-        vo_R: (Tw, 3, 3) measured camera rotation R_{cam t-1 <- cam t} from frame t-1 to t
-            (glamr_core.types.CameraDelta), valid where vo_ok (Tw,) bool (never at t = 0).
+        camera_evidence: per window frame, the camera evidence items
+            (glamr_core.optimizer.evidence); items relating a frame to the previous one are
+            ignored at t = 0. Each kind's energy term: glamr_core.optimizer.energy.EVIDENCE_TERMS.
     """
 
     intr: Tensor
@@ -136,8 +138,7 @@ class Window:
     anchor_cam_t: Tensor
     anchor_root_R: Tensor
     anchor_root_p: Tensor
-    vo_R: Tensor | None = None
-    vo_ok: Tensor | None = None
+    camera_evidence: list[FrameEvidence] = field(default_factory=list)
 
     @property
     def num_frames(self) -> int:
@@ -179,6 +180,5 @@ def empty_window(num_people: int, num_frames: int, num_kp: int) -> Window:
         anchor_cam_t=torch.zeros(T, 3, dtype=dt),
         anchor_root_R=eye.repeat(P, T, 1, 1),
         anchor_root_p=torch.zeros(P, T, 3, dtype=dt),
-        vo_R=eye.repeat(T, 1, 1),
-        vo_ok=torch.zeros(T, dtype=torch.bool),
+        camera_evidence=[() for _ in range(T)],
     )

@@ -476,17 +476,19 @@ optimizer:
       # solve may turn the whole (rigidly measured) camera chain against the people, and the
       # committed stream, a concatenation of solves, jumps by that turn. 0 disables it.
       vo_hold_weight: 10000000000.0
-      # "free" = the paper's 6-DoF camera; "rotation_only" adds the camera-centre prior
-      # ``cam_w_fixed_centre`` (a camera on a pan-tilt head or a tripod).
-      camera_dof: free
-      # With ``camera_dof="rotation_only"``: energy lambda_cam * cam_w_fixed_centre * fps^2 |c_t -
-      # c_{t-1}|^2 per frame (camera centre steps, metres).
+      # Weight of the held-centre camera evidence (glamr_core.optimizer.evidence.CentreHold; the
+      # optimizer's ``camera_dof: rotation_only`` adds it to every frame): energy lambda_cam *
+      # cam_w_fixed_centre * fps^2 |c_t - c_{t-1}|^2 per frame (camera centre steps, metres).
       cam_w_fixed_centre: 1.0
     # Per-frame factor of an infilled person's confidence since their last observation.
     confidence_decay: 0.95
     # Scale each 2D keypoint's confidence by the reliability weight of its SMPL-derived point
     # (glamr_core.keypoints.keypoint_weights: points approximated from joints count less).
     keypoint_weights: true
+    # 'free' = the paper's 6-DoF camera; 'rotation_only' = the camera centre holds still (a
+    # tripod, a pan-tilt head, a robot standing): every frame gets a CentreHold camera evidence
+    # item (glamr_core.optimizer.evidence; its weight EnergyWeights.cam_w_fixed_centre).
+    camera_dof: free
     batch_solver:
       # "lm" = Levenberg-Marquardt / IRLS on the banded normal equations (default); "adam" = the
       # paper's first-order Adam (for comparison).

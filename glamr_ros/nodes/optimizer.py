@@ -18,9 +18,10 @@ Published for every committed frame, at the source image's stamp:
 (CommonConfig, OptimizerNodeConfig, GlamrConfig.optimizer).
 
 /glamr/camera_motion (glamr_msgs/CameraMotion, from tracker_hmr, one per image) is kept by
-stamp and attached to the matching trajectory frame (``FrameTrajectories.camera_delta``) for
-the E_vo term (``lambda_vo`` > 0). tracker_hmr publishes it before the image's observations, so
-it is normally there long before the frame has passed stages II and III; offline, when the
+stamp and given to stage IV with the matching trajectory frame as its camera evidence
+(glamr_core.optimizer.evidence.RelativeRotation) for the E_vo term (``lambda_vo`` > 0).
+tracker_hmr publishes it before the image's observations, so it is normally there long
+before the frame has passed stages II and III; offline, when the
 topic has a publisher and a frame's message is missing, the worker waits up to
 ``camera_motion_wait`` s for it (then the frame goes without). Observation-level runs have no
 publisher: no wait, no E_vo.
@@ -42,7 +43,7 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from glamr_core import msgconv
-from glamr_core.stages import OptimizerStage
+from glamr_core.stages import OptimizerStage, measured_rotation
 from glamr_core.types import (
     CameraDelta,
     CameraIntrinsics,
@@ -141,9 +142,8 @@ class OptimizerNode(StageNode):
             return self._cm.pop(stamp_ns)
 
     def process(self, frame: FrameTrajectories) -> list[FrameWorldPoses]:
-        if self.use_camera_motion:
-            frame.camera_delta = self._camera_delta(frame.stamp_ns)
-        return self.stage.step(frame)
+        delta = self._camera_delta(frame.stamp_ns) if self.use_camera_motion else None
+        return self.stage.step(frame, measured_rotation(delta))
 
     def flush(self) -> list[FrameWorldPoses]:
         return self.stage.flush()

@@ -14,9 +14,10 @@ from glamr_core.geometry import axis_angle_to_matrix
 from glamr_core.report import camera_rotation_errors
 from glamr_core.stages import (
     InfillerStageConfig,
+    OptimizerStage,
     StreamingChain,
     TrajectoryStageConfig,
-    camera_delta_series,
+    camera_evidence_series,
     run_batch,
 )
 from glamr_core.types import CameraDelta, FrameObservations
@@ -75,9 +76,14 @@ def test_a_delta_not_relative_to_the_previous_frame_is_ignored() -> None:
     chain = StreamingChain(CFG)
     chain.run(frames)
     assert chain.stage4.camera_deltas == 10
-    _, ok = camera_delta_series(frames) or (None, None)
-    assert ok is not None and ok.tolist() == [False] + [True] * 5 + [False] + [True] * 5
-    assert camera_delta_series(_frames(5, {"a": range(5)})) is None
+    ev = camera_evidence_series(frames, OptimizerStage(CFG.optimizer))
+    assert [len(e) for e in ev] == [0] + [1] * 5 + [0] + [1] * 5
+    assert all(not e for e in camera_evidence_series(_frames(5, {"a": range(5)}),
+                                                     OptimizerStage(CFG.optimizer)))  # fmt: skip
+    held = OptimizerStage(dataclasses.replace(CFG.optimizer, camera_dof="rotation_only"))
+    assert [len(e) for e in camera_evidence_series(frames, held)] == (
+        [1] + [2] * 5 + [1] + [2] * 5
+    )
 
 
 def test_batch_follows_the_deltas() -> None:

@@ -4,6 +4,7 @@ and the causal smoother following measured rotations."""
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -22,6 +23,7 @@ from glamr_core.optimizer.energy import (
     res_vo,
     window_energy,
 )
+from glamr_core.optimizer.evidence import CentreHold, RelativeRotation
 from glamr_core.optimizer.init import pose
 from glamr_core.optimizer.problem import Window, empty_window
 from glamr_core.report import camera_rotation_errors
@@ -55,26 +57,27 @@ def energy(w: Window, cfg: EnergyWeights) -> float:
 def test_vo_energy_is_zero_on_the_measurement_and_a_6d_distance_off_it() -> None:
     w = camera_window(T=2)
     D = w.cam_R[0].T @ w.cam_R[1]
-    w.vo_R[1], w.vo_ok[1] = D, True
+    w.camera_evidence[1] = (RelativeRotation(D.numpy()),)
     assert energy(w, vo_only()) == pytest.approx(0.0, abs=1e-20)
     th = 0.1  # the measured rotation off by th about the optical axis
-    w.vo_R[1] = D @ rot([0.0, 0.0, th])
+    w.camera_evidence[1] = (RelativeRotation((D @ rot([0.0, 0.0, th])).numpy()),)
     # |6D(D) - 6D(D Rz)|^2 = |(I - Rz) e_x|^2 + |(I - Rz) e_y|^2 = 4 (1 - cos th)
     assert energy(w, vo_only()) == pytest.approx(2.0 * 4 * (1 - math.cos(th)), rel=1e-9)
     # the robust kernel bounds a wrong measurement's pull
     robust = vo_only(vo_sigma=0.01)
-    w.vo_R[1] = D @ rot([0.0, 0.0, 1.0])
+    w.camera_evidence[1] = (RelativeRotation((D @ rot([0.0, 0.0, 1.0])).numpy()),)
     assert energy(w, robust) < 2.0 * 6 * 0.01**2
 
 
 def test_vo_term_absent_without_measurements_or_weight() -> None:
     w = camera_window(T=3)
     assert not [b for b in build_blocks(w, EnergyWeights()) if b.term == "vo"]
-    w.vo_ok[2] = True
+    w.camera_evidence[2] = (RelativeRotation(np.eye(3)),)
     assert [b.n for b in build_blocks(w, EnergyWeights()) if b.term == "vo"] == [1]
     off = EnergyWeights(lambda_vo=0.0)
     assert not [b for b in build_blocks(w, off) if b.term == "vo"]
-    w.vo_ok[0] = True  # a measurement at the window's first frame has no previous frame
+    # a measurement at the window's first frame has no previous frame
+    w.camera_evidence[0] = (RelativeRotation(np.eye(3)),)
     assert [b.n for b in build_blocks(w, EnergyWeights()) if b.term == "vo"] == [1]
 
 
@@ -84,21 +87,41 @@ def test_rotation_only_prior_penalises_camera_centre_steps() -> None:
     cfg = only(EnergyWeights(), lambda_cam=10.0)
     cfg = EnergyWeights(**{**cfg.__dict__, "cam_w_up": 0.0, "cam_w_rot_acc": 0.0,
                            "cam_w_trans_acc": 0.0})  # fmt: skip
-    fixed = EnergyWeights(**{**cfg.__dict__, "camera_dof": "rotation_only",
-                             "cam_w_fixed_centre": 2.0})  # fmt: skip
-    assert energy(w, fixed) == pytest.approx(0.0, abs=1e-20)
+    fixed = EnergyWeights(**{**cfg.__dict__, "cam_w_fixed_centre": 2.0})
+    held = copy.copy(w)
+    held.camera_evidence = [(CentreHold(),)] * 3
+    assert energy(held, fixed) == pytest.approx(0.0, abs=1e-20)
     w.cam_t[2, 1] = 0.1
-    assert energy(w, cfg) == pytest.approx(0.0, abs=1e-20)  # "free": no such term
-    assert energy(w, fixed) == pytest.approx(10.0 * 2.0 * (30 * 0.1) ** 2, rel=1e-9)
+    assert energy(w, fixed) == pytest.approx(0.0, abs=1e-20)  # no CentreHold: no such term
+    assert energy(held, fixed) == pytest.approx(10.0 * 2.0 * (30 * 0.1) ** 2, rel=1e-9)
+    half = copy.copy(w)
+    half.camera_evidence = [(), (), (CentreHold(weight=0.5),)]
+    assert energy(half, fixed) == pytest.approx(0.5 * 10.0 * 2.0 * (30 * 0.1) ** 2, rel=1e-9)
+
+
+def test_evidence_without_a_registered_term_is_an_error() -> None:
+    from dataclasses import dataclass
+
+    from glamr_core.errors import ConfigError
+    from glamr_core.optimizer.evidence import CameraEvidence
+
+    @dataclass(frozen=True)
+    class Unknown(CameraEvidence):
+        pass
+
+    w = camera_window(T=2)
+    w.camera_evidence[1] = (Unknown(),)
+    with pytest.raises(ConfigError, match="Unknown"):
+        build_blocks(w, EnergyWeights())
 
 
 def test_vo_and_centre_step_jacobians_match_central_differences() -> None:
     w = camera_window(T=5, seed=3)
     g = np.random.default_rng(4)
-    w.vo_R = torch.from_numpy(axis_angle_to_matrix(g.normal(0, 0.05, (5, 3))))
-    w.vo_ok[1:] = True
+    D = axis_angle_to_matrix(g.normal(0, 0.05, (5, 3)))
+    w.camera_evidence = [(RelativeRotation(D[t]), CentreHold()) for t in range(5)]
     w.n_fixed = 1  # a frozen first frame: its block still couples to frame 1
-    cfg = EnergyWeights(camera_dof="rotation_only", vo_sigma=0.05)
+    cfg = EnergyWeights(vo_sigma=0.05)
     blocks = [b for b in build_blocks(w, cfg) if b.fn in (res_vo, res_cam_step)]
     assert {b.fn for b in blocks} == {res_vo, res_cam_step}
     assert res_vo in ANALYTIC and res_cam_step in ANALYTIC
@@ -118,8 +141,8 @@ def _causal_rotation_error(seq: SequenceInput, gt: GroundTruth, use_vo: bool) ->
     out = []
     for t in range(seq.num_frames):
         people = frame_inputs(seq, t)
-        D = R_gt[t - 1].T @ R_gt[t] if use_vo and t > 0 else None
-        out += opt.step(t, t, people, D)
+        ev = (RelativeRotation(R_gt[t - 1].T @ R_gt[t]),) if use_vo and t > 0 else ()
+        out += opt.step(t, t, people, ev)
     out += opt.finish()
     assert [f.index for f in out] == list(range(seq.num_frames))
     R = np.stack([f.T_world_cam[:3, :3] for f in out])
