@@ -37,7 +37,8 @@ import torch
 from torch import Tensor
 
 from glamr_core import geometry as geo
-from glamr_core.corpus import MotionDataset, smpl_forward_kinematics
+from glamr_core import kinematics
+from glamr_core.corpus import MotionDataset
 from glamr_core.errors import InputDataError
 from glamr_core.types import SMPL_JOINT_NAMES
 
@@ -73,9 +74,7 @@ def zero_root_joints(body_pose: FloatArray, rest_joints: FloatArray) -> FloatArr
     T = len(body_pose)
     aa = np.concatenate([np.zeros((T, 1, 3)), np.asarray(body_pose, np.float64)], axis=1)
     local = np.asarray(geo.axis_angle_to_matrix(aa))
-    _rot, pos = smpl_forward_kinematics(
-        np.asarray(rest_joints, np.float64), local, np.zeros((T, 3))
-    )
+    pos = kinematics.joints(rest_joints, local, root_position=np.zeros((T, 3)))
     return pos[:, 1:] - pos[:, :1]
 
 

@@ -24,7 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "make an image bag from a video (optional virtual camera)",
     ),
     "bench-player": ("glamr_ros.tools.bench_player", "benchmark player->subscriber throughput"),
-    "make-corpus": ("glamr_core.corpus", "unpack, retarget and cache the motion corpus"),
+    "make-corpus": ("glamr_core.corpus.cli", "unpack, retarget and cache the motion corpus"),
     "make-synth": ("glamr_core.synth.cli", "build synthetic dynamic-camera benchmark sequences"),
     "eval": ("glamr_core.eval_cli", "score a result bag against a ground-truth bag"),
     "eval-suite": ("glamr_core.eval_suite", "build the synthetic suite, run a method, score it"),

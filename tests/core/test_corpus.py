@@ -16,6 +16,7 @@ import pytest
 from glamr_core import corpus as C
 from glamr_core import geometry as geo
 from glamr_core.bvh import Bvh, parse_bvh, read_bvh
+from glamr_core.corpus.retargeting import _leg_length
 from glamr_core.errors import InputDataError
 from glamr_core.paths import data_dir
 from glamr_core.types import SMPL_JOINT_NAMES, SMPL_PARENTS
@@ -203,8 +204,8 @@ def test_scale_to_body(cmu: Bvh) -> None:
     raw = C.retarget(cmu, C.CMU_MAPPING, TEST_REST, scale_to_body=False)
     scaled = C.retarget(cmu, C.CMU_MAPPING, TEST_REST, scale_to_body=True)
     assert raw.scale == 1.0
-    leg = C._leg_length(raw.source_rest_joints)
-    assert scaled.scale == pytest.approx(C._leg_length(TEST_REST) / leg)
+    leg = _leg_length(raw.source_rest_joints)
+    assert scaled.scale == pytest.approx(_leg_length(TEST_REST) / leg)
     np.testing.assert_allclose(scaled.source_joints, raw.source_joints * scaled.scale)
     np.testing.assert_allclose(scaled.body_pose, raw.body_pose)
 
@@ -372,8 +373,16 @@ def test_fk_matches_body_model() -> None:
     root_orient = rng.normal(0, 1.0, (7, 3))
     root_position = rng.normal(0, 1.0, (7, 3))
     want = model.joints(body_pose, root_orient, root_position)
-    aa = np.concatenate([root_orient[:, None], body_pose], axis=1)
-    _rot, got = C.smpl_forward_kinematics(rest, geo.axis_angle_to_matrix(aa), root_position)
+    clip = C.MotionClip(
+        name="random",
+        tags={},
+        fps=30.0,
+        body_pose=body_pose,
+        root_orient=root_orient,
+        root_position=root_position,
+        rest_joints=rest,
+    )
+    got = clip.joints()
     np.testing.assert_allclose(got, want, atol=1e-5)
 
 

@@ -10,8 +10,8 @@ import numpy as np
 import torch
 
 from glamr_core import geometry as geo
-from glamr_core.corpus import smpl_forward_kinematics
 from glamr_core.infiller import load_infiller
+from glamr_core.kinematics import joints as fk_joints
 from glamr_core.training.data import (
     MIRROR_PERM,
     AugmentConfig,
@@ -49,7 +49,7 @@ def test_mirroring_reflects_the_world_motion() -> None:
     def fk(bp: torch.Tensor, R: torch.Tensor, p: torch.Tensor) -> np.ndarray:
         loc = np.asarray(geo.axis_angle_to_matrix(bp.numpy()))
         loc = np.concatenate([R.numpy()[:, None], loc], 1)
-        return smpl_forward_kinematics(rest, loc, p.numpy())[1]
+        return fk_joints(rest, loc, root_position=p.numpy())
 
     j = fk(bp, R, p)
     mR, mp = mirror_root(R, p)
