@@ -11,10 +11,10 @@ samples of a probabilistic method: PA-MPJPE on invisible frames is then best-of-
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from glamr_core import evaluation as E
+from glamr_core.bench.report import out_prefix, write_report
 from glamr_core.errors import ConfigError
 from glamr_core.synth.bags import (
     TOPIC_RESULT_CAMERA,
@@ -34,21 +34,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--camera-topic", default=TOPIC_RESULT_CAMERA)
     parser.add_argument("--no-pve", action="store_true", help="skip G-PVE (no mesh vertices)")
     parser.add_argument("--name", default=None, help="sequence name in the table")
-
-
-def out_prefix(path: Path) -> Path:
-    """``x.json`` / ``x.md`` / ``x`` -> ``x``."""
-    return path.with_suffix("") if path.suffix in (".json", ".md") else path
-
-
-def write_report(prefix: Path, report: dict[str, object], markdown: str) -> tuple[Path, Path]:
-    """Write PREFIX.json and PREFIX.md (folders created)."""
-    prefix.parent.mkdir(parents=True, exist_ok=True)
-    j = prefix.parent / (prefix.name + ".json")
-    m = prefix.parent / (prefix.name + ".md")
-    j.write_text(json.dumps(report, indent=1, sort_keys=True) + "\n")
-    m.write_text(markdown + "\n")
-    return j, m
 
 
 def evaluate_bags(
@@ -87,9 +72,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"people never in the result (coverage 0): {', '.join(score.missing_people)}")
     if args.out is not None:
         report = E.scores_to_json([score], None)
-        report["command"] = (
-            "glamr eval " + " ".join(str(r) for r in args.results) + f" --gt {args.gt}"
-        )
-        j, m = write_report(out_prefix(args.out), report, E.table_markdown(rows))
+        command = "glamr eval " + " ".join(str(r) for r in args.results) + f" --gt {args.gt}"
+        m, j = write_report(
+            out_prefix(args.out), f"Scores of `{score.name}` against its ground truth",
+            E.table_markdown(rows), report, command=command, config=args,
+        )  # fmt: skip
         print(f"wrote {j} and {m}")
     return 0

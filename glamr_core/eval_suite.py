@@ -29,8 +29,8 @@ from pathlib import Path
 
 from glamr_core import evaluation as E
 from glamr_core.baselines import camera_frame_baseline
+from glamr_core.bench.report import out_prefix, write_report
 from glamr_core.errors import ConfigError
-from glamr_core.eval_cli import out_prefix, write_report
 from glamr_core.paths import repo_root
 from glamr_core.synth.bags import (
     SequenceBag,
@@ -137,13 +137,10 @@ def run(args: argparse.Namespace) -> int:
         cmd = "glamr eval-suite --method " + args.method
         if args.only:
             cmd += " --only " + " ".join(args.only)
-        report.update({"command": cmd, "suite_version": SUITE_VERSION, "method": args.method,
+        report.update({"suite_version": SUITE_VERSION, "method": args.method,
                        "ms_per_frame": timings})  # fmt: skip
-        md = (
-            f"# Synthetic benchmark: method `{args.method}`\n\n"
-            f"Suite `{SUITE_VERSION}` ({len(scores)} sequences). Command:\n\n"
-            f"```\n{cmd}\n```\n\n" + E.table_markdown(rows)
-        )
-        j, m = write_report(prefix, report, md)
+        md = f"Suite `{SUITE_VERSION}` ({len(scores)} sequences).\n\n" + E.table_markdown(rows)
+        title = f"Synthetic benchmark: method `{args.method}`"
+        m, j = write_report(prefix, title, md, report, command=cmd, config=args)
         print(f"wrote {j} and {m}", file=sys.stderr)
     return 0

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import os
 import time
 from dataclasses import replace
@@ -25,7 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from glamr_core.bench.report import write_report
 from glamr_core.paths import repo_root
+
+TITLE = "Camera rotation from the background, and stage IV with E_vo"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -191,12 +193,11 @@ def run(args: argparse.Namespace) -> int:
         + (["--no-batch"] if args.no_batch else [])
         + (["--infiller", args.infiller] if args.infiller != "auto" else [])
     )
-    report = {"command": cmd, "bag": str(args.bag), "estimator": estimator, "stage4": rows}
+    report = {"bag": str(args.bag), "estimator": estimator, "stage4": rows}
     e: dict[str, Any] = estimator
     md = [
-        "# Camera rotation from the background, and stage IV with E_vo", "",
-        f"Command: `{cmd}` (in process; load average {e['load_average'][0]:.1f} -> "
-        f"{e['load_average'][1]:.1f} on the shared 2-core machine)", "",
+        f"In process; load average {e['load_average'][0]:.1f} -> "
+        f"{e['load_average'][1]:.1f} during stage I on the shared 2-core machine.", "",
         "Estimator (glamr_core.perception.camera_motion) against /gt/camera_pose:", "",
         "| frames | estimates | per-frame error median / max (deg) | chained drift end / max (deg) "
         "| inliers (median) | ms per frame wall median / p95 | ms CPU median |",
@@ -217,7 +218,6 @@ def run(args: argparse.Namespace) -> int:
     ]  # fmt: skip
     text = "\n".join(md) + "\n"
     print(text)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "camera_motion.md").write_text(text)
-    (args.out / "camera_motion.json").write_text(json.dumps(report, indent=1) + "\n")
+    config = {**vars(args), "chain": base}
+    write_report(args.out / "camera_motion", TITLE, text, report, command=cmd, config=config)
     return 0

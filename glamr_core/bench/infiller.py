@@ -29,8 +29,6 @@ Protocol (seeded, reproducible):
 from __future__ import annotations
 
 import argparse
-import json
-import platform
 import time
 from pathlib import Path
 from typing import Any
@@ -40,6 +38,7 @@ import numpy.typing as npt
 import torch
 
 from glamr_core import metrics
+from glamr_core.bench.report import write_report
 from glamr_core.body_model import BodyModel
 from glamr_core.corpus import load_split
 from glamr_core.infiller import (
@@ -53,6 +52,8 @@ from glamr_core.paths import repo_root
 
 FloatArray = npt.NDArray[np.float64]
 DEFAULT_WEIGHTS = repo_root() / "glamr_core" / "weights" / "infiller.pt"
+
+TITLE = "Stage II benchmark: motion infiller on the corpus' test split"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -228,16 +229,15 @@ def run(args: argparse.Namespace) -> int:
               "accel_p50_mm_f2": float(np.percentile(gt_acc, 50)),
               "accel_p95_mm_f2": float(np.percentile(gt_acc, 95)),
               "foot_sliding_mm": float(np.nanmean(gt_slide))}  # fmt: skip
+    command = "glamr bench-infiller " + " ".join(
+        f"--{k.replace('_', '-')} {v}"
+        for k, v in vars(args).items()
+        if k in ("windows", "samples", "seed", "lag")
+    )
     result = {
-        "command": "glamr bench-infiller "
-        + " ".join(
-            f"--{k.replace('_', '-')} {v}"
-            for k, v in vars(args).items()
-            if k in ("windows", "samples", "seed", "lag")
-        ),
         "weights": str(args.weights),
         "weights_meta": _meta(args.weights),
-        "machine": f"{platform.machine()}, {__import__('os').cpu_count()} CPUs, torch threads 1",
+        "torch_threads": 1,
         "windows": N,
         "infilled_frames": int((~vis).sum()),
         "rows": rows,
@@ -246,9 +246,7 @@ def run(args: argparse.Namespace) -> int:
     }
     md = _markdown(result)
     print(md)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "bench_infiller.json").write_text(json.dumps(result, indent=2))
-    (args.out / "bench_infiller.md").write_text(md)
+    write_report(args.out / "bench_infiller", TITLE, md, result, command=command, config=args)
     return 0
 
 
@@ -262,10 +260,7 @@ def _meta(path: Path) -> dict[str, Any]:
 def _markdown(r: dict[str, Any]) -> str:
     m = r["weights_meta"]
     lines = [
-        "# Stage II benchmark: motion infiller on the corpus' test split",
-        "",
-        f"Command: `{r['command']}`  ",
-        f"Machine: {r['machine']}; wall time {r['wall_s']} s.  ",
+        f"Wall time {r['wall_s']} s, torch threads {r['torch_threads']}.  ",
         f"Weights: `{Path(r['weights']).name}` ({m.get('steps', '?')} steps, "
         f"{m.get('frames_seen', '?')} frames seen).  ",
         f"{r['windows']} windows of 50 frames (10 context frames, then a gap of 10-40 frames, "

@@ -14,9 +14,7 @@ that makes its input from the body pose, and for 4 people stepped as one batch
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import platform
 import time
 from pathlib import Path
 from typing import Any
@@ -25,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
+from glamr_core.bench.report import write_report
 from glamr_core.body_model import BodyModel
 from glamr_core.corpus import load_split
 from glamr_core.infiller import CvaeInfiller, LinearInterpolationInfiller
@@ -32,6 +31,8 @@ from glamr_core.paths import repo_root
 from glamr_core.trajectory import TrajectoryPredictor, step_streams, trajectory_input_from_pose
 
 WEIGHTS = repo_root() / "glamr_core" / "weights"
+
+TITLE = "Streaming cost per person per frame (stages II and III, one core)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -116,10 +117,11 @@ def run(args: argparse.Namespace) -> int:
     rows.append({"stream": "trajectory causal LSTM, 4 people as one batch (per person)",
                  "lag": lag, "frames": T, **tm})  # fmt: skip
     load = os.getloadavg()  # 1 / 5 / 15-minute averages at the end of the run
+    command = (
+        f"glamr bench-stream --frames {args.frames} --occluded {args.occluded} --lag {args.lag}"
+    )
     result = {
-        "command": f"glamr bench-stream --frames {args.frames} --occluded {args.occluded} "
-        f"--lag {args.lag}",
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs (shared), torch threads 1",
+        "torch_threads": 1,
         "load_average_1_5_15": [round(x, 2) for x in load],
         "load_average_at_start": [round(x, 2) for x in load0],
         "occluded_fraction": float((~vis).mean()),
@@ -127,18 +129,13 @@ def run(args: argparse.Namespace) -> int:
     }
     md = _markdown(result)
     print(md)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "bench_stream.json").write_text(json.dumps(result, indent=2))
-    (args.out / "bench_stream.md").write_text(md)
+    write_report(args.out / "bench_stream", TITLE, md, result, command=command, config=args)
     return 0
 
 
 def _markdown(r: dict[str, Any]) -> str:
     lines = [
-        "# Streaming cost per person per frame (stages II and III, one core)",
-        "",
-        f"Command: `{r['command']}`  ",
-        f"Machine: {r['machine']}; load average (1/5/15 min) at the start "
+        f"Torch threads {r['torch_threads']}; load average (1/5/15 min) at the start "
         f"{r.get('load_average_at_start', '-')}, at the end {r['load_average_1_5_15']} (other "
         "jobs share the 2 cores: the wall times include waiting for a core, the CPU times are "
         "this process's own; both are upper bounds).  ",

@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 from typing import Any
@@ -35,6 +33,7 @@ import torch
 
 from glamr_core import geometry as geo
 from glamr_core import metrics
+from glamr_core.bench.report import write_report
 from glamr_core.body_model import BodyModel
 from glamr_core.corpus import load_split
 from glamr_core.paths import repo_root
@@ -48,6 +47,8 @@ MODELS: tuple[tuple[str, str], ...] = (
     ("ablation: direct global output", "traj_global.pt"),
     ("causal streaming variant (uni-LSTM, lag 10)", "traj_causal.pt"),
 )
+
+TITLE = "Stage III benchmark: trajectory predictor on the corpus' test split"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -175,10 +176,12 @@ def run(args: argparse.Namespace) -> int:
         kept = [r for r in json.loads(old.read_text())["rows"] if r["weights"] not in args.models]
         order = [m[1] for m in MODELS]
         rows = sorted(kept + rows, key=lambda r: (order.index(r["weights"]), "mean" in r["method"]))
+    command = (
+        f"glamr bench-trajectory --samples {args.samples} --segment {args.segment} "
+        f"--min-frames {args.min_frames} --max-segments {args.max_segments}"
+    )
     result = {
-        "command": f"glamr bench-trajectory --samples {args.samples} --segment {args.segment} "
-        f"--min-frames {args.min_frames} --max-segments {args.max_segments}",
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, torch threads 1",
+        "torch_threads": 1,
         "segments": len(segs),
         "locomotion_segments": int(loco.sum()),
         "frames": int(sum(len(s["body_pose"]) for s in segs)),
@@ -187,18 +190,13 @@ def run(args: argparse.Namespace) -> int:
     }
     md = _markdown(result)
     print(md)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "bench_trajectory.json").write_text(json.dumps(result, indent=2))
-    (args.out / "bench_trajectory.md").write_text(md)
+    write_report(args.out / "bench_trajectory", TITLE, md, result, command=command, config=args)
     return 0
 
 
 def _markdown(r: dict[str, Any]) -> str:
     lines = [
-        "# Stage III benchmark: trajectory predictor on the corpus' test split",
-        "",
-        f"Command: `{r['command']}`  ",
-        f"Machine: {r['machine']}; wall time {r['wall_s']} s.  ",
+        f"Wall time {r['wall_s']} s, torch threads {r['torch_threads']}.  ",
         f"{r['segments']} segments ({r['locomotion_segments']} locomotion), {r['frames']} frames, "
         "each predicted on its own from its ground-truth body motion. G-MPJPE / G-PVE (mm): "
         "aligned at the segment's first frame by root xy and heading; Accel error "

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -27,9 +26,12 @@ from typing import Any
 
 import numpy as np
 
+from glamr_core.bench.report import write_report
 from glamr_core.paths import repo_root
 from glamr_ros.graph import params
 from glamr_ros.tools import run_offline
+
+TITLE = "The GLAMR graph end to end: throughput and latency, multi-process vs composed"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -104,21 +106,19 @@ def run(args: argparse.Namespace) -> int:
             })  # fmt: skip
         rows.append(row)
         print(json.dumps(row), flush=True)
+    command = "glamr bench-graph " + " ".join(
+        [f"--bag {args.bag}", "--modes " + " ".join(args.modes)]
+        + (["--skip-latency"] if args.skip_latency else [])
+    )
     result = {
-        "command": "glamr bench-graph " + " ".join(
-            [f"--bag {args.bag}", "--modes " + " ".join(args.modes)]
-            + (["--skip-latency"] if args.skip_latency else [])),
         "bag": str(args.bag), "bag_fps": fps, "bag_frames": info.frames,
         "configured_lag_frames": lag, "configured_lag_s": lag / fps,
-        "machine": f"{platform.machine()}, {os.cpu_count()} CPUs (shared with other jobs)",
         "load_average_1_5_15": [round(x, 2) for x in os.getloadavg()],
         "rows": rows,
     }  # fmt: skip
     md = _markdown(result)
     print(md)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "bench_graph.json").write_text(json.dumps(result, indent=2))
-    (args.out / "bench_graph.md").write_text(md)
+    write_report(args.out / "bench_graph", TITLE, md, result, command=command, config=args)
     return 0
 
 
@@ -128,12 +128,10 @@ def _f(v: Any, fmt: str) -> str:
 
 def _markdown(r: dict[str, Any]) -> str:
     lines = [
-        "# The GLAMR graph end to end: throughput and latency, multi-process vs composed",
-        "",
-        f"Command: `{r['command']}`  ",
         f"Bag: {r['bag']} ({r['bag_frames']} frames at {r['bag_fps']:.1f} fps); configured lag "
         f"{r['configured_lag_frames']} frames = {r['configured_lag_s']:.2f} s.  ",
-        f"Machine: {r['machine']}; load average at the end {r['load_average_1_5_15']}.",
+        f"Load average at the end {r['load_average_1_5_15']} (the machine is shared with other "
+        "jobs).",
         "",
         "Throughput: player rate 0 in lockstep (as fast as the graph goes). Latency: player at "
         "real time, committed output arrival minus input arrival minus the configured lag.",

@@ -22,7 +22,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shlex
 import subprocess
 import sys
@@ -35,10 +34,12 @@ from typing import Any
 import numpy as np
 
 from glamr_core import bagio, imageconv
+from glamr_core.bench.report import write_report
 from glamr_core.errors import GlamrError
 from glamr_ros.graph.rosenv import PYTHON, RosEnv, lease_domain
 
 T0_NS = 1_700_000_000_000_000_000
+TITLE = "Bag player benchmark (lockstep, player -> subscriber in another process)"
 REPO = Path(__file__).resolve().parents[2]
 
 
@@ -205,16 +206,9 @@ def run(args: argparse.Namespace) -> int:
     table = "\n".join(lines)
     print(table)
     command = "glamr bench-player " + shlex.join(sys.argv[2:] if len(sys.argv) > 2 else [])
-    machine = f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}"
     if not args.no_write:
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "bench_player.json").write_text(
-            json.dumps({"command": command.strip(), "machine": machine, "rows": rows}, indent=2)
-            + "\n"
-        )
-        (args.out / "bench_player.md").write_text(
-            "# Bag player benchmark (lockstep, player -> subscriber in another process)\n\n"
-            f"Command: `{command.strip()}`  \nMachine: {machine}; window {args.window}; "
+        body = (
+            f"Window {args.window}; "
             "Fast DDS with glamr_ros/config/fastdds_profile.xml (SHM 32 MB + UDPv4 localhost).\n\n"
             "raw read = glamr_core.bagio.BagReader iterating the bag's message bytes (best of 3, "
             "warm cache); lockstep = `glamr play --lockstep --rate 0` to "
@@ -222,5 +216,7 @@ def run(args: argparse.Namespace) -> int:
             "(raw subscription, CRC-32 per frame, ack after each), frames/s between first and "
             "last arrival.\n\n" + table + "\n"
         )
-        print(f"wrote {args.out / 'bench_player.md'} and .json")
+        md, _js = write_report(args.out / "bench_player", TITLE, body, {"rows": rows},
+                               command=command.strip(), config=args)  # fmt: skip
+        print(f"wrote {md} and .json")
     return 0 if all(r["intact"] and r["received"] == r["frames"] for r in rows) else 1
