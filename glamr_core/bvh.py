@@ -270,12 +270,11 @@ def parse_bvh(text: str, source: str = "<string>") -> Bvh:
 
     # MOTION: "Frames: T", "Frame Time: dt", then the numbers.
     lines = motion.lstrip().split("\n", 2)
+    for k, label in enumerate(("Frames:", "Frame Time:")):
+        if len(lines) <= k or not lines[k].strip().startswith(label):
+            raise InputDataError(f"{source}: malformed MOTION header (missing {label!r} line)")
     try:
-        if len(lines) < 2 or not lines[0].startswith("Frames:"):
-            raise ValueError("missing 'Frames:' line")
         num_frames = int(lines[0].split(":", 1)[1])
-        if not lines[1].strip().startswith("Frame Time:"):
-            raise ValueError("missing 'Frame Time:' line")
         frame_time = float(lines[1].split(":", 1)[1])
     except ValueError as err:
         raise InputDataError(f"{source}: malformed MOTION header ({err})") from err

@@ -107,6 +107,12 @@ def test_read_file_and_errors(tmp_path: Path) -> None:
         parse_bvh(SMALL.split("MOTION")[0])
     with pytest.raises(InputDataError, match="unknown channels"):
         parse_bvh(SMALL.replace("Xrotation Yrotation Zrotation", "Xrotation Yrotation Wrotation"))
+    with pytest.raises(InputDataError, match="missing 'Frame Time:' line"):
+        parse_bvh(SMALL.replace("Frame Time:", "Frame Rate:"))
+    with pytest.raises(InputDataError, match="missing 'Frames:' line"):
+        parse_bvh(SMALL.replace("Frames: 3", "Count: 3"))
+    with pytest.raises(InputDataError, match="invalid literal"):
+        parse_bvh(SMALL.replace("Frames: 3", "Frames: three"))
 
 
 def test_position_channels_replace_offset() -> None:
