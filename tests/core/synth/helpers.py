@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 
 from glamr_core import geometry as geo
+from glamr_core import kinematics
 from glamr_core.corpus import MotionClip
-from glamr_core.types import SMPL_PARENTS
 
 REST = np.array(
     [
@@ -32,19 +32,8 @@ def joints_fn(
 ) -> np.ndarray:
     """FK of the test skeleton: (N, 23, 3), (N, 3, 3), (N, 3), (N, B) -> (N, 24, 3)."""
     scale = 1.0 + 0.05 * betas[:, 0]
-    local = geo.axis_angle_to_matrix(body_pose)
-    N = len(body_pose)
-    rot = np.empty((N, 24, 3, 3))
-    pos = np.empty((N, 24, 3))
-    for j, p in enumerate(SMPL_PARENTS):
-        if p < 0:
-            rot[:, 0] = root_rotmat
-            pos[:, 0] = root_position
-        else:
-            rot[:, j] = rot[:, p] @ local[:, j - 1]
-            off = (REST[j] - REST[p])[None] * scale[:, None]
-            pos[:, j] = pos[:, p] + np.einsum("nij,nj->ni", rot[:, p], off)
-    return pos
+    rest = REST[None] * scale[:, None, None]  # bones scaled; the root is placed by root_position
+    return kinematics.joints(rest, geo.axis_angle_to_matrix(body_pose), root_rotmat, root_position)
 
 
 def walk_clip(name: str, T: int = 120, speed: float = 1.2, fps: float = 30.0) -> MotionClip:
