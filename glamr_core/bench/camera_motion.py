@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import os
 import time
 from dataclasses import replace
@@ -25,7 +24,10 @@ from typing import Any, Literal
 
 import numpy as np
 
+from glamr_core.bench.report import write_report
 from glamr_core.paths import repo_root
+
+TITLE = "Camera rotation from the background, and stage IV with E_vo"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -104,7 +106,7 @@ def run(args: argparse.Namespace) -> int:
     import cv2
     import torch
 
-    from glamr_core.config import GlamrConfig, apply_overrides
+    from glamr_core.config import GlamrConfig, apply_overrides, describe_text
     from glamr_core.optimizer.config import EnergyWeights
     from glamr_core.perception.camera_motion import CameraMotionEstimator
     from glamr_core.perception.stage1 import Stage1
@@ -190,12 +192,11 @@ def run(args: argparse.Namespace) -> int:
         + (["--infiller", args.infiller] if args.infiller != "auto" else [])
         + [f"--param {p}" for p in args.param]
     )
-    report = {"command": cmd, "bag": str(args.bag), "estimator": estimator, "stage4": rows}
+    report = {"bag": str(args.bag), "estimator": estimator, "stage4": rows}
     e: dict[str, Any] = estimator
     md = [
-        "# Camera rotation from the background, and stage IV with E_vo", "",
-        f"Command: `{cmd}` (in process; load average {e['load_average'][0]:.1f} -> "
-        f"{e['load_average'][1]:.1f} on the shared 2-core machine)", "",
+        f"In process; load average {e['load_average'][0]:.1f} -> "
+        f"{e['load_average'][1]:.1f} during stage I on the shared 2-core machine.", "",
         "Estimator (glamr_core.perception.camera_motion) against /gt/camera_pose:", "",
         "| frames | estimates | per-frame error median / max (deg) | chained drift end / max (deg) "
         "| inliers (median) | ms per frame wall median / p95 | ms CPU median |",
@@ -216,7 +217,6 @@ def run(args: argparse.Namespace) -> int:
     ]  # fmt: skip
     text = "\n".join(md) + "\n"
     print(text)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "camera_motion.md").write_text(text)
-    (args.out / "camera_motion.json").write_text(json.dumps(report, indent=1) + "\n")
+    config = {**vars(args), "configuration": describe_text(base)}
+    write_report(args.out / "camera_motion", TITLE, text, report, command=cmd, config=config)
     return 0

@@ -29,7 +29,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import sys
 import time
@@ -44,6 +43,7 @@ import torch
 
 from glamr_core import config as cfgmod
 from glamr_core import evaluation as E
+from glamr_core.bench.report import write_report
 from glamr_core.config import GlamrConfig
 from glamr_core.eval_suite import baseline_last, baseline_linear
 from glamr_core.geometry import axis_angle_to_matrix, global_to_ego
@@ -323,17 +323,13 @@ def run(args: argparse.Namespace) -> int:
     cfg = bench_config(args)
     conf_text = cfgmod.describe_text(cfg)
     print(f"configuration: {conf_text}", file=sys.stderr)
+    command = "glamr bench-pipeline " + " ".join(sys.argv[2:])
     report: dict[str, Any] = {
-        "command": "glamr bench-pipeline " + " ".join(sys.argv[2:]),
         "configuration": conf_text,
-        "configuration_full": cfgmod.describe(cfg),
         "suite_version": args.suite,
-        "machine": platform.processor() or platform.machine(),
         "load_average_at_start": os.getloadavg(),
     }
-    md = ["# Stages II-IV on the synthetic suite, through the product's code", "",
-          f"Command: `{report['command']}`", "",
-          f"Configuration: {conf_text} (glamr_core.config.GlamrConfig; the same code as the "
+    md = [f"Configuration: {conf_text} (glamr_core.config.GlamrConfig; the same code as the "
           "nodes: glamr_core.stages.StreamingChain / run_batch).", ""]  # fmt: skip
     if not args.no_accuracy:
         acc = accuracy(args, cfg)
@@ -366,9 +362,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"  graph {r}", file=sys.stderr)
         md.append("")
     report["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.with_suffix(".json").write_text(json.dumps(report, indent=1, default=str))
-    args.out.with_suffix(".md").write_text("\n".join(md) + "\n")
+    write_report(args.out, "Stages II-IV through the product's code (bench-pipeline)",
+                 "\n".join(md) + "\n", report, command=command,
+                 config=cfgmod.describe(cfg))  # fmt: skip
     print(f"wrote {args.out}.md / .json", file=sys.stderr)
     return 0
 
