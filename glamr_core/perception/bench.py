@@ -1,7 +1,7 @@
 """Stage I benchmark on a video with hand-checked boxes: detection, identities, cost, 2D fit.
 
 ``python -m glamr_core.perception.bench [--run RUN.json] [--video V] [--gt GT.json]`` runs
-Stage I over the video (or reads a run saved by ``glamr_core.perception.video``), prints one
+Stage I over the video (or reads a run saved by ``glamr_core.perception.cli run``), prints one
 table and writes ``docs/results/stage1_vtest.md`` and ``.json``:
 
 - detection recall (IoU >= 0.5) for people >= 80 px tall and for all, precision;
@@ -12,7 +12,7 @@ table and writes ``docs/results/stage1_vtest.md`` and ``.json``:
   keypoints (the HMR's 2D fit).
 
 ``--spread RUN.json ...`` scores several saved runs of the same video (for example made with
-``video --dither-seed N``) and writes one row per run with the spread over them
+``cli run --dither-seed N``) and writes one row per run with the spread over them
 (``docs/results/stage1_vtest_spread.md``): how far the figures move under a perturbation the
 size of a decoder's rounding.
 
@@ -43,6 +43,7 @@ import numpy as np
 
 from glamr_core.errors import InputDataError
 from glamr_core.paths import data_file, repo_root
+from glamr_core.perception.cli import add_landmark_model_argument
 from glamr_core.perception.gt_tool import match_boxes, score
 from glamr_core.perception.landmarks import (
     LANDMARK_MODELS,
@@ -58,12 +59,7 @@ from glamr_core.perception.models import (
 )
 from glamr_core.perception.stage1 import Stage1, Stage1Config, person_box
 from glamr_core.perception.tracker import iou_matrix
-from glamr_core.perception.video import (
-    add_landmark_model_argument,
-    iter_frames,
-    run_bag,
-    run_video,
-)
+from glamr_core.perception.video import iter_frames, run_bag, run_video
 from glamr_core.types import FloatArray
 
 # --ceiling's ROI grid around a true box: centre offsets (x height), vertical offsets of the
@@ -297,7 +293,7 @@ def main(argv: list[str] | None = None) -> int:
         nargs="+",
         default=None,
         metavar="RUN",
-        help="score several saved runs of the video (e.g. video --dither-seed N) against the "
+        help="score several saved runs of the video (e.g. cli run --dither-seed N) against the "
         "ground truth: one row each and their min / median / max, written to --out (default "
         "docs/results/stage1_vtest_spread)",
     )

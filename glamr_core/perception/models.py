@@ -183,7 +183,7 @@ def derive_model(model: DerivedModelFile, model_dir: Path | None = None) -> Path
             raise ModelError(
                 f"{quantize.LANDMARK_RANGES} holds ranges for ops {spans}, {model.name} needs "
                 f"{list(model.int8_ops)}; recompute them (python -m "
-                "glamr_core.perception.quantize --calibrate VIDEO)"
+                "glamr_core.perception.cli calibrate VIDEO)"
             )
         data = quantize.quantize_ops(quantize.fold_weights(data), spans, ranges)
     if _sha256(data) != model.sha256:

@@ -19,12 +19,13 @@ the pose flag (ops 76-119) moves the 2D landmarks by 2-4 px and flips the pose f
 quarter of the crops; ops 15-68 (the 32x32, 16x16 and 8x8 stages) move them by a median 0.6 px
 (256-px ROI) and flip no flag, at about 30 % less time per run.
 
-Recompute the ranges: ``python -m glamr_core.perception.quantize --calibrate VIDEO``.
+Recompute the ranges: ``python -m glamr_core.perception.cli calibrate VIDEO``
+(:mod:`glamr_core.perception.cli`, which gathers the crops with Stage I; this module imports
+nothing of Stage I, so the model files it derives do not depend on it).
 """
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import io
 import json
@@ -210,82 +211,3 @@ def load_ranges(path: Path = LANDMARK_RANGES) -> tuple[list[tuple[int, int]], di
         return [(int(a), int(b)) for a, b in doc["spans"]], dict(doc["ranges"])
     except (OSError, ValueError, KeyError, TypeError) as err:
         raise ModelError(f"cannot read int8 calibration ranges {path}: {err}") from err
-
-
-def landmark_crops(video: Path, every: int = 40, stop: int | None = None) -> list[np.ndarray]:
-    """Every ``every``-th landmark-model input (1, 256, 256, 3) float in [0, 1] that Stage I
-    (float model) makes on ``video``."""
-    import cv2
-
-    from glamr_core.perception import landmarks as lmod
-    from glamr_core.perception.stage1 import Stage1, Stage1Config
-    from glamr_core.perception.video import iter_frames
-    from glamr_core.types import CameraIntrinsics
-
-    crops: list[np.ndarray] = []
-    stage = Stage1(Stage1Config(landmark_model="float"))  # the model being calibrated
-    run = stage.landmarker.run
-    n = 0
-
-    def capture(rgb: np.ndarray, roi: lmod.PoseRoi) -> lmod.PoseLandmarks:
-        nonlocal n
-        if n % every == 0:
-            crop, _ = lmod.roi_crop(rgb, roi)
-            # / 255 where the landmarker multiplies by 1 / 255: up to an ulp apart, and the
-            # committed ranges were made this way (changing it changes the derived file)
-            crops.append((crop.astype(np.float32) / 255.0)[None])
-        n += 1
-        return run(rgb, roi)
-
-    stage.landmarker.run = capture  # type: ignore[method-assign]
-    k = None
-    for i, bgr in enumerate(iter_frames(video, stop)):
-        k = k or CameraIntrinsics.default_for(bgr.shape[1], bgr.shape[0])
-        stage.step(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), round(i * 1e8), i, k)
-    return crops
-
-
-def main(argv: list[str] | None = None) -> int:
-    from glamr_core.perception.models import (
-        POSE_LANDMARK_FULL_NOSEG,
-        POSE_LANDMARK_INT8MID,
-        model_path,
-    )
-
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument(
-        "--calibrate",
-        type=Path,
-        required=True,
-        metavar="VIDEO",
-        help="run Stage I (float model) over VIDEO and store the activation ranges of the "
-        "int8 ops, from every 40th landmark input, in --out",
-    )
-    parser.add_argument(
-        "--every", type=int, default=40, help="keep every Nth landmark input (default 40)"
-    )
-    parser.add_argument("--stop", type=int, default=None, help="only the first N frames")
-    parser.add_argument(
-        "--out", type=Path, default=LANDMARK_RANGES, help="default: the committed %(default)s"
-    )
-    args = parser.parse_args(argv)
-    spans = list(POSE_LANDMARK_INT8MID.int8_ops)
-    # the int8 file is derived from the pruned float one (the same drop_outputs)
-    assert POSE_LANDMARK_INT8MID.drop_outputs == POSE_LANDMARK_FULL_NOSEG.drop_outputs
-    folded = fold_weights(model_path(POSE_LANDMARK_FULL_NOSEG).read_bytes())
-    crops = landmark_crops(args.calibrate, args.every, args.stop)
-    ranges = calibrate(folded, spans, crops)
-    doc = {
-        "model": POSE_LANDMARK_INT8MID.name,
-        "spans": [list(s) for s in spans],
-        "calibration": f"{args.calibrate.name}: every {args.every}th of Stage I's landmark "
-        f"inputs ({len(crops)} crops)",
-        "ranges": ranges,
-    }
-    args.out.write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"{len(ranges)} activation ranges from {len(crops)} crops -> {args.out}")
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -1,19 +1,19 @@
-"""Run Stage I over a video file and keep what it saw (for benchmarks and ground-truth tools).
+"""Read video frames, and run Stage I over a video file or bag keeping what it saw (for the
+benchmark and the ground-truth tool).
 
-``python -m glamr_core.perception.video VIDEO --out RUN.json`` writes, per frame, every track's
-id, visibility, box, keypoints, camera-frame root position, the HMR reprojection error, the
-frame's processing time (one thread) per phase, and its work (``Stage1.work``: landmark and
-detector runs, HOG area), from which ``WorkCosts`` can be refitted.
+:func:`run_video` / :func:`run_bag` return, per frame, every track's id, visibility, box,
+keypoints, camera-frame root position, the HMR reprojection error, the frame's processing time
+(one thread) per phase, and its work (``Stage1.work``: landmark and detector runs, HOG area),
+from which ``WorkCosts`` can be refitted. Their command line is
+``python -m glamr_core.perception.cli run VIDEO --out RUN.json`` (:mod:`.cli`).
 
-``--dither-seed N`` adds integer noise in [-1, 1] grey levels (seed N) to every decoded frame:
-a perturbation the size of another video decoder's rounding. Runs with a few seeds, scored by
+:func:`dither` adds integer noise in [-1, 1] grey levels to every decoded frame: a perturbation
+the size of another video decoder's rounding. Runs with a few seeds, scored by
 ``bench --spread``, show how far the detection and identity figures move under it.
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import platform
 import time
@@ -26,7 +26,6 @@ import cv2
 import numpy as np
 
 from glamr_core.errors import InputDataError
-from glamr_core.perception.landmarks import LANDMARK_MODELS
 from glamr_core.perception.stage1 import Stage1, Stage1Config
 from glamr_core.types import CameraIntrinsics
 
@@ -211,54 +210,3 @@ def run_bag(
         "versions": software_versions(),
         "records": out,
     }
-
-
-def add_landmark_model_argument(parser: argparse.ArgumentParser) -> None:
-    """``--landmark-model``, for the commands that run Stage I."""
-    parser.add_argument(
-        "--landmark-model",
-        choices=sorted(LANDMARK_MODELS),
-        default=Stage1Config.landmark_model,
-        help="Stage1Config.landmark_model (default %(default)s)",
-    )
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("video", type=Path, help="a video file or a recorded image bag")
-    parser.add_argument("--out", type=Path, required=True)
-    parser.add_argument("--fps", type=float, default=10.0)
-    parser.add_argument("--stop", type=int, default=None, help="only the first N frames")
-    parser.add_argument(
-        "--dither-seed",
-        type=int,
-        default=None,
-        metavar="N",
-        help="add noise in [-1, 1] grey levels (seed N) to every frame of a video file, to "
-        "measure how far the figures move under a perturbation that size (bench --spread)",
-    )
-    add_landmark_model_argument(parser)
-    args = parser.parse_args(argv)
-    config = Stage1Config(landmark_model=args.landmark_model)
-    is_bag = args.video.is_dir() or args.video.suffix == ".mcap"
-    if is_bag and args.dither_seed is not None:
-        parser.error("--dither-seed applies to video files, not bags")
-    rec = (
-        run_bag(args.video, args.stop, config)
-        if is_bag
-        else run_video(args.video, args.fps, args.stop, config, args.dither_seed)
-    )
-    rec["landmark_model"] = args.landmark_model
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(rec))
-    ms = np.array([r["ms"] for r in rec["records"]])
-    cpu = np.array([r["cpu_ms"] for r in rec["records"]])
-    print(
-        f"{rec['frames']} frames, median {np.median(ms):.1f} ms/frame wall, "
-        f"{np.median(cpu):.1f} ms CPU -> {args.out}"
-    )
-    return 0
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

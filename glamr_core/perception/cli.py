@@ -1,0 +1,158 @@
+"""Stage I's command-line tools that are not the benchmark: record a run, calibrate the int8 model.
+
+``python -m glamr_core.perception.cli run VIDEO --out RUN.json`` runs Stage I over a video file
+(or a recorded image bag) and writes, per frame, every track's id, visibility, box, keypoints,
+camera-frame root position, the HMR reprojection error, the frame's processing time (one
+thread) per phase, and its work (``Stage1.work``: landmark and detector runs, HOG area), from
+which ``WorkCosts`` can be refitted (:func:`glamr_core.perception.video.run_video`).
+``--dither-seed N`` adds integer noise in [-1, 1] grey levels (seed N) to every decoded frame
+(:func:`glamr_core.perception.video.dither`); runs with a few seeds, scored by
+``bench --spread``, show how far the detection and identity figures move under it.
+
+``python -m glamr_core.perception.cli calibrate VIDEO`` recomputes the activation ranges of the
+part-int8 landmark model (:data:`glamr_core.perception.quantize.LANDMARK_RANGES`) from the
+landmark inputs Stage I (float model) makes on VIDEO.
+
+Library modules of ``glamr_core.perception`` never import this one (it sits on top of them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from glamr_core.perception import landmarks as lmod
+from glamr_core.perception.landmarks import LANDMARK_MODELS
+from glamr_core.perception.stage1 import Stage1, Stage1Config
+from glamr_core.perception.video import iter_frames, run_bag, run_video
+from glamr_core.types import CameraIntrinsics
+
+
+def add_landmark_model_argument(parser: argparse.ArgumentParser) -> None:
+    """``--landmark-model``, for the commands that run Stage I."""
+    parser.add_argument(
+        "--landmark-model",
+        choices=sorted(LANDMARK_MODELS),
+        default=Stage1Config.landmark_model,
+        help="Stage1Config.landmark_model (default %(default)s)",
+    )
+
+
+def landmark_crops(video: Path, every: int = 40, stop: int | None = None) -> list[np.ndarray]:
+    """Every ``every``-th landmark-model input (1, 256, 256, 3) float in [0, 1] that Stage I
+    (float model) makes on ``video``."""
+    crops: list[np.ndarray] = []
+    stage = Stage1(Stage1Config(landmark_model="float"))  # the model being calibrated
+    run = stage.landmarker.run
+    n = 0
+
+    def capture(rgb: np.ndarray, roi: lmod.PoseRoi) -> lmod.PoseLandmarks:
+        nonlocal n
+        if n % every == 0:
+            crop, _ = lmod.roi_crop(rgb, roi)
+            # / 255 where the landmarker multiplies by 1 / 255: up to an ulp apart, and the
+            # committed ranges were made this way (changing it changes the derived file)
+            crops.append((crop.astype(np.float32) / 255.0)[None])
+        n += 1
+        return run(rgb, roi)
+
+    stage.landmarker.run = capture  # type: ignore[method-assign]
+    k = None
+    for i, bgr in enumerate(iter_frames(video, stop)):
+        k = k or CameraIntrinsics.default_for(bgr.shape[1], bgr.shape[0])
+        stage.step(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), round(i * 1e8), i, k)
+    return crops
+
+
+def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    config = Stage1Config(landmark_model=args.landmark_model)
+    is_bag = args.video.is_dir() or args.video.suffix == ".mcap"
+    if is_bag and args.dither_seed is not None:
+        parser.error("--dither-seed applies to video files, not bags")
+    rec = (
+        run_bag(args.video, args.stop, config)
+        if is_bag
+        else run_video(args.video, args.fps, args.stop, config, args.dither_seed)
+    )
+    rec["landmark_model"] = args.landmark_model
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(rec))
+    ms = np.array([r["ms"] for r in rec["records"]])
+    cpu = np.array([r["cpu_ms"] for r in rec["records"]])
+    print(
+        f"{rec['frames']} frames, median {np.median(ms):.1f} ms/frame wall, "
+        f"{np.median(cpu):.1f} ms CPU -> {args.out}"
+    )
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    from glamr_core.perception import quantize
+    from glamr_core.perception.models import (
+        POSE_LANDMARK_FULL_NOSEG,
+        POSE_LANDMARK_INT8MID,
+        model_path,
+    )
+
+    spans = list(POSE_LANDMARK_INT8MID.int8_ops)
+    # the int8 file is derived from the pruned float one (the same drop_outputs)
+    assert POSE_LANDMARK_INT8MID.drop_outputs == POSE_LANDMARK_FULL_NOSEG.drop_outputs
+    folded = quantize.fold_weights(model_path(POSE_LANDMARK_FULL_NOSEG).read_bytes())
+    crops = landmark_crops(args.video, args.every, args.stop)
+    ranges = quantize.calibrate(folded, spans, crops)
+    doc = {
+        "model": POSE_LANDMARK_INT8MID.name,
+        "spans": [list(s) for s in spans],
+        "calibration": f"{args.video.name}: every {args.every}th of Stage I's landmark "
+        f"inputs ({len(crops)} crops)",
+        "ranges": ranges,
+    }
+    args.out.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"{len(ranges)} activation ranges from {len(crops)} crops -> {args.out}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    from glamr_core.perception.quantize import LANDMARK_RANGES
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run Stage I over a video file or an image bag, save it")
+    run.add_argument("video", type=Path, help="a video file or a recorded image bag")
+    run.add_argument("--out", type=Path, required=True)
+    run.add_argument("--fps", type=float, default=10.0)
+    run.add_argument("--stop", type=int, default=None, help="only the first N frames")
+    run.add_argument(
+        "--dither-seed",
+        type=int,
+        default=None,
+        metavar="N",
+        help="add noise in [-1, 1] grey levels (seed N) to every frame of a video file, to "
+        "measure how far the figures move under a perturbation that size (bench --spread)",
+    )
+    add_landmark_model_argument(run)
+    cal = sub.add_parser(
+        "calibrate",
+        help="run Stage I (float model) over VIDEO and store the activation ranges of the "
+        "int8 ops, from every 40th landmark input, in --out",
+    )
+    cal.add_argument("video", type=Path, metavar="VIDEO")
+    cal.add_argument(
+        "--every", type=int, default=40, help="keep every Nth landmark input (default 40)"
+    )
+    cal.add_argument("--stop", type=int, default=None, help="only the first N frames")
+    cal.add_argument(
+        "--out", type=Path, default=LANDMARK_RANGES, help="default: the committed %(default)s"
+    )
+    args = parser.parse_args(argv)
+    if args.command == "run":
+        return _run(args, run)
+    return _calibrate(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
