@@ -45,18 +45,14 @@ from glamr_core.errors import InputDataError
 from glamr_core.paths import data_file, repo_root
 from glamr_core.perception.cli import add_landmark_model_argument
 from glamr_core.perception.gt_tool import match_boxes, score
-from glamr_core.perception.landmarks import (
-    LANDMARK_MODELS,
-    PoseLandmarks,
-    PoseRoi,
-    roi_from_detection,
-)
+from glamr_core.perception.landmarks import LANDMARK_MODELS, PoseRoi
 from glamr_core.perception.models import (
     POSE_DETECTOR,
     DerivedModelFile,
     ModelFile,
     load_interpreter,
 )
+from glamr_core.perception.seams import PersonKeypoints
 from glamr_core.perception.stage1 import Stage1, Stage1Config, person_box
 from glamr_core.perception.tracker import iou_matrix
 from glamr_core.perception.video import iter_frames, run_bag, run_video
@@ -434,10 +430,10 @@ def ceiling(
     }
 
 
-def _person_boxes(stage: Stage1, lms: list[PoseLandmarks | None]) -> list[FloatArray]:
+def _person_boxes(stage: Stage1, lms: list[PersonKeypoints | None]) -> list[FloatArray]:
     c = stage.config
     return [person_box(lm, c.box_pad) for lm in lms
-            if lm is not None and lm.pose_score >= c.min_pose_score]  # fmt: skip
+            if lm is not None and lm.score >= c.min_pose_score]  # fmt: skip
 
 
 def _ceiling_person(
@@ -448,15 +444,17 @@ def _ceiling_person(
     h = float(box[3] - box[1])
     cx, cy = float(box[0] + box[2]) / 2, float(box[1] + box[3]) / 2
 
-    def at(dx: float, dy: float, side: float) -> PoseLandmarks:
-        roi = PoseRoi(cx + dx * h, float(box[1]) + (0.5 + dy) * h, side * h, 0.0)
-        return stage.landmarker.run(rgb, roi)
+    model = stage.keypoint_model
 
-    dets = [d for k in CEILING_CROPS for d in stage.detector.detect_crop(rgb, cx, cy, k * h)]
+    def at(dx: float, dy: float, side: float) -> PersonKeypoints:
+        roi = PoseRoi(cx + dx * h, float(box[1]) + (0.5 + dy) * h, side * h, 0.0)
+        return model.run(rgb, roi)
+
+    dets = [d for k in CEILING_CROPS for d in model.detect_crop(rgb, cx, cy, k * h)]
     rois = [(dx, dy, side) for dx in grid[0] for dy in grid[1] for side in grid[2]]
     return {
         "detector_crop": _person_boxes(
-            stage, [stage.landmarker.run(rgb, roi_from_detection(d)) for d in dets]
+            stage, [model.run(rgb, model.roi_from_detection(d)) for d in dets]
         ),
         "box_roi": _person_boxes(stage, [stage._landmarks_in_box(rgb, box, loose=False)]),
         "roi_grid": _person_boxes(stage, [at(*r) for r in rois]),

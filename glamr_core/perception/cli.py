@@ -25,6 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from glamr_core.errors import ConfigError
 from glamr_core.perception import landmarks as lmod
 from glamr_core.perception.landmarks import LANDMARK_MODELS
 from glamr_core.perception.stage1 import Stage1, Stage1Config
@@ -47,7 +48,11 @@ def landmark_crops(video: Path, every: int = 40, stop: int | None = None) -> lis
     (float model) makes on ``video``."""
     crops: list[np.ndarray] = []
     stage = Stage1(Stage1Config(landmark_model="float"))  # the model being calibrated
-    run = stage.landmarker.run
+    model = stage.keypoint_model
+    if not isinstance(model, lmod.BlazePoseKeypointModel):
+        raise ConfigError("calibrating needs the BlazePose keypoint model")
+    landmarker = model.landmarker
+    run = landmarker.run
     n = 0
 
     def capture(rgb: np.ndarray, roi: lmod.PoseRoi) -> lmod.PoseLandmarks:
@@ -60,7 +65,7 @@ def landmark_crops(video: Path, every: int = 40, stop: int | None = None) -> lis
         n += 1
         return run(rgb, roi)
 
-    stage.landmarker.run = capture  # type: ignore[method-assign]
+    landmarker.run = capture  # type: ignore[method-assign]
     k = None
     for i, bgr in enumerate(iter_frames(video, stop)):
         k = k or CameraIntrinsics.default_for(bgr.shape[1], bgr.shape[0])

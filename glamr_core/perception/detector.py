@@ -237,6 +237,11 @@ class HogPeopleDetector:
         self._hog.setSVMDetector(np.asarray(svm, dtype=np.float32))
         self.last_area_px = 0  # px of the last search's padded, resized image (its cost)
 
+    @property
+    def person_fraction(self) -> float:
+        """Height of the person / height of a box (``HogConfig.person_fraction``)."""
+        return self.config.person_fraction
+
     def detect(
         self, image: np.ndarray, columns: tuple[int, int] | None = None
     ) -> tuple[FloatArray, FloatArray]:
@@ -277,3 +282,8 @@ class HogPeopleDetector:
         w = np.asarray(weights, dtype=np.float64).reshape(-1)
         keep = (boxes[:, 3] - boxes[:, 1]) >= c.min_height
         return boxes[keep], w[keep]
+
+
+def hog_detector(config: Any) -> HogPeopleDetector:
+    """``seams.DETECTORS["hog"]``: the HOG detector with ``config.hog`` (a Stage1Config)."""
+    return HogPeopleDetector(config.hog)

@@ -1,8 +1,13 @@
-"""Camera-frame SMPL from BlazePose landmarks: swing IK, PnP root, 2D refinement, track betas.
+"""Camera-frame SMPL from named 2D + 3D keypoints: swing IK, PnP root, 2D refinement, track betas.
+
+The input is a :class:`~glamr_core.perception.seams.PersonKeypoints` (keypoints by name, any
+order; BlazePose's 33 landmarks through ``landmarks.blazepose_keypoints``): the fit reads the
+names in :data:`LIMB_NAMES` and :data:`~glamr_core.keypoints.BLAZEPOSE_TO_SMPL_DIRECT`, and
+needs the 3D (``world``) keypoints.
 
 Per person per frame:
 
-1. **Targets.** BlazePose's 3D world landmarks (metres, hip-centred, camera-like axes) give
+1. **Targets.** The 3D world keypoints (BlazePose's: metres, hip-centred, camera-like axes) give
    targets for the SMPL joints (:func:`smpl_targets`): hips, knees, ankles, toes, shoulders,
    elbows, wrists, hands directly; the pelvis from the hips and the rest offset; the spine
    joints interpolated from pelvis to neck; the head from the ears.
@@ -38,7 +43,7 @@ import numpy.typing as npt
 from glamr_core.body_model import load_smpl_arrays, resolve_model_path
 from glamr_core.errors import InputDataError, ModelError
 from glamr_core.keypoints import BLAZEPOSE33_NAMES, BLAZEPOSE_TO_SMPL_DIRECT
-from glamr_core.perception.landmarks import PoseLandmarks
+from glamr_core.perception.seams import PersonKeypoints
 from glamr_core.types import (
     NUM_BETAS,
     SMPL_JOINT_NAMES,
@@ -47,9 +52,11 @@ from glamr_core.types import (
     FloatArray,
 )
 
-# SMPL joint -> BlazePose landmark used as its 2D keypoint / direct 3D target.
+# SMPL joint -> the keypoint used as its 2D keypoint / direct 3D target (by name; and its
+# index among BlazePose's 33 landmarks)
 LIMB_JOINTS: tuple[int, ...] = (16, 17, 18, 19, 20, 21, 1, 2, 4, 5, 7, 8)
 LIMB_LANDMARKS: tuple[int, ...] = (11, 12, 13, 14, 15, 16, 23, 24, 25, 26, 27, 28)
+LIMB_NAMES: tuple[str, ...] = tuple(BLAZEPOSE33_NAMES[i] for i in LIMB_LANDMARKS)
 # joints whose rotations the 2D refinement adjusts
 REFINE_JOINTS: tuple[int, ...] = (1, 2, 4, 5, 16, 17, 18, 19)
 # (joint, child, grandchild, hinge axis of the child in its own rest frame)
@@ -178,10 +185,18 @@ def smpl_targets(world: FloatArray, rest: FloatArray) -> FloatArray:
     the construction of :func:`glamr_core.keypoints.smpl_targets_from_blazepose` (rest (24, 3)
     supplies the offsets that are not landmarks) written out for one person: the same values
     (a test compares them) at about a fifth of the cost of the general, batched function."""
+    return _smpl_targets(world, rest, _DIRECT_A, _DIRECT_B)
+
+
+def _smpl_targets(
+    world: FloatArray, rest: FloatArray, ia: npt.NDArray[np.intp], ib: npt.NDArray[np.intp]
+) -> FloatArray:
+    """:func:`smpl_targets` with the direct targets' keypoints at rows ``ia`` / ``ib`` of
+    ``world`` (the rows of :data:`_DIRECT_A` / :data:`_DIRECT_B`'s names)."""
     w = np.asarray(world, dtype=np.float64)
     r = np.asarray(rest, dtype=np.float64)
     t = np.zeros((24, 3))
-    t[_DIRECT_J] = (w[_DIRECT_A] + w[_DIRECT_B]) / 2
+    t[_DIRECT_J] = (w[ia] + w[ib]) / 2
     src = r[_TORSO] - r[_TORSO].mean(0)
     dst = t[_TORSO] - t[_TORSO].mean(0)
     u, _, vt = np.linalg.svd(src.T @ dst)
@@ -348,7 +363,7 @@ def project(points: FloatArray, k: CameraIntrinsics) -> FloatArray:
 
 
 class CameraFrameHmr:
-    """Landmarks -> camera-frame SMPL, with per-track shape state."""
+    """Named keypoints -> camera-frame SMPL, with per-track shape state."""
 
     def __init__(
         self, config: HmrConfig | None = None, joint_model: JointModel | None = None
@@ -401,26 +416,34 @@ class CameraFrameHmr:
         st.betas[:nb] = beta
         return st.betas.copy()
 
-    def fit(self, track_id: str, lm: PoseLandmarks, k: CameraIntrinsics) -> HmrResult:
-        """Camera-frame SMPL for one person's landmarks in one frame."""
+    def fit(self, track_id: str, person: PersonKeypoints, k: CameraIntrinsics) -> HmrResult:
+        """Camera-frame SMPL for one person's keypoints in one frame (InputDataError when
+        they have no 3D keypoints or lack a name the fit reads)."""
         c = self.config
-        if lm.world.shape[0] < 33:
-            raise InputDataError(f"need (>=33, 3) world landmarks, got {lm.world.shape}")
+        if person.world is None:
+            raise InputDataError(
+                "the camera-frame SMPL fit needs 3D keypoints (PersonKeypoints.world); this "
+                "keypoint model gives none"
+            )
+        world = person.world
+        ia, ib = person.index(_DIRECT_A_NAMES), person.index(_DIRECT_B_NAMES)
+        li = person.index(LIMB_NAMES)
+        hips, shoulders = person.index(_HIP_NAMES), person.index(_SHOULDER_NAMES)
         base_rest = self.model.rest_joints(np.zeros(NUM_BETAS))
-        targets = smpl_targets(lm.world, base_rest)
-        conf_lm = np.minimum(lm.visibility, lm.presence)
+        targets = _smpl_targets(world, base_rest, ia, ib)
+        conf_lm = person.confidence
         conf = np.ones(24)
-        for j, li in zip(LIMB_JOINTS, LIMB_LANDMARKS, strict=True):
-            conf[j] = conf_lm[li]
-        conf[0] = min(conf_lm[23], conf_lm[24])
-        conf[12] = min(conf_lm[11], conf_lm[12])
+        for j, i in zip(LIMB_JOINTS, li, strict=True):
+            conf[j] = conf_lm[i]
+        conf[0] = min(conf_lm[hips[0]], conf_lm[hips[1]])
+        conf[12] = min(conf_lm[shoulders[0]], conf_lm[shoulders[1]])
         betas = self.update_betas(track_id, targets, conf)
         rest = self.model.rest_joints(betas)
-        targets = smpl_targets(lm.world, rest)
+        targets = _smpl_targets(world, rest, ia, ib)
         local, g_ik, joints = _swing_ik(targets, rest)
 
-        kp = lm.image_xyz[list(LIMB_LANDMARKS), :2]
-        kc = conf_lm[list(LIMB_LANDMARKS)]
+        kp = person.uv[li]
+        kc = conf_lm[li]
         use = kc >= c.min_keypoint_confidence
         if use.sum() < 6:
             use = np.zeros(len(kc), bool)
@@ -616,6 +639,10 @@ _BP_INDEX = {n: i for i, n in enumerate(BLAZEPOSE33_NAMES)}
 _DIRECT_J = np.array([_SMPL_INDEX[j] for j in BLAZEPOSE_TO_SMPL_DIRECT])
 _DIRECT_A = np.array([_BP_INDEX[s[0]] for s in BLAZEPOSE_TO_SMPL_DIRECT.values()])
 _DIRECT_B = np.array([_BP_INDEX[s[-1]] for s in BLAZEPOSE_TO_SMPL_DIRECT.values()])
+_DIRECT_A_NAMES = tuple(s[0] for s in BLAZEPOSE_TO_SMPL_DIRECT.values())
+_DIRECT_B_NAMES = tuple(s[-1] for s in BLAZEPOSE_TO_SMPL_DIRECT.values())
+_HIP_NAMES = ("left_hip", "right_hip")
+_SHOULDER_NAMES = ("left_shoulder", "right_shoulder")
 _TORSO = np.array([1, 2, 16, 17])  # hips and shoulders: the torso rotation's Kabsch fit
 # the refinement's limb chains: parents, starts (hips, shoulders), mids, ends
 _CHAIN_PARENT = np.array([0, 0, 13, 14])

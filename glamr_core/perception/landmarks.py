@@ -22,7 +22,7 @@ import numpy as np
 
 from glamr_core.errors import InputDataError
 from glamr_core.keypoints import BLAZEPOSE33_NAMES
-from glamr_core.perception.detector import PoseDetection
+from glamr_core.perception.detector import BlazePoseDetector, PoseDetection
 from glamr_core.perception.models import (
     POSE_LANDMARK_FULL_NOSEG,
     POSE_LANDMARK_INT8MID,
@@ -30,7 +30,8 @@ from glamr_core.perception.models import (
     ModelFile,
     load_interpreter,
 )
-from glamr_core.types import FloatArray
+from glamr_core.perception.seams import PersonKeypoints, keypoints_in_format
+from glamr_core.types import FloatArray, KeypointFormat
 
 # the landmark model files by the name Stage1Config.landmark_model / the node parameter use
 LANDMARK_MODELS: dict[str, DerivedModelFile] = {
@@ -242,41 +243,68 @@ class BlazePoseLandmarker:
         )
 
 
-# COCO-17 order: nose, l/r eye, l/r ear, l/r shoulder, l/r elbow, l/r wrist, l/r hip, l/r knee,
-# l/r ankle (the person's left, as in BlazePose).
-BLAZEPOSE_TO_COCO17: tuple[int, ...] = (
-    0,
-    2,
-    5,
-    7,
-    8,
-    11,
-    12,
-    13,
-    14,
-    15,
-    16,
-    23,
-    24,
-    25,
-    26,
-    27,
-    28,
-)
+def blazepose_keypoints(lm: PoseLandmarks) -> PersonKeypoints:
+    """The BlazePose adapter: the 33 body landmarks by name (``BLAZEPOSE_NAMES``), image u, v,
+    confidence = min(visibility, presence), the pose flag as score, the world landmarks; ``lm``
+    itself as the source (its auxiliary landmarks track the ROI)."""
+    n = NUM_BODY_LANDMARKS
+    return PersonKeypoints(
+        names=BLAZEPOSE_NAMES,
+        uv=lm.image_xyz[:n, :2],
+        confidence=np.minimum(lm.visibility[:n], lm.presence[:n]),
+        score=lm.pose_score,
+        world=lm.world[:n],
+        source=lm,
+    )
+
+
+class BlazePoseKeypointModel:
+    """``seams.KEYPOINT_MODELS["blazepose"]``: BlazePose's detector on square crops (seeds an
+    ROI from its hip centre and scale point) and its landmark model on the ROI, with mediapipe's
+    ROI tracking from the auxiliary landmarks.
+
+    Args:
+        model_dir: folder with the model files (None: the default cache).
+        model: which landmark model file (``LANDMARK_MODELS``' values).
+        num_threads: litert threads of each interpreter.
+    """
+
+    def __init__(
+        self,
+        model_dir: Path | None = None,
+        model: ModelFile | DerivedModelFile = POSE_LANDMARK_FULL_NOSEG,
+        num_threads: int = 1,
+    ) -> None:
+        self.detector = BlazePoseDetector(model_dir, num_threads=num_threads)
+        self.landmarker = BlazePoseLandmarker(model_dir, num_threads=num_threads, model=model)
+
+    def detect_crop(
+        self, rgb: np.ndarray, cx: float, cy: float, side: float
+    ) -> list[PoseDetection]:
+        return self.detector.detect_crop(rgb, cx, cy, side)
+
+    def roi_from_detection(self, det: PoseDetection) -> PoseRoi:
+        return roi_from_detection(det)
+
+    def run(self, rgb: np.ndarray, roi: PoseRoi) -> PersonKeypoints:
+        return blazepose_keypoints(self.landmarker.run(rgb, roi))
+
+    def next_roi(self, person: PersonKeypoints) -> PoseRoi:
+        lm: PoseLandmarks = person.source
+        return lm.next_roi()
+
+
+def blazepose_keypoint_model(config: Any) -> BlazePoseKeypointModel:
+    """The factory of ``seams.KEYPOINT_MODELS["blazepose"]``: ``config`` a Stage1Config
+    (its ``model_dir`` and ``landmark_model``)."""
+    return BlazePoseKeypointModel(config.model_dir, LANDMARK_MODELS[config.landmark_model])
 
 
 def keypoints_coco17(lm: PoseLandmarks) -> FloatArray:
     """(17, 3) u, v px and confidence = min(visibility, presence) x pose score."""
-    idx = list(BLAZEPOSE_TO_COCO17)
-    conf = np.minimum(lm.visibility[idx], lm.presence[idx]) * lm.pose_score
-    return np.concatenate([lm.image_xyz[idx, :2], conf[:, None]], axis=1)
+    return keypoints_in_format(blazepose_keypoints(lm), KeypointFormat.COCO17)
 
 
 def keypoints_openpose18(lm: PoseLandmarks) -> FloatArray:
-    """(18, 3) OpenPose-COCO order (nose, neck, r_sho, r_elb, r_wri, l_sho, l_elb, l_wri, r_hip,
-    r_knee, r_ank, l_hip, l_knee, l_ank, r_eye, l_eye, r_ear, l_ear); neck = shoulder midpoint
-    with the smaller of the two shoulder confidences."""
-    c = keypoints_coco17(lm)
-    neck = np.concatenate([(c[5, :2] + c[6, :2]) / 2.0, [min(c[5, 2], c[6, 2])]])
-    order = (0, -1, 6, 8, 10, 5, 7, 9, 12, 14, 16, 11, 13, 15, 2, 1, 4, 3)
-    return np.stack([neck if i < 0 else c[i] for i in order])
+    """(18, 3) OpenPose-COCO order (see ``seams.keypoints_in_format``)."""
+    return keypoints_in_format(blazepose_keypoints(lm), KeypointFormat.OPENPOSE18)

@@ -7,8 +7,9 @@ Per frame:
    landmarks (mediapipe's tracking), moved by the track's Kalman velocity. If the pose flag
    says nobody is there, the landmark model runs on an upright ROI built from the tracker's
    predicted box (for up to ``box_roi_s`` after the loss).
-2. New people: the coarse HOG detector runs on one vertical strip of the frame per frame (the
-   border strips more often; the whole frame on the first frame and while nobody is tracked);
+2. New people: the coarse detector (``Stage1Config.detector``, HOG by default) runs on one
+   vertical strip of the frame per frame (the border strips more often; the whole frame on
+   the first frame and while nobody is tracked; the schedule is :mod:`.schedule`);
    its boxes not covered by a known person are checked by BlazePose's detector on a square
    crop and then given to the landmark model.
    A person found this way gets an id at once (``confirm_coarse``). BlazePose's detector also
@@ -19,12 +20,16 @@ Per frame:
 4. Every track with an id yields a :class:`PersonObservation`: visible ones with keypoints and
    camera-frame SMPL from :class:`~glamr_core.perception.hmr.CameraFrameHmr`, invisible (lost)
    ones with ``visible=False``, the predicted box, zero-confidence keypoints and the last pose.
+
+The coarse detector and the keypoint model are the two seams of :mod:`.seams`, chosen by name
+(``Stage1Config.detector``, ``Stage1Config.keypoint_model``); "BlazePose's detector" and "the
+landmark model" above are the default keypoint model's two networks. Everything here reads
+keypoints by name (:class:`~glamr_core.perception.seams.PersonKeypoints`).
 """
 
 from __future__ import annotations
 
 import itertools
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,16 +38,16 @@ import cv2
 import numpy as np
 
 from glamr_core.errors import ConfigError, InputDataError
-from glamr_core.perception.detector import BlazePoseDetector, HogConfig, HogPeopleDetector
-from glamr_core.perception.hmr import CameraFrameHmr, HmrConfig, HmrResult, project
-from glamr_core.perception.landmarks import (
-    LANDMARK_MODELS,
-    BlazePoseLandmarker,
-    PoseLandmarks,
-    PoseRoi,
-    keypoints_coco17,
-    keypoints_openpose18,
-    roi_from_detection,
+from glamr_core.perception.detector import HogConfig
+from glamr_core.perception.hmr import LIMB_NAMES, CameraFrameHmr, HmrConfig, HmrResult, project
+from glamr_core.perception.landmarks import LANDMARK_MODELS, PoseRoi
+from glamr_core.perception.schedule import Schedule, WorkCosts
+from glamr_core.perception.seams import (
+    PersonKeypoints,
+    build_detector,
+    build_keypoint_model,
+    check_name,
+    keypoints_in_format,
 )
 from glamr_core.perception.tracker import (
     Detection,
@@ -61,55 +66,6 @@ from glamr_core.types import (
     KeypointFormat,
     PersonObservation,
 )
-
-
-@dataclass(frozen=True)
-class WorkCosts:
-    """Nominal CPU ms of Stage I's units of work (one thread), for budgeting optional work.
-
-    Least-squares fit of the frame CPU time to the counts in ``Stage1.work`` over vtest.avi
-    (795 frames, edge tiles on every frame) and the demo bag (200 frames) on the 2-core
-    development machine: landmark 12.1, detector 13.9, HOG 0.128 per 1000 px, 1.6 per person,
-    6.1 per frame (median absolute residual 7 ms per frame; docs/stage1.md; refit with
-    ``python -m glamr_core.perception.bench --fit-costs RUN.json ...``). The person term
-    is 3.0 here, between the fits on the two inputs alone (1.3 and 4.0).
-
-    Attributes:
-        frame_ms: per frame (colour conversion, tracker, bookkeeping).
-        landmark_ms: one landmark-model run.
-        detector_ms: one BlazePose detector run.
-        hog_ms_per_kpx: the coarse detector, per 1000 px of its padded, resized image.
-        person_ms: per person reported (appearance feature, tracker, camera-frame SMPL).
-        tile_landmark_share: fraction of tile visits that also run the landmark model.
-    """
-
-    frame_ms: float = 6.0
-    landmark_ms: float = 12.0
-    detector_ms: float = 14.0
-    hog_ms_per_kpx: float = 0.13
-    person_ms: float = 3.0
-    tile_landmark_share: float = 0.3
-
-    def __post_init__(self) -> None:
-        vals = (self.frame_ms, self.landmark_ms, self.detector_ms, self.hog_ms_per_kpx,
-                self.person_ms, self.tile_landmark_share)  # fmt: skip
-        if not all(math.isfinite(v) and v >= 0 for v in vals):
-            raise ConfigError(f"WorkCosts must be finite and >= 0, got {self}")
-
-    def price(self, work: dict[str, float], people: int) -> float:
-        """Nominal ms of ``work`` (``Stage1.work``'s counts) plus ``people`` reported."""
-        return (
-            self.frame_ms
-            + self.landmark_ms * work["landmark"]
-            + self.detector_ms * work["detector"]
-            + self.hog_ms_per_kpx * work["hog_kpx"]
-            + self.person_ms * people
-        )
-
-    @property
-    def tile_ms(self) -> float:
-        """Expected nominal ms of one edge-tile visit."""
-        return self.detector_ms + self.tile_landmark_share * self.landmark_ms
 
 
 @dataclass(frozen=True)
@@ -186,8 +142,16 @@ class Stage1Config:
             way keeps its turn. The price is a model, not a clock, so a run stays
             reproducible: the same input gives the same visits on any machine.
         work_costs: nominal CPU cost of each kind of work, for that gate.
+        detector: which person detector proposes new people on the strips, by its name in
+            ``seams.DETECTORS`` ("hog", the default: OpenCV's HOG people detector with
+            ``hog``); a :class:`~glamr_core.perception.seams.PersonDetector`.
+        keypoint_model: which keypoint model finds each person's keypoints, by its name in
+            ``seams.KEYPOINT_MODELS`` ("blazepose", the default: BlazePose's detector on
+            crops and its landmark model ``landmark_model``); a
+            :class:`~glamr_core.perception.seams.KeypointModel`. The camera-frame SMPL fit
+            needs its 3D keypoints.
         model_dir: BlazePose model folder (None: the default cache).
-        hog: coarse detector settings.
+        hog: coarse detector settings (``detector="hog"``).
         tracker: association settings.
         hmr: camera-frame SMPL settings.
     """
@@ -218,12 +182,16 @@ class Stage1Config:
     edge_tile_side: float = 0.4
     edge_tile_budget_ms: float = 45.0
     work_costs: WorkCosts = field(default_factory=WorkCosts)
+    detector: str = "hog"
+    keypoint_model: str = "blazepose"
     model_dir: Path | None = None
     hog: HogConfig = field(default_factory=HogConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     hmr: HmrConfig = field(default_factory=HmrConfig)
 
     def __post_init__(self) -> None:
+        check_name("detector", self.detector)
+        check_name("keypoint_model", self.keypoint_model)
         if self.landmark_model not in LANDMARK_MODELS:
             raise ConfigError(
                 f"Stage1Config.landmark_model must be one of {sorted(LANDMARK_MODELS)}, got "
@@ -246,41 +214,17 @@ class Stage1Config:
             )
 
 
-def strip_order(n: int, border_visits: int) -> list[int]:
-    """One cycle of the coarse detector's strips 0..n-1 (left to right): the two border strips
-    ``border_visits`` times each, evenly spaced, the others once. n=6, 2 visits:
-    [0, 1, 5, 2, 0, 3, 5, 4] (borders every 4 frames, the centre every 8)."""
-    if n < 3 or border_visits <= 1:
-        return list(range(n))
-    length = n - 2 + 2 * border_visits
-    slots: list[int | None] = [None] * length
-    for j in range(border_visits):
-        slots[j * length // border_visits] = 0
-        slots[(2 * j + 1) * length // (2 * border_visits)] = n - 1
-    centre = iter(range(1, n - 1))
-    return [next(centre) if s is None else s for s in slots]
-
-
-def edge_tiles(width: int, height: int, side_frac: float) -> list[tuple[float, float, float]]:
-    """Square tiles (centre x, centre y, side) px along the bottom edge of a width x height
-    image, side ``side_frac`` x height, as few as cover the width, evenly overlapping."""
-    side = side_frac * height
-    n = max(1, math.ceil(width / side))
-    xs = [side / 2] if n == 1 else [side / 2 + i * (width - side) / (n - 1) for i in range(n)]
-    return [(x, height - side / 2, side) for x in xs]
-
-
-def person_box(lm: PoseLandmarks, pad: tuple[float, float, float]) -> FloatArray:
+def person_box(lm: PersonKeypoints, pad: tuple[float, float, float]) -> FloatArray:
     """(4,) person box: extent of the 33 body landmarks, padded (head top is above the eyes)."""
-    b = lm.body_box()
+    b = lm.box()
     h = max(b[3] - b[1], 1.0)
     return np.array([b[0] - pad[0] * h, b[1] - pad[1] * h, b[2] + pad[0] * h, b[3] + pad[2] * h])
 
 
-def appearance_regions(lm: PoseLandmarks) -> tuple[FloatArray, FloatArray]:
+def appearance_regions(lm: PersonKeypoints) -> tuple[FloatArray, FloatArray]:
     """Torso box (shoulders to hips) and leg box (hips to knees), (4,) each, px."""
-    p = lm.image_xyz[:, :2]
-    sh, hp, kn = p[[11, 12]], p[[23, 24]], p[[25, 26]]
+    p = lm.uv
+    sh, hp, kn = p[lm.index(_SHOULDERS)], p[lm.index(_HIPS)], p[lm.index(_KNEES)]
     w = max(
         float(np.abs(sh[0, 0] - sh[1, 0])), 0.25 * float(np.linalg.norm(sh.mean(0) - hp.mean(0)))
     )
@@ -295,7 +239,7 @@ def appearance_regions(lm: PoseLandmarks) -> tuple[FloatArray, FloatArray]:
 class _PersonState:
     """Stage I's own per-track memory (beside the tracker's)."""
 
-    landmarks: PoseLandmarks | None = None
+    landmarks: PersonKeypoints | None = None
     last_frame: int = -1
     hmr: HmrResult | None = None
 
@@ -310,11 +254,10 @@ class Stage1:
     def __init__(self, config: Stage1Config | None = None) -> None:
         self.config = Stage1Config() if config is None else config
         cv2.setNumThreads(1)
-        self.detector = BlazePoseDetector(self.config.model_dir, num_threads=1)
-        self.landmarker = BlazePoseLandmarker(
-            self.config.model_dir, num_threads=1, model=LANDMARK_MODELS[self.config.landmark_model]
-        )
-        self.coarse = HogPeopleDetector(self.config.hog)
+        # the keypoint model (with its person finder on crops) and the coarse person detector,
+        # by name from seams.KEYPOINT_MODELS / seams.DETECTORS
+        self.keypoint_model = build_keypoint_model(self.config.keypoint_model, self.config)
+        self.coarse = build_detector(self.config.detector, self.config)
         self.tracker = Tracker(self.config.tracker)
         self.hmr = CameraFrameHmr(self.config.hmr)
         self._state: dict[int, _PersonState] = {}
@@ -325,8 +268,7 @@ class Stage1:
         self._rejected: list[FloatArray] = []
         self._rejected_at: list[tuple[FloatArray, int]] = []
         self._tile_rejected: list[tuple[FloatArray, int]] = []  # edge-tile finds rejected
-        self._strip_k = 0  # next entry of the strip schedule
-        self._tile_k = 0  # next entry of the edge-tile schedule
+        self.schedule = Schedule()  # where the next strip and edge tile are
         self.last_reprojection: dict[str, float] = {}
         self.last_joints_uv: dict[str, FloatArray] = {}
         # CPU seconds of the last step's phases: tracked (landmarks on carried-over ROIs),
@@ -342,10 +284,10 @@ class Stage1:
         self._from_coarse: set[int] = set()
 
     # ----------------------------------------------------------------------------- helpers
-    def _landmarks_at(self, rgb: np.ndarray, roi: PoseRoi) -> PoseLandmarks | None:
+    def _landmarks_at(self, rgb: np.ndarray, roi: PoseRoi) -> PersonKeypoints | None:
         self.work["landmark"] += 1
-        lm = self.landmarker.run(rgb, roi)
-        return lm if lm.pose_score >= self.config.min_pose_score else None
+        lm = self.keypoint_model.run(rgb, roi)
+        return lm if lm.score >= self.config.min_pose_score else None
 
     def _detect_then_landmarks(
         self,
@@ -354,8 +296,8 @@ class Stage1:
         cy: float,
         side: float,
         box: FloatArray | None = None,
-        known: list[PoseLandmarks] | None = None,
-    ) -> PoseLandmarks | None:
+        known: list[PersonKeypoints] | None = None,
+    ) -> PersonKeypoints | None:
         """BlazePose's detector on the square crop around (cx, cy), then the landmark model on
         the detection nearest the centre. With ``box`` (4,), only a detection whose hip centre
         lies inside the box counts (the crop is larger than the person and may hold someone
@@ -365,7 +307,7 @@ class Stage1:
         then be dropped as a duplicate, hiding the person looked for), and so is a landmark
         result that is the same person as a known one."""
         self.work["detector"] += 1
-        dets = self.detector.detect_crop(rgb, cx, cy, side)
+        dets = self.keypoint_model.detect_crop(rgb, cx, cy, side)
         if box is not None:
             dets = [
                 d for d in dets
@@ -376,7 +318,7 @@ class Stage1:
         if not dets:
             return None
         best = min(dets, key=lambda d: float(np.hypot(*(d.keypoints[0] - (cx, cy)))))
-        lm = self._landmarks_at(rgb, roi_from_detection(best))
+        lm = self._landmarks_at(rgb, self.keypoint_model.roi_from_detection(best))
         if lm is not None and box is not None and not _overlaps(lm, box):
             return None
         if lm is not None and known and self._is_known(lm, known):
@@ -389,9 +331,9 @@ class Stage1:
         cx: float,
         cy: float,
         side: float,
-        cands: list[PoseLandmarks],
+        cands: list[PersonKeypoints],
         cycle: int,
-    ) -> PoseLandmarks | None:
+    ) -> PersonKeypoints | None:
         """A new person in the square edge tile of ``side`` px at (cx, cy)? BlazePose's
         detector, then the landmark model on the detection nearest the centre that is not on a
         person found (``cands``) nor where a find was rejected within ``reject_memory`` x
@@ -402,35 +344,24 @@ class Stage1:
         old = [b for b, _ in self._tile_rejected]
         self.work["detector"] += 1
         dets = [
-            d for d in self.detector.detect_crop(rgb, cx, cy, side)
+            d for d in self.keypoint_model.detect_crop(rgb, cx, cy, side)
             if not _hip_on_known(d.keypoints[0], cands)
             and not any(iou_matrix(d.box[None], b[None])[0, 0] > 0.5 for b in old)
         ]  # fmt: skip
         if not dets:
             return None
         best = min(dets, key=lambda d: float(np.hypot(*(d.keypoints[0] - (cx, cy)))))
-        lm = self._landmarks_at(rgb, roi_from_detection(best))
+        lm = self._landmarks_at(rgb, self.keypoint_model.roi_from_detection(best))
         if lm is not None and self._is_known(lm, cands):
             return None
-        pb = None if lm is None else lm.body_box()
+        pb = None if lm is None else lm.box()
         if lm is None or pb is None or pb[3] - pb[1] < pb[2] - pb[0]:
             self._tile_rejected.append((best.box, now))
             return None
         return lm
 
-    def _is_known(self, lm: PoseLandmarks, known: list[PoseLandmarks]) -> bool:
+    def _is_known(self, lm: PersonKeypoints, known: list[PersonKeypoints]) -> bool:
         return any(_same_person(lm, k, self.config.duplicate_distance) for k in known)
-
-    def _coarse_strip(self, width: int) -> tuple[int, int]:
-        """Columns [x0, x1) of this frame's coarse-detector strip (the whole frame is
-        searched on the first frame and whenever nobody is tracked)."""
-        c = self.config
-        order = strip_order(c.coarse_every, c.border_visits)
-        k = order[self._strip_k % len(order)]
-        step = width / c.coarse_every
-        x0 = max(0, int(k * step) - c.strip_overlap)
-        x1 = min(width, int((k + 1) * step) + c.strip_overlap)
-        return x0, x1
 
     def _remember_rejected(self, boxes: list[FloatArray]) -> None:
         """Coarse boxes nobody was found in are skipped for ``reject_memory`` passes over
@@ -440,27 +371,27 @@ class Stage1:
         self._rejected_at = [
             (b, f)
             for b, f in self._rejected_at
-            if now - f < c.reject_memory * len(strip_order(c.coarse_every, c.border_visits))
+            if now - f < c.reject_memory * self.schedule.strip_cycle(c)
         ] + [(b, now) for b in boxes]
         self._rejected = [b for b, _ in self._rejected_at]
 
     def _landmarks_in_box(
         self, rgb: np.ndarray, box: FloatArray, loose: bool
-    ) -> PoseLandmarks | None:
+    ) -> PersonKeypoints | None:
         """Last resort when the detector does not fire (it keys on the face, so people seen
         from behind are often missed): the landmark model on an upright ROI built from the box
         itself, its pose flag deciding. ``loose``: a coarse-detector box (the person fills
         ``HogConfig.person_fraction`` of its height) rather than a person box."""
         h = float(box[3] - box[1])
-        frac = self.config.hog.person_fraction if loose else 1.0
+        frac = self.coarse.person_fraction if loose else 1.0
         person_h = frac * h
         top = float(box[1]) + (1.0 - frac) / 2.0 * h
         roi = PoseRoi(float(box[0] + box[2]) / 2, top + 0.55 * person_h, 1.35 * person_h, 0.0)
         return self._landmarks_at(rgb, roi)
 
     def _search_track(
-        self, rgb: np.ndarray, track: Track, pred: FloatArray, cands: list[PoseLandmarks]
-    ) -> PoseLandmarks | None:
+        self, rgb: np.ndarray, track: Track, pred: FloatArray, cands: list[PersonKeypoints]
+    ) -> PersonKeypoints | None:
         """Look for a lost (or slid) track around its predicted box ``pred`` (4,): for
         ``box_roi_s`` after the loss, the landmark model on an upright ROI built from the box
         (with ``search_with_detector``, BlazePose's detector on a crop of ``track_crop_scale``
@@ -481,8 +412,8 @@ class Stage1:
         return lm
 
     def _check_coarse_box(
-        self, rgb: np.ndarray, b: FloatArray, cands: list[PoseLandmarks]
-    ) -> tuple[PoseLandmarks | None, str]:
+        self, rgb: np.ndarray, b: FloatArray, cands: list[PersonKeypoints]
+    ) -> tuple[PersonKeypoints | None, str]:
         """Is there a new person in the coarse box ``b`` (4,)? BlazePose's detector on a crop
         of ``crop_scale`` (then ``crop_scale_retry``, unless 0) x its height, and the landmark
         model on the box (first with ``coarse_box_first``). ``cands``: people found so far this
@@ -493,7 +424,7 @@ class Stage1:
         cx, cy = (b[0] + b[2]) / 2, (b[1] + b[3]) / 2
         verdict = "nobody"
 
-        def in_box() -> PoseLandmarks | None:
+        def in_box() -> PersonKeypoints | None:
             nonlocal verdict
             lm = self._landmarks_in_box(rgb, b, loose=True)
             if lm is not None and (not _overlaps(lm, b) or self._is_known(lm, cands)):
@@ -520,9 +451,9 @@ class Stage1:
 
     def _candidates(
         self, rgb: np.ndarray, bgr: np.ndarray, frame_index: int
-    ) -> list[PoseLandmarks]:
+    ) -> list[PersonKeypoints]:
         c = self.config
-        cands: list[PoseLandmarks] = []
+        cands: list[PersonKeypoints] = []
         t0 = time.process_time()
         # 1a. known people: the ROI carried over from the last landmarks (mediapipe's tracking)
         time_s = self._time_s
@@ -533,7 +464,7 @@ class Stage1:
                 continue
             lm = None
             if st.landmarks is not None and st.last_frame == self._frames - 1:
-                roi = st.landmarks.next_roi()
+                roi = self.keypoint_model.next_roi(st.landmarks)
                 v = track.kf.x[4:6]
                 roi = PoseRoi(roi.cx + float(v[0]), roi.cy + float(v[1]), roi.side, roi.angle)
                 lm = self._landmarks_at(rgb, roi)
@@ -564,8 +495,7 @@ class Stage1:
         if first:
             boxes, _ = self.coarse.detect(bgr, None)
         else:
-            boxes, _ = self.coarse.detect(bgr, self._coarse_strip(bgr.shape[1]))
-            self._strip_k += 1
+            boxes, _ = self.coarse.detect(bgr, self.schedule.next_strip(c, bgr.shape[1]))
         self.work["hog_kpx"] += self.coarse.last_area_px / 1000.0
         t3 = time.process_time()
         known = np.array([person_box(lm, c.box_pad) for lm in cands]).reshape(-1, 4)
@@ -573,7 +503,7 @@ class Stage1:
         self.coarse_outcomes = []
         self._from_coarse = set()
         for b in boxes:
-            if len(known) and _covered(b, known, c.hog.person_fraction, c.covered_height_tol):
+            if len(known) and _covered(b, known, self.coarse.person_fraction, c.covered_height_tol):
                 self.coarse_outcomes.append((b, "covered"))
                 continue
             if any(iou_matrix(b[None], r[None])[0, 0] > 0.8 for r in self._rejected):
@@ -592,20 +522,17 @@ class Stage1:
         if (
             c.edge_tiles_every > 0
             and self._frames % c.edge_tiles_every == 0
-            and self._tile_affordable(len(cands))
+            and self.schedule.tile_affordable(c, self.work, len(cands))
         ):
-            tiles = edge_tiles(wid, hgt, c.edge_tile_side)
-            order = strip_order(len(tiles), c.border_visits)  # the corners more often
-            tcx, tcy, side = tiles[order[self._tile_k % len(order)]]
-            self._tile_k += 1
-            lm = self._edge_tile(rgb, tcx, tcy, side, cands, len(order) * c.edge_tiles_every)
+            tcx, tcy, side, visits = self.schedule.next_tile(c, wid, hgt)
+            lm = self._edge_tile(rgb, tcx, tcy, side, cands, visits * c.edge_tiles_every)
             if lm is not None:
                 cands.append(lm)
         t4e = time.process_time()
         # 3. de-duplicate: same person if the limb landmarks coincide (boxes alone would merge
         # two people walking side by side); keep the higher pose score
-        cands.sort(key=lambda lm: -lm.pose_score)
-        kept: list[PoseLandmarks] = []
+        cands.sort(key=lambda lm: -lm.score)
+        kept: list[PersonKeypoints] = []
         for lm in cands:
             if any(_same_person(lm, other, c.duplicate_distance) for other in kept):
                 continue
@@ -619,24 +546,13 @@ class Stage1:
         }  # fmt: skip
         return kept[: c.max_people]
 
-    def _tile_affordable(self, people: int) -> bool:
-        """The edge-tile gate (``edge_tile_budget_ms``): with ``people`` found so far, would a
-        tile visit keep this frame's nominal cost (``work_costs``) within budget? With nobody
-        found it always runs: no one's cost rises, and in an empty view a person walking in
-        from below is found by nothing else."""
-        c = self.config
-        if c.edge_tile_budget_ms <= 0 or people == 0:
-            return True
-        w = c.work_costs
-        return w.price(self.work, people) + w.tile_ms <= c.edge_tile_budget_ms * people
-
-    def _split_pairs(self, rgb: np.ndarray, people: list[PoseLandmarks]) -> list[PoseLandmarks]:
+    def _split_pairs(self, rgb: np.ndarray, people: list[PersonKeypoints]) -> list[PersonKeypoints]:
         """Two people side by side often give one skeleton over both (a box too wide for one
         person). For such a box the landmark model is run on an upright ROI at its left and at
         its right end; when both hold a person, and they are two different people, they
         replace the wide one (the other of the pair then gets a track of its own)."""
         c = self.config
-        out: list[PoseLandmarks] = []
+        out: list[PersonKeypoints] = []
         for i, lm in enumerate(people):
             b = person_box(lm, c.box_pad)
             h = float(b[3] - b[1])
@@ -685,7 +601,7 @@ class Stage1:
             feat = appearance_feature(bgr, upper, lower)
             confirmed = self.config.confirm_coarse and id(lm) in self._from_coarse
             box = person_box(lm, self.config.box_pad)
-            dets.append(Detection(box, lm.pose_score, feat, i, confirmed))
+            dets.append(Detection(box, lm.score, feat, i, confirmed))
         tracks = self.tracker.update(dets, stamp_ns * 1e-9)
         for t in self.tracker.tracks:
             if _uid(t) not in self._state:
@@ -706,20 +622,20 @@ class Stage1:
         return out
 
     def _observation(
-        self, t: Track, cands: list[PoseLandmarks], k: CameraIntrinsics
+        self, t: Track, cands: list[PersonKeypoints], k: CameraIntrinsics
     ) -> PersonObservation:
         c = self.config
         st = self._state[_uid(t)]
         n_kp = 17 if c.keypoint_format == KeypointFormat.COCO17 else 18
         if t.visible:
             lm = cands[t.payload_index]
-            kp = keypoints_coco17(lm) if n_kp == 17 else keypoints_openpose18(lm)
+            kp = keypoints_in_format(lm, c.keypoint_format)
             st.hmr = self.hmr.fit(t.track_id, lm, k)
             res = st.hmr
             self.last_reprojection[t.track_id] = res.reprojection_px
             self.last_joints_uv[t.track_id] = project(res.joints, k)
             return PersonObservation(
-                track_id=t.track_id, visible=True, confidence=float(lm.pose_score),
+                track_id=t.track_id, visible=True, confidence=float(lm.score),
                 bbox=t.last_box.copy(), keypoint_format=c.keypoint_format, keypoints_2d=kp,
                 body_pose=res.body_pose, root_orient=res.root_orient,
                 root_position=res.root_position, betas=res.betas, joints_3d=res.joints,
@@ -752,27 +668,26 @@ def _uid(t: Track) -> int:
     return t.uid
 
 
-def _same_person(a: PoseLandmarks, b: PoseLandmarks, frac: float) -> bool:
+def _same_person(a: PersonKeypoints, b: PersonKeypoints, frac: float) -> bool:
     """Median distance of the 12 limb landmarks below ``frac`` x a's box height."""
-    idx = [11, 12, 13, 14, 15, 16, 23, 24, 25, 26, 27, 28]
-    d = np.linalg.norm(a.image_xyz[idx, :2] - b.image_xyz[idx, :2], axis=1)
-    box = a.body_box()
+    d = np.linalg.norm(a.uv[a.index(LIMB_NAMES)] - b.uv[b.index(LIMB_NAMES)], axis=1)
+    box = a.box()
     return bool(np.median(d) < frac * max(float(box[3] - box[1]), 1.0))
 
 
-def _hip_on_known(hip: FloatArray, known: list[PoseLandmarks], frac: float = 0.15) -> bool:
+def _hip_on_known(hip: FloatArray, known: list[PersonKeypoints], frac: float = 0.15) -> bool:
     """A detection's hip centre (2,) lies within ``frac`` x height of a known person's."""
     for k in known:
-        b = k.body_box()
-        kh = k.image_xyz[[23, 24], :2].mean(0)
+        b = k.box()
+        kh = k.uv[k.index(_HIPS)].mean(0)
         if float(np.hypot(*(hip - kh))) < frac * max(float(b[3] - b[1]), 1.0):
             return True
     return False
 
 
-def _overlaps(lm: PoseLandmarks, box: FloatArray) -> bool:
+def _overlaps(lm: PersonKeypoints, box: FloatArray) -> bool:
     """The landmarks' hip centre lies inside ``box`` (4,)."""
-    hip = lm.image_xyz[[23, 24], :2].mean(0)
+    hip = lm.uv[lm.index(_HIPS)].mean(0)
     return bool(box[0] <= hip[0] <= box[2] and box[1] <= hip[1] <= box[3])
 
 
@@ -801,3 +716,8 @@ def _covered(
     inside &= np.abs(cx - (known[:, 0] + known[:, 2]) / 2) <= max_dx * kh
     ratio = kh / max(person_fraction * float(box[3] - box[1]), 1.0)
     return bool(np.any(inside & (ratio <= height_tol) & (ratio >= 1.0 / height_tol)))
+
+
+_SHOULDERS = ("left_shoulder", "right_shoulder")
+_HIPS = ("left_hip", "right_hip")
+_KNEES = ("left_knee", "right_knee")

@@ -14,7 +14,8 @@ from glamr_core.perception.hmr import (
     project,
     swing_ik,
 )
-from glamr_core.perception.landmarks import PoseLandmarks, PoseRoi
+from glamr_core.perception.landmarks import PoseLandmarks, PoseRoi, blazepose_keypoints
+from glamr_core.perception.seams import PersonKeypoints
 from glamr_core.types import CameraIntrinsics
 
 
@@ -94,7 +95,7 @@ def test_fit_recovers_camera_frame_body() -> None:
         t = np.array([rng.uniform(-2, 2), rng.uniform(-0.5, 0.5), rng.uniform(8, 14)])
         joints_cam = p + t
         lm = _synthetic_landmarks(joints_cam, k, rng, noise_px=0.5)
-        res = hmr.fit(f"p{trial}", lm, k)
+        res = hmr.fit(f"p{trial}", blazepose_keypoints(lm), k)
         limbs = list(LIMB_JOINTS)
         err3d = np.linalg.norm(res.joints[limbs] - joints_cam[limbs], axis=1)
         assert res.reprojection_px < 2.0
@@ -146,3 +147,44 @@ def test_fast_pieces_match_the_general_ones() -> None:
     assert np.abs(rots - np.stack([_rodrigues(x) for x in v])).max() < 1e-12
     ref = np.stack([cv2.Rodrigues(r)[0].reshape(3) for r in rots])
     assert np.abs(_log_many(rots) - ref).max() < 1e-7
+
+
+def test_fit_reads_keypoints_by_name_not_by_position() -> None:
+    """The same person's keypoints in another order (and with extra points) give the same
+    camera-frame SMPL to the bit; no 3D keypoints, or a missing limb point: InputDataError."""
+    import dataclasses
+
+    import pytest
+
+    from glamr_core.errors import InputDataError
+
+    rng = np.random.default_rng(5)
+    model = default_joint_model(None)
+    k = CameraIntrinsics.default_for(768, 576)
+    _, p = forward_kinematics(_random_pose(rng, 0.25), model.rest_joints(np.zeros(10)))
+    flip = _rodrigues(np.array([np.pi, 0, 0]))
+    kp = blazepose_keypoints(_synthetic_landmarks(p @ flip.T + [0.3, 0.1, 10.0], k, rng, 0.5))
+    order = rng.permutation(len(kp.names))
+    extra = np.array([[1.0, 2.0]])
+    shuffled = PersonKeypoints(
+        names=(*[kp.names[i] for i in order], "something_else"),
+        uv=np.concatenate([kp.uv[order], extra]),
+        confidence=np.concatenate([kp.confidence[order], [0.5]]),
+        score=kp.score,
+        world=np.concatenate([kp.world[order], np.zeros((1, 3))]),  # type: ignore[index]
+    )
+    a = CameraFrameHmr(joint_model=model).fit("a", kp, k)
+    b = CameraFrameHmr(joint_model=model).fit("a", shuffled, k)
+    for field in ("body_pose", "root_orient", "root_position", "betas", "joints"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
+    assert a.reprojection_px == b.reprojection_px
+    hmr = CameraFrameHmr(joint_model=model)
+    with pytest.raises(InputDataError, match="3D keypoints"):
+        hmr.fit("a", dataclasses.replace(kp, world=None), k)
+    keep = [i for i, n in enumerate(kp.names) if n != "left_knee"]
+    no_knee = PersonKeypoints(
+        tuple(kp.names[i] for i in keep), kp.uv[keep], kp.confidence[keep], kp.score,
+        kp.world[keep],  # type: ignore[index]
+    )  # fmt: skip
+    with pytest.raises(InputDataError, match="left_knee"):
+        hmr.fit("a", no_knee, k)

@@ -7,7 +7,8 @@ from collections import Counter
 import numpy as np
 import pytest
 
-from glamr_core.perception.stage1 import Stage1Config, _covered, edge_tiles, strip_order
+from glamr_core.perception.schedule import edge_tiles, strip_order
+from glamr_core.perception.stage1 import Stage1Config, _covered
 from glamr_core.perception.tracker import iou_matrix
 
 
@@ -107,3 +108,25 @@ def test_dither_is_small_seeded_and_clipped() -> None:
     assert d.min() == -1 and d.max() == 1 and abs(d.mean()) < 0.05
     with pytest.raises(InputDataError):
         list(dither(iter(frames), 0, amplitude=-1))
+
+
+def test_schedule_walks_the_strips_and_tiles_in_strip_order() -> None:
+    """Schedule.next_strip / next_tile: one step of strip_order per call, wrapping around; the
+    strips overlap by strip_overlap and stay inside the image."""
+    from glamr_core.perception.schedule import Schedule
+
+    c = Stage1Config()
+    sched = Schedule()
+    order = strip_order(c.coarse_every, c.border_visits)
+    assert Schedule.strip_cycle(c) == len(order) == 8
+    step = 768 / c.coarse_every
+    for k in order + order[:2]:
+        x0, x1 = sched.next_strip(c, 768)
+        assert x0 == max(0, int(k * step) - c.strip_overlap)
+        assert x1 == min(768, int((k + 1) * step) + c.strip_overlap)
+    assert sched.strip_k == len(order) + 2 and sched.tile_k == 0
+    tiles = edge_tiles(768, 576, c.edge_tile_side)
+    t_order = strip_order(len(tiles), c.border_visits)
+    for k in t_order:
+        cx, cy, side, visits = sched.next_tile(c, 768, 576)
+        assert (cx, cy, side) == tiles[k] and visits == len(t_order)

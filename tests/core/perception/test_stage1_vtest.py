@@ -13,7 +13,8 @@ from glamr_core.errors import ConfigError, InputDataError
 from glamr_core.paths import data_dir, repo_root
 from glamr_core.perception.gt_tool import score
 from glamr_core.perception.models import FETCH_COMMAND, POSE_LANDMARK_FULL, default_model_dir
-from glamr_core.perception.stage1 import Stage1, Stage1Config, WorkCosts, edge_tiles
+from glamr_core.perception.schedule import Schedule, WorkCosts, edge_tiles
+from glamr_core.perception.stage1 import Stage1, Stage1Config
 from glamr_core.perception.video import iter_frames, run_bag, run_video
 from glamr_core.types import CameraIntrinsics, FrameObservations, KeypointFormat
 
@@ -136,7 +137,7 @@ def test_edge_tile_finds_a_person_walking_in_from_below_and_rejects_a_flat_objec
     tiles = edge_tiles(768, 576, stage.config.edge_tile_side)
     lm = stage._edge_tile(rgb, *tiles[-1], [], 6)
     assert lm is not None
-    x0, y0, x1, y1 = lm.body_box()
+    x0, y0, x1, y1 = lm.box()
     assert 700 < (x0 + x1) / 2 < 766 and y1 > 540 and y1 - y0 > 80  # the man (GT 705-766)
     assert stage._edge_tile(rgb, *tiles[-1], [lm], 6) is None  # already found: skipped
     assert stage._edge_tile(rgb, *tiles[0], [], 6) is None
@@ -156,20 +157,20 @@ def test_edge_tile_gate_skips_visits_over_budget_and_keeps_their_turn() -> None:
     stage = Stage1(Stage1Config(edge_tiles_every=1, edge_tile_budget_ms=1.0))
     for i, bgr in enumerate(frames):
         stage.step(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), i * 100_000_000, i, k)
-        assert stage._tile_k == 0 and stage.timings["edge"] < 1e-4
+        assert stage.schedule.tile_k == 0 and stage.timings["edge"] < 1e-4
         assert stage.work["landmark"] >= 2 and stage.work["hog_kpx"] > 50  # 3 people, a strip
     stage.config = Stage1Config(edge_tiles_every=1, edge_tile_budget_ms=0.0)
     stage.step(cv2.cvtColor(frames[0], cv2.COLOR_BGR2RGB), 300_000_000, 3, k)
-    assert stage._tile_k == 1  # the first tile in the schedule, not the fourth
+    assert stage.schedule.tile_k == 1  # the first tile in the schedule, not the fourth
     assert stage.work["detector"] >= 1  # the tile's detector run is counted
     # the gate's arithmetic with the nominal costs
     w = WorkCosts(frame_ms=5, landmark_ms=10, detector_ms=10, hog_ms_per_kpx=0.1, person_ms=2)
-    stage.config = Stage1Config(edge_tiles_every=1, edge_tile_budget_ms=30.0, work_costs=w)
-    stage.work = {"landmark": 3, "detector": 0, "hog_kpx": 200.0}
+    cfg = Stage1Config(edge_tiles_every=1, edge_tile_budget_ms=30.0, work_costs=w)
+    work = {"landmark": 3, "detector": 0, "hog_kpx": 200.0}
     assert w.tile_ms == 13.0
     # 5 + 30 + 20 + 2 n + 13 = 68 + 2 n against 30 n
-    assert not stage._tile_affordable(2) and stage._tile_affordable(3)
-    assert stage._tile_affordable(0)  # nobody found yet: nobody's cost rises
+    assert not Schedule.tile_affordable(cfg, work, 2) and Schedule.tile_affordable(cfg, work, 3)
+    assert Schedule.tile_affordable(cfg, work, 0)  # nobody found yet: nobody's cost rises
     with pytest.raises(ConfigError):
         Stage1Config(edge_tile_budget_ms=-1.0)
     with pytest.raises(ConfigError):
@@ -200,3 +201,55 @@ def test_ceiling_tells_what_each_way_of_finding_people_can_find(tmp_path: Path) 
         assert ("any_of_those" in r["found"]) == (r["id"] != "paper_talker")
         assert "roi_grid" in r["found"]
     assert "Found by none of the first three: 39 paper_talker" in out.with_suffix(".md").read_text()
+
+
+class _FixedBoxes:
+    """A stand-in for a new person detector: it 'sees' fixed boxes (tight, person_fraction 1),
+    those whose centre lies in the strip asked for."""
+
+    person_fraction = 1.0
+
+    def __init__(self, boxes: np.ndarray) -> None:
+        self.boxes = np.asarray(boxes, dtype=float).reshape(-1, 4)
+        self.last_area_px = 0
+        self.calls: list[tuple[int, int] | None] = []
+
+    def detect(
+        self, image: np.ndarray, columns: tuple[int, int] | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        assert image.ndim == 3 and image.dtype == np.uint8
+        self.calls.append(columns)
+        b = self.boxes
+        if columns is not None:
+            cx = (b[:, 0] + b[:, 2]) / 2
+            b = b[(cx >= columns[0]) & (cx < columns[1])]
+        return b.copy(), np.ones(len(b))
+
+
+def test_a_person_detector_registered_by_name_drives_stage1(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The detector seam: a new detector is one class plus one DETECTORS entry, and Stage I
+    built with its name proposes new people from its boxes alone. On vtest frame 0 (edge tiles
+    off, so nothing else proposes anyone), the three people's true boxes (tests/data/vtest_gt)
+    give those three people, with ids at once; no boxes give nobody."""
+    from glamr_core.perception import seams
+    from glamr_core.perception.tracker import iou_matrix
+
+    gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
+    true = np.array([p["box"] for p in gt["frames"]["0"]], dtype=float)
+    monkeypatch.setitem(seams.DETECTORS, "fixed", lambda config: _FixedBoxes(true))
+    monkeypatch.setitem(seams.DETECTORS, "blind", lambda config: _FixedBoxes(np.zeros((0, 4))))
+    frames = [cv2.cvtColor(f, cv2.COLOR_BGR2RGB) for f in iter_frames(VIDEO, 2)]
+    k = CameraIntrinsics.default_for(768, 576)
+    for name, want in (("fixed", 3), ("blind", 0)):
+        stage = Stage1(Stage1Config(detector=name, edge_tiles_every=0))
+        assert isinstance(stage.coarse, _FixedBoxes)
+        seen = [p.bbox for p in stage.step(frames[0], 0, 0, k).people if p.visible]
+        assert len(seen) == want, (name, seen)
+        if want:
+            assert (iou_matrix(true, np.array(seen)).max(axis=1) >= 0.5).all()
+        stage.step(frames[1], 100_000_000, 1, k)
+        assert stage.coarse.calls[0] is None  # the first frame: the whole frame
+        # frame 1: a strip while people are tracked, else the whole frame again
+        assert len(stage.coarse.calls) == 2 and (stage.coarse.calls[1] is None) == (want == 0)
