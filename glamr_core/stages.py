@@ -41,6 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from glamr_core import geometry as geo
+from glamr_core import kinematics
 from glamr_core.body_model import BodyModel
 from glamr_core.config import (
     GlamrConfig,
@@ -92,25 +93,6 @@ FloatArray = npt.NDArray[np.float64]
 
 WEIGHTS_DIR = repo_root() / "glamr_core" / "weights"
 """Where trained stage II / III weights are looked for by default."""
-
-
-def fk_identity_root(rest: FloatArray, body_pose: FloatArray) -> FloatArray:
-    """Joints (24, 3) of one pose (23, 3) with identity root orientation and the pelvis at its
-    rest position, from the rest joints (24, 3) of a shape: a numpy kinematic chain (equal to
-    the body model's FK to 1e-15, several times cheaper per single frame)."""
-    import cv2
-
-    from glamr_core.types import SMPL_PARENTS
-
-    pose = np.asarray(body_pose, np.float64)
-    g_R = [np.eye(3)]
-    g_t = [rest[0]]
-    for j in range(1, 24):
-        par = SMPL_PARENTS[j]
-        R, _ = cv2.Rodrigues(pose[j - 1].reshape(3, 1))
-        g_R.append(g_R[par] @ R)
-        g_t.append(g_R[par] @ (rest[j] - rest[par]) + g_t[par])
-    return np.stack(g_t)
 
 
 def rotation_to_axis_angle(R: FloatArray) -> FloatArray:
@@ -460,10 +442,10 @@ class TrajectoryStage:
         return s
 
     def _joints(self, body_pose: FloatArray) -> FloatArray:
-        """Stage III input of one pose (23, 3): the mean shape's joints (fk_identity_root)."""
+        """Stage III input of one pose (23, 3): the mean shape's joints (glamr_core.kinematics)."""
         if self._rest0 is None:
             self._rest0 = np.asarray(self.body_model.rest_joints(), np.float64)
-        j = fk_identity_root(self._rest0, body_pose)[None]
+        j = kinematics.joints(self._rest0, body_pose)[None]
         out: FloatArray = trajectory_input(j)[0].reshape(-1)
         return out
 
@@ -637,7 +619,7 @@ class OptimizerStage:
     def joints_local(self, body_pose: FloatArray, betas: FloatArray) -> FloatArray:
         """Joints (24, 3) of one pose (23, 3) and shape betas (B,) in the root frame, pelvis at 0
         (identity root): the rest joints of the shape by the model's joint regressor, then the
-        numpy kinematic chain (fk_identity_root; equal to BodyModel.joints to 1e-15, several
+        numpy kinematic chain (glamr_core.kinematics; equal to BodyModel.joints to 1e-15, several
         times cheaper for one frame)."""
         if self._shape is None:
             self._shape = (self.body_model.J_template.detach().cpu().double().numpy(),
@@ -652,7 +634,7 @@ class OptimizerStage:
             )
         b[: min(nb, given.size)] = given[:nb]
         rest = jt + js @ b
-        out: FloatArray = fk_identity_root(rest, body_pose) - rest[0]
+        out: FloatArray = kinematics.joints(rest, body_pose) - rest[0]
         return out
 
     def person_inputs(self, pts: list[PersonTrajectory]) -> list[PersonFrameInput]:

@@ -252,9 +252,9 @@ class CameraMotionEstimator:
 
 class WithCameraMotion:
     """An image stage (e.g. glamr_core.perception.stage1.Stage1) whose frames also carry the
-    camera rotation from the background (``FrameObservations.camera_delta``); it has the
-    ``step`` of glamr_core.pipeline.ImageStage, so
-    ``StreamingPipeline(stage1=WithCameraMotion(Stage1()))`` runs stages I-IV with E_vo."""
+    camera rotation from the background (``FrameObservations.camera_delta``), as the
+    tracker_hmr node publishes it; its frames fed to glamr_core.stages.StreamingChain run
+    stages I-IV in process with E_vo."""
 
     def __init__(self, inner: object, config: CameraMotionConfig | None = None) -> None:
         self.inner = inner

@@ -40,6 +40,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from glamr_core import kinematics
 from glamr_core.body_model import load_smpl_arrays, resolve_model_path
 from glamr_core.errors import InputDataError, ModelError
 from glamr_core.keypoints import BLAZEPOSE33_NAMES, BLAZEPOSE_TO_SMPL_DIRECT
@@ -165,19 +166,11 @@ def forward_kinematics(local: FloatArray, rest: FloatArray) -> tuple[FloatArray,
     """local (24, 3, 3) rotations, rest (24, 3) joints -> global rotations (24, 3, 3) and
     joints (24, 3) with the pelvis at the origin.
 
-    Batched over the tree's depth levels (8 for SMPL) instead of joint by joint: the same
-    products, about 3x faster at batch 1.
+    The project's one SMPL-24 chain (glamr_core.kinematics, batched over the tree's depth
+    levels) with the pelvis at the origin.
     """
-    g = np.empty_like(local)
-    p = np.empty_like(rest)
-    g[0] = local[0]
-    p[0] = 0.0
-    off = rest - rest[_PARENT0]
-    for idx, par in _FK_LEVELS:
-        gp = g[par]
-        g[idx] = gp @ local[idx]
-        p[idx] = p[par] + (gp @ off[idx][:, :, None])[:, :, 0]
-    return g, p
+    pose = kinematics.forward_kinematics(rest, local, root_position=np.zeros(3))
+    return pose.rotations, pose.joints
 
 
 def smpl_targets(world: FloatArray, rest: FloatArray) -> FloatArray:
@@ -615,20 +608,6 @@ _BONE_B = np.array([b for _, b in SHAPE_BONES])
 _PARENT0 = np.array([max(q, 0) for q in SMPL_PARENTS])
 
 
-def _fk_levels() -> list[tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]]:
-    """(joints, their parents) per depth of the SMPL tree, root excluded."""
-    depth = [0] * 24
-    for j in range(1, 24):
-        depth[j] = depth[SMPL_PARENTS[j]] + 1
-    levels = []
-    for d in range(1, max(depth) + 1):
-        idx = [j for j in range(24) if depth[j] == d]
-        par = [SMPL_PARENTS[j] for j in idx]
-        levels.append((np.array(idx, dtype=np.intp), np.array(par, dtype=np.intp)))
-    return levels
-
-
-_FK_LEVELS = _fk_levels()
 _CHILDREN: dict[int, list[int]] = {j: [] for j in range(24)}
 for _j in range(1, 24):
     _CHILDREN[SMPL_PARENTS[_j]].append(_j)

@@ -140,6 +140,15 @@ tracker_hmr:
       person_ms: 3.0
       # fraction of tile visits that also run the landmark model.
       tile_landmark_share: 0.3
+    # which person detector proposes new people on the strips, by its name in ``seams.DETECTORS``
+    # ("hog", the default: OpenCV's HOG people detector with ``hog``); a
+    # :class:`~glamr_core.perception.seams.PersonDetector`.
+    detector: hog
+    # which keypoint model finds each person's keypoints, by its name in ``seams.KEYPOINT_MODELS``
+    # ("blazepose", the default: BlazePose's detector on crops and its landmark model
+    # ``landmark_model``); a :class:`~glamr_core.perception.seams.KeypointModel`. The camera-frame
+    # SMPL fit needs its 3D keypoints.
+    keypoint_model: blazepose
     # BlazePose model folder (None: the default cache). (empty: none)
     model_dir: ''
     hog:

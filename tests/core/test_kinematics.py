@@ -82,28 +82,6 @@ def test_pose_forms_agree(model: BodyModel) -> None:
         np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
 
 
-def test_equals_stages_fk_identity_root_single_frames(model: BodyModel) -> None:
-    from glamr_core.stages import fk_identity_root
-
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        rest = model.rest_joints(rng.normal(0, 1.5, model.num_betas))
-        pose = rng.normal(0, 0.8, (23, 3))
-        np.testing.assert_allclose(K.joints(rest, pose), fk_identity_root(rest, pose), atol=1e-12)
-
-
-def test_equals_hmr_level_batched_fk(model: BodyModel) -> None:
-    from glamr_core.perception.hmr import forward_kinematics as hmr_fk
-
-    rng = np.random.default_rng(4)
-    rest = model.rest_joints(rng.normal(0, 1.5, model.num_betas))
-    local = geo.axis_angle_to_matrix(rng.normal(0, 0.8, (24, 3)))
-    g, p = hmr_fk(local, rest)
-    got = K.forward_kinematics(rest, local, root_position=np.zeros(3))
-    np.testing.assert_allclose(got.rotations, g, atol=1e-13)
-    np.testing.assert_allclose(got.joints, p, atol=1e-13)
-
-
 def test_axis_angle_to_matrix_matches_geometry_including_tiny_angles() -> None:
     rng = np.random.default_rng(5)
     aa = np.concatenate(
