@@ -74,19 +74,27 @@ print(json.dumps({"frames": k, "people": sum(len(f.people) for f in obs) / max(k
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--base", required=True, help="commit to compare against")
+    ap.add_argument("--new", default=None,
+                    help="commit to measure (default: the working tree; a commit is exported "
+                    "like the base, so edits made while it runs do not leak in)")
     ap.add_argument("--frames", type=int, default=300, help="first N frames per input (0 = all)")
     ap.add_argument("--sequences", nargs="*", default=None, help="suite sequences (default all)")
     ap.add_argument("--obs-bag", type=Path, default=None, help="also this recorded stream")
     ap.add_argument("--out", type=Path, default=None, help="write OUT.md / OUT.json")
     a = ap.parse_args()
-    sha = subprocess.check_output(["git", "rev-parse", "--short", a.base], cwd=ROOT, text=True)
-    sha = sha.strip()
-    base = ROOT / "build" / "speed_base" / sha
-    if not (base / "glamr_core").is_dir():
-        base.mkdir(parents=True, exist_ok=True)
-        arc = subprocess.run(["git", "archive", sha, "glamr_core"], cwd=ROOT, check=True,
-                             capture_output=True).stdout  # fmt: skip
-        subprocess.run(["tar", "-x", "-C", str(base)], input=arc, check=True)
+    def export(commit: str) -> tuple[str, Path]:
+        sha = subprocess.check_output(["git", "rev-parse", "--short", commit], cwd=ROOT,
+                                      text=True).strip()  # fmt: skip
+        tree = ROOT / "build" / "speed_base" / sha
+        if not (tree / "glamr_core").is_dir():
+            tree.mkdir(parents=True, exist_ok=True)
+            arc = subprocess.run(["git", "archive", sha, "glamr_core"], cwd=ROOT, check=True,
+                                 capture_output=True).stdout  # fmt: skip
+            subprocess.run(["tar", "-x", "-C", str(tree)], input=arc, check=True)
+        return sha, tree
+
+    sha, base = export(a.base)
+    new_sha, new_tree = export(a.new) if a.new else ("working tree", ROOT)
     sys.path.insert(0, str(ROOT))
     from glamr_core.synth.suite import default_suite_dir, suite_specs
 
@@ -102,7 +110,7 @@ def main() -> int:
 
     for name, src, what in inputs:
         row: dict[str, object] = {"input": name}
-        for label, tree in (("base", base), ("new", ROOT)):
+        for label, tree in (("base", base), ("new", new_tree)):
             env = dict(os.environ, PYTHONPATH=str(tree))
             dump = tmp / f"{label}.npz"
             load = os.getloadavg()[0]
@@ -141,7 +149,8 @@ def main() -> int:
     if a.out:
         cmd = "scripts/speed_before_after.py " + " ".join(sys.argv[1:])
         md = ["# Streaming stages II-IV, node configuration: base commit vs working tree", "",
-              f"Command: `{cmd}` (base {sha}; {platform.processor() or platform.machine()}, "
+              f"Command: `{cmd}` (base {sha}, new {new_sha}; "
+              f"{platform.processor() or platform.machine()}, "
               f"{os.cpu_count()} cores, load average per run in the .json)", "",
               "CPU ms per input frame (thread CPU time of each stage's step/flush, one torch "
               "thread), the first "
