@@ -38,7 +38,7 @@ class EnergyWeights:
     traj_sigma: float | None = 0.5
     """Geman-McClure scale on each E_traj residual component (6D units); None = plain least
     squares (the paper). 0.5 (about 30 deg) downweights stage I's front/back orientation
-    flips: measured on orbit_1p (15 s, oracle stage III) G-MPJPE 517 -> 169 mm."""
+    flips (docs/optimizer.md, "Why the defaults")."""
 
     w_psi: tuple[float, float, float, float, float] = (3.0, 10.0, 1e4, 5.0, 1e4)
     """E_reg weights for (dx, dy, z, dphi, eta); the residuals are scaled by ``fps_scale``."""
@@ -48,14 +48,13 @@ class EnergyWeights:
     low weight lets the observations at both ends of the gap bend it (1 = the paper). The
     causal smoother uses its own value (CausalConfig.reg_hidden_factor): it commits a gap's
     frames before the gap's end is seen. Chosen on validation draws of suite v2
-    (docs/optimizer.md "Session 4")."""
+    (docs/optimizer.md, "Why the defaults")."""
     reg_hidden_ramp: float = 0.0
     """Frames over which the hidden-frame E_reg weight falls from 1 to ``reg_hidden_factor``
     with the distance d to the person's nearest visible frame in the window:
     ``f + (1 - f) exp(-d / ramp)`` (the invented motion is surer near the observations).
-    0 = a step: every hidden frame weighs ``reg_hidden_factor`` (the default: on the validation
-    draws, batch G-MPJPE seed 7 / 8 was 782 / 751 mm with the step, 908 / 652 with a 10-frame
-    ramp, 967 / 702 with 30)."""
+    0 = a step: every hidden frame weighs ``reg_hidden_factor`` (the default; ramps were worse
+    on the validation draws: docs/optimizer.md, "Why the defaults")."""
     fps_scale: float = 30.0
     """Egocentric residuals are multiplied by this (per-frame steps -> per-second), as in the
     reference code."""
@@ -78,16 +77,14 @@ class EnergyWeights:
     cam_gap_factor: float = 1.0
     """Multiplier of the camera acceleration weights at frames where nobody is visible
     (< 1 lets the camera re-lock with a bend inside an unobserved stretch instead of dragging
-    the people). 1 since session 4: with the learned stage III, whose path through a long gap
-    reads invented motion, a camera that stays smooth through the gap is the better guess
-    (validation draws of suite v2, docs/optimizer.md "Session 4"). With the oracle stage III,
-    1e-4 was better (causal G-MPJPE orbit_1p 473 -> 177, pan_2p 679 -> 244 mm, 20 s)."""
+    the people). 1: with the learned stage III, whose path through a long gap reads invented
+    motion, a camera that stays smooth through the gap is the better guess (docs/optimizer.md,
+    "Why the defaults")."""
     cam_w_hold: float = 0.0
     """First-difference penalty (times fps) on the camera at frames where nobody is visible:
     the paper's "hold the last value when nobody is visible" as a prior, so that a gap without
-    observations does not extrapolate the camera at constant velocity. 0 by default: measured
-    on pan_2p (a 4 s stretch with nobody visible while the camera pans) weight 1 raised the
-    batch G-MPJPE from 250 to 870 mm; the true camera keeps moving."""
+    observations does not extrapolate the camera at constant velocity. 0 by default: a real
+    camera keeps moving while nobody is visible (docs/optimizer.md, "Why the defaults")."""
 
     kp_sigma: float = 100.0
     """Geman-McClure scale in pixels for E_2D (reference code: 100)."""
@@ -105,11 +102,10 @@ class EnergyWeights:
     motion): ``|6D(R_world_cam(t-1)^T R_world_cam(t)) - 6D(D_t)|^2`` per frame with a measured
     background rotation D_t (glamr_core.types.CameraDelta, stage I's
     glamr_core.perception.camera_motion). On whenever frames carry measurements (image input);
-    observation-level input has none, so the term is absent there. 0 disables it. Measured on
-    the demo bag (causal, in process, with ``vo_hold_weight`` equal): 1e9 -> 1.9 deg median
-    camera rotation error, 1e10 -> 0.24, 1e11 -> 0.03 (58 deg without the term): the people's
-    2D / trajectory terms pull the camera with forces that only a stiff term resists; the
-    measurement itself is good to about 0.002 deg per frame there (docs/optimizer.md)."""
+    observation-level input has none, so the term is absent there. 0 disables it. Stiff, because
+    the people's 2D / trajectory terms pull the camera with forces that only a stiff term
+    resists, and the measurement is far better than they are (docs/optimizer.md, "Why the
+    defaults")."""
     vo_sigma: float | None = 0.05
     """Geman-McClure scale on each E_vo residual component (6D units, about 2 deg): a wrong
     measurement (a cut, a moving background) is downweighted; None = plain least squares."""
@@ -182,9 +178,8 @@ class SolverConfig:
     the start of a solve."""
     blas_threads: int | None = 1
     """Threads the BLAS library (OpenBLAS under numpy / scipy) may use during a solve; None
-    leaves the library's setting. 1 by default: measured on the shared 2-core machine, the
-    threaded banded Cholesky of a 4-person window (1350 unknowns) took 0.5-2.7 s per call
-    under load against 1-2 ms on one thread."""
+    leaves the library's setting. 1 by default: threaded BLAS on these small banded systems is
+    orders of magnitude slower under load (docs/optimizer.md, "Why the defaults")."""
 
     def __post_init__(self) -> None:
         if self.method not in ("lm", "adam"):
@@ -198,10 +193,9 @@ class SolverConfig:
 
 
 def batch_solver_config() -> SolverConfig:
-    """The whole-sequence (batch) solver: 200 LM iterations (it stops earlier at ``rel_tol``).
-    From the per-frame camera initialisation (E_cam about 3e11 on 600 frames) 15 were not
-    enough; measured on the suite (5 x 600 frames, learned stage III) G-MPJPE 3067 mm at 15,
-    2712 at 50, 2502 at 200; 9 -> 27 s for the 3000 frames (docs/optimizer.md)."""
+    """The whole-sequence (batch) solver: 200 LM iterations (it stops earlier at ``rel_tol``);
+    from the per-frame camera initialisation 15 were not enough (docs/optimizer.md, "Why the
+    defaults")."""
     return SolverConfig(max_iters=200)
 
 
@@ -218,17 +212,17 @@ class CausalConfig:
     before the window are frozen and couple to it."""
     anchor_weight: float = 0.0
     """Weight of the prior pulling a committed frame that is still inside the window towards
-    its committed camera / root (6D rotation and metres, squared). 0 by default: measured on
-    the synthetic scene, any stiffness re-introduces the drift of freezing (docs/optimizer.md),
-    and it does not reduce the frame-to-frame jumps of the committed stream."""
+    its committed camera / root (6D rotation and metres, squared). 0 by default: any stiffness
+    re-introduces the drift of freezing, and it does not reduce the frame-to-frame jumps of the
+    committed stream (docs/optimizer.md, "Why the defaults")."""
     reg_hidden_factor: float = 1.0
     """Replaces EnergyWeights.reg_hidden_factor in the causal windows. 1 (the paper's uniform
     E_reg): the window commits frames of a gap before the gap's end is observed, so a cheap
     path there only lets the last ``lag`` frames of the gap kink when the person reappears
-    (validation draws of suite v2: mean causal G-MPJPE 835 mm with 1, 900 mm with 0.03)."""
+    (docs/optimizer.md, "Why the defaults")."""
     solver: SolverConfig = field(default_factory=lambda: SolverConfig(max_iters=10, rel_tol=1e-4))
-    """Solver for each window: warm-started LM; measured on the suite, stopping at a relative
-    decrease of 1e-3 (2-4 iterations) costs 2-6x in G-MPJPE, 1e-4 (about 5) does not."""
+    """Solver for each window: warm-started LM, stopping at a relative decrease of 1e-4 (a
+    looser stop costs accuracy: docs/optimizer.md, "Why the defaults")."""
 
     def __post_init__(self) -> None:
         if self.lag < 0 or self.stride < 1:
