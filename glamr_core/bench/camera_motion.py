@@ -20,11 +20,12 @@ import os
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 import numpy as np
 
 from glamr_core.bench.report import write_report
+from glamr_core.config import InfillerMethod
 from glamr_core.paths import repo_root
 
 TITLE = "Camera rotation from the background, and stage IV with E_vo"
@@ -39,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="override the node configuration, as `glamr run --param`")
     parser.add_argument("--no-batch", action="store_true", help="skip the batch rows")
     parser.add_argument("--infiller", default="auto",
-                        choices=["auto", "cvae", "linear", "last_pose"],
+                        choices=list(get_args(InfillerMethod)),
                         help="stage II method (default auto, as the graph)")  # fmt: skip
     parser.add_argument("--out", type=Path, default=repo_root() / "docs" / "results",
                         help="folder for camera_motion.md / .json")  # fmt: skip

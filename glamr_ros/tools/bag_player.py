@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import itertools
 import os
 import sys
 import threading
@@ -531,22 +530,11 @@ class BagPlayer(Node):
 
 
 def field_doc(cls: type, name: str) -> str:
-    """The attribute docstring of dataclass ``cls``'s field ``name`` (a parameter description)."""
-    import ast
-    import inspect
+    """The attribute docstring of dataclass ``cls``'s field ``name`` (a parameter description;
+    the same reader as the stage nodes' parameters: glamr_core.config.field_docs)."""
+    from glamr_core.config import field_docs
 
-    tree = ast.parse(inspect.getsource(cls))
-    body = tree.body[0].body  # type: ignore[attr-defined]
-    for prev, node in itertools.pairwise(body):
-        if (
-            isinstance(prev, ast.AnnAssign)
-            and isinstance(prev.target, ast.Name)
-            and prev.target.id == name
-            and isinstance(node, ast.Expr)
-            and isinstance(node.value, ast.Constant)
-        ):
-            return " ".join(str(node.value.value).split())
-    return name
+    return field_docs(cls).get(name, name)
 
 
 def spin_until_exit(node: Node) -> int:
