@@ -434,7 +434,7 @@ def load_infiller(path: Path | str, device: str = "cpu") -> MotionInfillerNet:
 
 
 @dataclass(frozen=True)
-class CommittedFrame:
+class CommittedPose:
     """One frame that became final in a stream."""
 
     index: int
@@ -452,12 +452,12 @@ class InfillerStream(Protocol):
 
     lag: int
 
-    def step(self, body_pose: FloatArray, betas: FloatArray, visible: bool) -> list[CommittedFrame]:
+    def step(self, body_pose: FloatArray, betas: FloatArray, visible: bool) -> list[CommittedPose]:
         """Take one frame (pose (23, 3), betas (B,); ignored when not visible) and return the
         frames that became final (at most one, frame ``n - lag``)."""
         ...
 
-    def flush(self) -> list[CommittedFrame]:
+    def flush(self) -> list[CommittedPose]:
         """End of stream: commit every pending frame with the look-ahead that exists."""
         ...
 
@@ -592,7 +592,7 @@ def _needs_rerun(st: StreamState, t: int, ahead_vis: BoolArray) -> bool:
     return (not st.plan_has_anchor) and bool(ahead_vis[1:].any())
 
 
-def _commit_one(st: StreamState, planner: _Planner) -> CommittedFrame:
+def _commit_one(st: StreamState, planner: _Planner) -> CommittedPose:
     """Commit frame ``st.n_committed`` using the pending frames as look-ahead."""
     t = st.n_committed
     frames = list(st.pending)
@@ -644,7 +644,7 @@ def _commit_one(st: StreamState, planner: _Planner) -> CommittedFrame:
     st.committed_pose.append(pose)
     st.committed_known.append(known)
     st.n_committed += 1
-    return CommittedFrame(t, pose.reshape(23, 3), betas, infilled)
+    return CommittedPose(t, pose.reshape(23, 3), betas, infilled)
 
 
 class FixedLagStream:
@@ -655,7 +655,7 @@ class FixedLagStream:
         self.lag = lag
         self.state = StreamState(lag=lag, context=context, num_betas=num_betas)
 
-    def step(self, body_pose: FloatArray, betas: FloatArray, visible: bool) -> list[CommittedFrame]:
+    def step(self, body_pose: FloatArray, betas: FloatArray, visible: bool) -> list[CommittedPose]:
         """Take frame ``n`` and return the frames that became final (frame ``n - lag``)."""
         st = self.state
         if visible:
@@ -670,12 +670,12 @@ class FixedLagStream:
             b = np.zeros(st.num_betas)
         st.pending.append(_Frame(pose, b, bool(visible)))
         st.n_seen += 1
-        out: list[CommittedFrame] = []
+        out: list[CommittedPose] = []
         if st.n_seen - st.n_committed > self.lag:
             out.append(_commit_one(st, self.planner))
         return out
 
-    def flush(self) -> list[CommittedFrame]:
+    def flush(self) -> list[CommittedPose]:
         """Commit every pending frame (end of the stream)."""
         out = []
         while self.state.pending:
