@@ -24,6 +24,7 @@ import platform
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 CHILD = r"""
@@ -102,7 +103,7 @@ def main() -> int:
     names = a.sequences or [s.name for s in suite_specs()]
     inputs = [(n, str(suite / n), "seq") for n in names]
     if a.obs_bag:
-        inputs.append((f"recorded {a.obs_bag.name}", str(a.obs_bag), "bag"))
+        inputs.append((f"recorded {a.obs_bag}", str(a.obs_bag.resolve()), "bag"))
     tmp = ROOT / "build" / "speed_base" / "out"
     tmp.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -129,6 +130,12 @@ def main() -> int:
         bt, nt = row["base"]["ms"]["total"], row["new"]["ms"]["total"]  # type: ignore[index]
         print(f"{name}: base {bt:.1f} new {nt:.1f} CPU ms/frame (x{nt / bt:.2f}), "
               f"outputs differ by {row['max_diff_m']}", file=sys.stderr)  # fmt: skip
+        report(a, rows, sha, new_sha)  # after every input: a stop keeps what was measured
+    return 0
+
+
+def report(a: argparse.Namespace, rows: list[dict[str, Any]], sha: str, new_sha: str) -> None:
+    """Print and (with --out) write the table of the inputs measured so far."""
     head = ("| input | frames | people/frame | base II / III / IV | new II / III / IV | "
             "base total | new total | new / base | outputs max diff (m) |")
     lines = [head, "|---|---|---|---|---|---|---|---|---|"]
@@ -159,8 +166,8 @@ def main() -> int:
         a.out.parent.mkdir(parents=True, exist_ok=True)
         a.out.with_suffix(".md").write_text("\n".join(md))
         a.out.with_suffix(".json").write_text(json.dumps({"command": cmd, "base": sha,
-                                                          "rows": rows}, indent=1))  # fmt: skip
-    return 0
+                                                          "new": new_sha, "rows": rows},
+                                                         indent=1))  # fmt: skip
 
 
 if __name__ == "__main__":
