@@ -326,6 +326,7 @@ def run(args: argparse.Namespace) -> int:
     command = "glamr bench-pipeline " + " ".join(sys.argv[2:])
     report: dict[str, Any] = {
         "configuration": conf_text,
+        "configuration_full": cfgmod.describe(cfg),
         "suite_version": args.suite,
         "load_average_at_start": os.getloadavg(),
     }
@@ -364,7 +365,7 @@ def run(args: argparse.Namespace) -> int:
     report["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     write_report(args.out, "Stages II-IV through the product's code (bench-pipeline)",
                  "\n".join(md) + "\n", report, command=command,
-                 config=cfgmod.describe(cfg))  # fmt: skip
+                 config={"GlamrConfig": conf_text})  # fmt: skip
     print(f"wrote {args.out}.md / .json", file=sys.stderr)
     return 0
 
