@@ -40,6 +40,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench-stream": ("glamr_core.bench.stream", "cost of the II / III streams per person-frame"),
     "bench-pipeline": ("glamr_core.bench.pipeline", "stages II-IV on the synthetic suite"),
     "bench-camera-motion": ("glamr_core.bench.camera_motion", "image camera rotation + E_vo vs GT"),
+    "export": ("glamr_core.export.cli", "export a run's motion: bvh, npz (AMASS), gltf, csv"),
 }
 
 
