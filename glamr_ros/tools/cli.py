@@ -41,6 +41,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench-pipeline": ("glamr_core.bench.pipeline", "stages II-IV on the synthetic suite"),
     "bench-camera-motion": ("glamr_core.bench.camera_motion", "image camera rotation + E_vo vs GT"),
     "export": ("glamr_core.export.cli", "export a run's motion: bvh, npz (AMASS), gltf, csv"),
+    "run-many": ("glamr_ros.tools.run_many", "glamr run over many bags on Ray (resumable)"),
 }
 
 
