@@ -297,17 +297,43 @@ def _die_with_parent() -> None:
         _LIBC.prctl(1, int(signal.SIGINT))  # PR_SET_PDEATHSIG
 
 
-def _stop(proc: subprocess.Popen[str]) -> str:
-    """Stop a ``glamr run`` and its graph: SIGINT (clean), then SIGKILL; returns its output."""
-    for sig, wait in ((signal.SIGINT, 30.0), (signal.SIGKILL, None)):
-        with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, sig)
-        try:
-            text, _ = proc.communicate(timeout=wait)
-            return text or ""
-        except subprocess.TimeoutExpired:
-            continue
-    return ""
+def _descendants(pid: int) -> list[int]:
+    """Every process below ``pid`` (Linux /proc; empty elsewhere)."""
+    kids: dict[int, list[int]] = {}
+    with contextlib.suppress(OSError):
+        for d in Path("/proc").iterdir():
+            if not d.name.isdigit():
+                continue
+            try:
+                ppid = int((d / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                continue
+            kids.setdefault(ppid, []).append(int(d.name))
+    out: list[int] = []
+    todo = [pid]
+    while todo:
+        for child in kids.get(todo.pop(), []):
+            out.append(child)
+            todo.append(child)
+    return out
+
+
+def _stop(proc: subprocess.Popen[str], grace_s: float = 90.0) -> str:
+    """Stop a ``glamr run``: one SIGINT (its clean stop, which stops its graph), then after
+    ``grace_s`` SIGKILL to it and to every process below it (the graph's nodes run in their own
+    sessions, so they would outlive it). Returns its output."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGINT)
+    try:
+        text, _ = proc.communicate(timeout=grace_s)
+        return text or ""
+    except subprocess.TimeoutExpired:
+        pass
+    for pid in [proc.pid, *_descendants(proc.pid)]:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.kill(pid, signal.SIGKILL)
+    text, _ = proc.communicate()
+    return text or ""
 
 
 def _error_line(text: str, rc: int | None) -> str:
@@ -447,7 +473,7 @@ def run(args: argparse.Namespace) -> int:
                 with contextlib.suppress(Exception):
                     ray.cancel(ref)
             with contextlib.suppress(Exception):
-                ray.wait(list(pending), num_returns=len(pending), timeout=40.0)
+                ray.wait(list(pending), num_returns=len(pending), timeout=120.0)
             print(
                 "\nglamr run-many: interrupted; bags done so far are kept (rerun to finish)",
                 file=sys.stderr,

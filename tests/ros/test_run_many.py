@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 import torch
 
+from glamr_core import bagio
 from glamr_core.errors import BagError
 from glamr_core.stages import StreamingChain
 from glamr_core.synth.bags import read_result_bag, read_sequence_bag, write_sequence_bag
@@ -123,10 +124,14 @@ def local_fleet(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     tmp = tmp_path_factory.mktemp("fleet")
     good = _obs_bag(tmp / "good", seconds=1.0, people=1)
     bad = _corrupt_copy(good, tmp / "bad")
+    foreign = tmp / "foreign"  # a valid bag without images or observations
+    with bagio.BagWriter(foreign) as bag:
+        bag.add_topic("/chatter", "std_msgs/msg/String")
+        bag.write_msg("/chatter", 1, bagio.typestore().types["std_msgs/msg/String"](data="hi"))
     out = tmp / "out"
     t0 = time.monotonic()
-    rc = main(["run-many", str(good), str(bad), "--out", str(out), "--parallel", "2",
-               "--no-video", "--quiet"])  # fmt: skip
+    rc = main(["run-many", str(good), str(bad), str(foreign), "--out", str(out),
+               "--parallel", "2", "--no-video", "--quiet"])  # fmt: skip
     return {"rc": rc, "good": good, "bad": bad, "out": out, "wall_s": time.monotonic() - t0}
 
 
@@ -139,6 +144,8 @@ def test_run_many_runs_each_bag_like_glamr_run_and_reports_the_failing_one(
     fleet = _fleet(out)
     assert fleet["good"]["status"] == "done" and fleet["bad"]["status"] == "failed"
     assert "Chunk checksum mismatch" in fleet["bad"]["error"]
+    assert fleet["foreign"]["status"] == "failed"
+    assert "has neither images" in fleet["foreign"]["error"]
     assert (out / "bad.failed" / "error.txt").exists() and not (out / "bad").exists()
     run = out / "good"
     for name in ("summary.json", "top_down.png", "run_many.json", "outputs/metadata.yaml"):
@@ -158,6 +165,9 @@ def test_run_many_runs_each_bag_like_glamr_run_and_reports_the_failing_one(
         json.loads(json.dumps(expected))
     )
     assert fleet["good"]["frames_out"] == 30 and fleet["good"]["people"] == 1
+    # and the run exports like any glamr run folder
+    assert main(["export", str(run), "--format", "csv"]) == 0
+    assert len((run / "export" / "people.csv").read_text().splitlines()) == 1 + 30
 
 
 @pytest.mark.ros
