@@ -148,6 +148,26 @@ def _wrap(err: Exception, path: Path) -> BagError:
     return BagError(f"cannot read bag {str(path)!r}: {text} ({hint})")
 
 
+def _check_metadata(path: Path) -> None:
+    """BagError naming metadata.yaml (not the MCAP file) when it is not rosbag2 metadata."""
+    import yaml
+
+    try:
+        data = yaml.safe_load(path.read_text(encoding="utf-8", errors="replace"))
+    except (yaml.YAMLError, OSError) as err:
+        first = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise BagError(
+            f"{str(path)!r} is not valid YAML ({first}): the bag's metadata is damaged; "
+            "restore it, or read the .mcap file inside the folder directly"
+        ) from err
+    info = data.get("rosbag2_bagfile_information") if isinstance(data, dict) else None
+    if not isinstance(info, dict):
+        raise BagError(
+            f"{str(path)!r} holds no 'rosbag2_bagfile_information' mapping: the bag's metadata "
+            "is damaged; restore it, or read the .mcap file inside the folder directly"
+        )
+
+
 class BagReader:
     """Read a rosbag2 bag directory or a bare ``.mcap`` file.
 
@@ -178,6 +198,8 @@ class BagReader:
                 f"{str(self.path)!r} has no metadata.yaml, so it is not a rosbag2 bag; "
                 "give the bag directory, or the .mcap file inside it"
             )
+        if self.path.is_dir():
+            _check_metadata(self.path / "metadata.yaml")
         try:
             self._reader = Reader(self.path)
             self._reader.open()

@@ -39,7 +39,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from glamr_core.errors import EncodingError
+from glamr_core.errors import EncodingError, InputDataError
 
 # encoding -> (channels, dtype)
 ENCODINGS: dict[str, tuple[int, type[np.generic]]] = {
@@ -235,6 +235,23 @@ def compressed_to_array(msg: Any, encoding: str = "rgb8") -> npt.NDArray[Any]:
     if encoding == "mono8":
         return np.asarray(decoded)
     return convert_color(np.asarray(decoded), "bgr8", encoding)
+
+
+def colour_image(msg: Any, compressed: bool, encoding: str = "rgb8") -> npt.NDArray[Any]:
+    """A colour frame for stage I from an Image (``compressed`` False) or CompressedImage.
+
+    Raises EncodingError (unknown encoding, data of the wrong size, undecodable bytes) or
+    InputDataError (a mono image, an image without pixels): what stage I rejects, and what
+    ``glamr run``'s pre-flight check finds before anything starts.
+    """
+    if compressed:
+        return compressed_to_array(msg, encoding)
+    pixels = image_to_array(msg)
+    if pixels.shape[0] < 2 or pixels.shape[1] < 2:  # 0x0: cv2 asserts on it
+        raise InputDataError(f"a {msg.width}x{msg.height} image has no pixels")
+    if pixels.ndim != 3:
+        raise InputDataError(f"stage I needs a colour image, got {msg.encoding}")
+    return convert_color(pixels, str(msg.encoding), encoding)
 
 
 def array_to_compressed(

@@ -245,6 +245,12 @@ class Tracker:
         self._dt = 0.1
         self._updates = 0
 
+    def cut(self) -> None:
+        """A discontinuity of the stream (a stamp jump): forget every track, so nobody is
+        tracked across it; ids go on from where they were (a new person gets a new id)."""
+        self.tracks = []
+        self._last_time = None
+
     def predicted_boxes(self) -> list[tuple[Track, FloatArray]]:
         """Boxes where the known (active or lost-but-recent) tracks are expected next frame,
         without advancing the filters."""

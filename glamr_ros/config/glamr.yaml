@@ -13,6 +13,7 @@ common:  # declared by every stage node
   end_idle_timeout: {default: 3.0, description: "after the end of the input stream was announced: flush once nothing arrived for this many seconds, even if frames are missing"}
   exit_on_end: {default: true, description: "offline: exit (status 0) once the stream has ended and the stage is flushed"}
   run_dir: {default: "", description: "folder for the node's start marker; a node that finds its marker there is a restart and rejoins the lockstep run (empty: off)"}
+  max_gap_s: {default: 2.0, description: "a step between two frames' header stamps larger than this (s) is a discontinuity of the stream: the first stage cuts tracks and per-person streams there, /diagnostics counts it"}
   torch_threads: {default: 1, description: "torch intra-op threads of this process"}
 
 tracker_hmr:  # stage I: images -> /glamr/observations

@@ -58,6 +58,7 @@ from glamr_ros.graph.rosenv import (
     lease_domain,
     ros_log_root,
 )
+from glamr_ros.graph.sigsafe import PARENT_PID_ENV
 
 NodeKind = Literal["node", "entry", "module", "command"]
 OnExit = Literal["continue", "shutdown"]
@@ -475,6 +476,7 @@ class Launch:
             python = argv[0] if nodes[0].kind == "command" else PYTHON
             env = self.env.child_env(python=python)
             env.update(extra_env)
+            env[PARENT_PID_ENV] = str(os.getpid())  # node_runner: die with this process
             self.processes.append(ProcessState(key, nodes, argv, env))
 
     def _command(self, key: str, nodes: tuple[NodeSpec, ...]) -> tuple[list[str], dict[str, str]]:

@@ -82,18 +82,21 @@ QOS_KINDS = ("reliable", "best_effort")
 """Values of the player's and recorder's ``qos`` parameter."""
 
 
-def data_qos(depth: int = QOS_DEPTH, kind: str = "reliable") -> Any:
+def data_qos(depth: int = QOS_DEPTH, kind: str = "reliable", latched: bool = False) -> Any:
     """QoS of played/recorded data: keep last ``depth``, reliable (offline mode: nothing lost)
     or ``kind="best_effort"`` (live mode: a slow subscriber loses messages instead of slowing
-    the publisher)."""
-    from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+    the publisher). ``latched``: transient local, for topics that appear mid-run (a
+    subscriber that matches late still gets the last ``depth`` messages)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     if kind not in QOS_KINDS:
         raise ValueError(f"qos kind must be one of {QOS_KINDS}, got {kind!r}")
     reliability = (
         ReliabilityPolicy.RELIABLE if kind == "reliable" else ReliabilityPolicy.BEST_EFFORT
     )
-    return QoSProfile(depth=depth, reliability=reliability, history=HistoryPolicy.KEEP_LAST)
+    durability = DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE
+    return QoSProfile(depth=depth, reliability=reliability, history=HistoryPolicy.KEEP_LAST,
+                      durability=durability)  # fmt: skip
 
 
 def encode_plan(topics: dict[str, str], qos: str) -> str:

@@ -29,7 +29,13 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from glamr_core.errors import GlamrError
-from glamr_ros.graph.sigsafe import enable_faulthandler, release_signal_handlers
+from glamr_ros.graph.sigsafe import (
+    die_with_parent,
+    enable_faulthandler,
+    install_interrupt_handlers,
+    release_signal_handlers,
+    stop_signals_deferred,
+)
 
 
 def node_cli_args(node: dict[str, Any]) -> list[str]:
@@ -135,6 +141,9 @@ def _run_nodes(spec: dict[str, Any]) -> int:
     from glamr_ros.graph.registry import import_target
 
     enable_faulthandler()
+    # SIGTERM (the launcher's second step, or the kernel's when the launcher died) stops the
+    # nodes as SIGINT does; a signal during the clean-up below waits for its end
+    install_interrupt_handlers()
     rclpy.init(args=["--ros-args"])
     executor = (
         MultiThreadedExecutor()
@@ -163,19 +172,20 @@ def _run_nodes(spec: dict[str, Any]) -> int:
         traceback.print_exc()
         code = 1
     finally:
-        release_signal_handlers()  # before the executor's guard goes (glamr_ros.graph.sigsafe)
-        for node in nodes:
-            executor.remove_node(node)
-        # rclpy 7.1's MultiThreadedExecutor.shutdown does not wait for callbacks still running in
-        # its thread pool (and destroys the guard condition they trigger when they end): wait
-        # for them first, so none touches a destroyed guard or node.
-        pool = getattr(executor, "_executor", None)
-        if pool is not None:
-            pool.shutdown(wait=True)
-        executor.shutdown(timeout_sec=1.0)
-        for node in nodes:
-            node.destroy_node()
-        try_shutdown()
+        with stop_signals_deferred():  # a second stop signal must not cut the clean-up short
+            release_signal_handlers()  # before the executor's guard goes (sigsafe)
+            for node in nodes:
+                executor.remove_node(node)
+            # rclpy 7.1's MultiThreadedExecutor.shutdown does not wait for callbacks still
+            # running in its thread pool (and destroys the guard condition they trigger when
+            # they end): wait for them first, so none touches a destroyed guard or node.
+            pool = getattr(executor, "_executor", None)
+            if pool is not None:
+                pool.shutdown(wait=True)
+            executor.shutdown(timeout_sec=1.0)
+            for node in nodes:
+                node.destroy_node()
+            try_shutdown()
     return code
 
 
@@ -198,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     if len(argv) != 1:
         print("usage: python -m glamr_ros.graph.node_runner SPEC.json", file=sys.stderr)
         return 2
+    die_with_parent()  # no node outlives its launcher (glamr_ros.graph.sigsafe)
     spec = json.loads(Path(argv[0]).read_text())
     try:
         if spec["kind"] == "nodes":
@@ -206,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
             return _run_entry(spec)
     except SystemExit:
         raise
+    except KeyboardInterrupt:  # a second stop signal during the clean-up: stopped anyway
+        return 130
     except GlamrError as err:
         print(f"error: {err}", file=sys.stderr, flush=True)
         return 1

@@ -34,14 +34,27 @@ destroyed safely afterwards. Call it after spinning, before any executor is shut
 dropped.
 
 :func:`enable_faulthandler` makes a fatal signal print every Python thread's traceback.
+
+**No orphans** (:func:`die_with_parent`): the launcher starts each node in a session of its own
+(so a terminal's Ctrl-C reaches only the launcher, which stops them in order). A launcher that
+dies without stopping them (SIGKILL, a crash, an OOM kill) would leave them running for good,
+the recorder with its bag never finalised. So every process the launcher starts asks the
+kernel for SIGTERM when its parent dies (``PR_SET_PDEATHSIG``): the nodes stop as on
+SIGTERM, the recorder finalises its bag. The parent's pid travels in :data:`PARENT_PID_ENV`;
+a child whose parent is already gone when it gets there exits at once. (Linux delivers the
+signal when the parent *thread* that forked ends: the launcher spawns from its main thread.)
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import faulthandler
+import os
 import signal
 import sys
 import threading
+from collections.abc import Iterator
 from types import FrameType
 
 
@@ -59,7 +72,7 @@ class StopSignals:
             signal.signal(sig, self._handler)
 
     def _handler(self, signum: int, frame: FrameType | None) -> None:
-        if self.event.is_set():  # a second signal: stop finalising, at once
+        if self.event.is_set() and not _Deferral.depth:  # a second one: stop finalising now
             raise KeyboardInterrupt
         self.signum = signum
         self.event.set()
@@ -96,3 +109,67 @@ def release_signal_handlers() -> None:
     from rclpy.signals import uninstall_signal_handlers
 
     uninstall_signal_handlers()
+
+
+PARENT_PID_ENV = "GLAMR_PARENT_PID"
+"""Environment variable in which the launcher gives its children its pid."""
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> None:
+    """Get ``sig`` when the launcher that started this process dies (see the module docstring).
+
+    No-op when not started by the launcher (:data:`PARENT_PID_ENV` unset) or not on Linux. A
+    process whose launcher is already gone exits with status 1 at once.
+    """
+    parent = os.environ.get(PARENT_PID_ENV, "")
+    if not parent.isdigit() or not sys.platform.startswith("linux"):
+        return
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) != 0:
+        return  # not allowed here: the launcher's own stop is all there is
+    if os.getppid() != int(parent):
+        print("the launcher that started this process is gone: exiting", file=sys.stderr)
+        os._exit(1)
+
+
+class _Deferral:
+    """While :func:`stop_signals_deferred` runs, the stop handlers remember instead of raise."""
+
+    depth = 0
+    pending: int | None = None
+
+
+def _interrupt(signum: int, frame: FrameType | None) -> None:
+    """SIGINT / SIGTERM as KeyboardInterrupt, unless deferred (:func:`stop_signals_deferred`)."""
+    if _Deferral.depth:
+        _Deferral.pending = signum
+        return
+    raise KeyboardInterrupt
+
+
+def install_interrupt_handlers() -> None:
+    """SIGINT and SIGTERM raise KeyboardInterrupt (deferrable); call before ``rclpy.init``, whose
+    own handler chains to these. (rclpy's SIGTERM handler chains to the one it finds: left at
+    SIG_DFL that killed the process half-way through its clean-up, a recorder's bag unfinished.)"""
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _interrupt)
+
+
+@contextlib.contextmanager
+def stop_signals_deferred() -> Iterator[None]:
+    """Hold SIGINT / SIGTERM back while the block runs, for work that must not be cut
+    half-way (a node's clean-up, a bag's finalisation): a stop signal landing in it (a second
+    SIGTERM was seen during the recorder's metadata.yaml write after its launcher was killed)
+    is only remembered; :func:`deferred_signal` says which. Python runs signal handlers in the
+    main thread only, so this holds whichever thread the kernel picked."""
+    _Deferral.depth += 1
+    try:
+        yield
+    finally:
+        _Deferral.depth -= 1
+
+
+def deferred_signal() -> int | None:
+    """The stop signal that came during :func:`stop_signals_deferred` (None: none)."""
+    return _Deferral.pending

@@ -61,6 +61,9 @@ PATH_TOPIC = "/glamr/camera_path"
 MARKERS_TOPIC = "/glamr/markers"
 TRACKED_TOPIC = "/humans/bodies/tracked"
 CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
+PERSON_TOPIC_DEPTH = 100
+"""Transient-local history of /humans/bodies/<id>/roi and /skeleton2d (messages a subscriber
+that matches late still gets; the recorder discovers a new topic within about a second)."""
 
 
 class OptimizerNode(StageNode):
@@ -150,10 +153,14 @@ class OptimizerNode(StageNode):
 
     def _body(self, pid: str) -> tuple[Any, Any]:
         if pid not in self._body_pubs:
+            # A per-person topic appears mid-run: a subscriber (the recorder) can only match it
+            # after discovery, so the first messages go to a transient-local history of
+            # PERSON_TOPIC_DEPTH that a late subscriber still receives.
             base = f"/humans/bodies/{msgconv.rep155_id(pid)}"
+            q = lockstep.data_qos(PERSON_TOPIC_DEPTH, latched=True)
             self._body_pubs[pid] = (
-                self.create_publisher(NormalizedRegionOfInterest2D, f"{base}/roi", self.out_qos),
-                self.create_publisher(Skeleton2D, f"{base}/skeleton2d", self.out_qos),
+                self.create_publisher(NormalizedRegionOfInterest2D, f"{base}/roi", q),
+                self.create_publisher(Skeleton2D, f"{base}/skeleton2d", q),
             )
         return self._body_pubs[pid]
 

@@ -51,7 +51,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy, qos_profile_
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
-from glamr_core.errors import GlamrError
+from glamr_core.errors import GlamrError, InputDataError
 from glamr_ros.graph import lockstep, params
 
 STREAM_END_TOPIC = "/glamr/stream_end"
@@ -61,14 +61,29 @@ LAST_INDEX = "#last_frame_index"
 """Key suffix in a stage's end message: ``{topic + LAST_INDEX: frame index of its last output}``
 (downstream flushes once it has that frame: robust to counts from a restarted upstream)."""
 UPSTREAM_GONE_S = 20.0
-"""Offline: seconds without input, with no publisher left on the input topic, after which a
-stage ends its stream although no end was announced."""
+"""Offline: seconds without input, once every publisher the input topics had is gone, after
+which a stage ends its stream although no end was announced (also when no frame ever came)."""
+_NOT_OUTPUTS = ("/rosout", "/parameter_events", "/diagnostics", STREAM_END_TOPIC,
+                lockstep.ACK_TOPIC, lockstep.READY_TOPIC)  # fmt: skip
 MAX_ACK_SEC = 2**31 - 1
 """builtin_interfaces/Time.sec of the rejoin ack (acks every frame)."""
 
 
 def _stamp_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
+
+
+def _raw_stamp(data: bytes, cls: Any) -> int | None:
+    """The header stamp of a message that does not deserialise (None: no header, too short)."""
+    from glamr_core import bagio
+
+    fields = list(cls.get_fields_and_field_types().items())
+    if not fields or fields[0][1] != "std_msgs/Header":
+        return None
+    try:
+        return bagio.header_stamp_ns(data)
+    except GlamrError:
+        return None
 
 
 class StageNode(Node):
@@ -135,6 +150,14 @@ class StageNode(Node):
         self._last_in_index = -1
         self._last_out_index = -1
         self._flushed = False
+        self._had_upstream = False  # an input topic had a publisher at some point
+        self._last_stamp: int | None = None  # header stamp of the last frame taken in
+        self._max_gap_ns = round(float(self.values.get("max_gap_s", 2.0)) * 1e9)
+        self.discontinuities = 0
+        self._index_shift = 0
+        self._cut_pending = False
+        self._last_raw_index = -2
+        self._last_index = -1  # frame index (renumbered) of the last frame taken in
         self._stats_lock = threading.Lock()
 
         # Offline, every stage node declares its subscriptions on /glamr/lockstep/ready (the
@@ -192,6 +215,29 @@ class StageNode(Node):
     def publish(self, outputs: list[Any]) -> None:
         """Publish output frames (count them with :meth:`count_out`)."""
         raise NotImplementedError
+
+    def on_discontinuity(self) -> None:
+        """A stamp jump larger than ``max_gap_s`` before the frame being taken in. Default: if
+        the frame indices run on across it (the upstream did not cut), the indices from here
+        on are one higher (:meth:`renumber`), so the core stages see a gap and cut their
+        per-person streams there, as after frames lost upstream."""
+        self._cut_pending = True
+
+    def renumber(self, frame: Any) -> Any:
+        """The frame with its index moved past the discontinuities cut here so far, and on
+        after the last frame taken in where the upstream's indices start again although the
+        stamps go on (a looped bag's next pass, a restarted stage I)."""
+        if not hasattr(frame, "frame_index"):
+            return frame
+        raw = int(frame.frame_index)
+        if self._cut_pending and raw == self._last_raw_index + 1:
+            self._index_shift += 1
+        elif self._last_index >= 0 and raw + self._index_shift <= self._last_index:
+            self._index_shift = self._last_index + 1 - raw
+        self._cut_pending = False
+        self._last_raw_index = raw
+        frame.frame_index = raw + self._index_shift
+        return frame
 
     def on_side_input(self, msg: Any) -> None:
         """A non-frame input message (executor thread)."""
@@ -275,13 +321,35 @@ class StageNode(Node):
     def _handle(self, topic: str, data: bytes, t_recv: float) -> None:
         stamp: int | None = None
         try:
-            msg = deserialize_message(data, self._types[topic])
+            try:
+                msg = deserialize_message(data, self._types[topic])
+            except Exception as err:  # rclpy's RMWError on bytes that are not this type's CDR
+                # the stamp for the ack from the raw bytes (the player waits for it)
+                stamp = _raw_stamp(data, self._types[topic])
+                raise InputDataError(f"undecodable message ({str(err).split(',')[0]})") from err
             stamp = _stamp_ns(msg) if hasattr(msg, "header") else None
+            if stamp is not None and self._last_stamp is not None and stamp <= self._last_stamp:
+                # a duplicate (or backwards) stamp is one frame sent twice, not a new frame:
+                # dropped and counted, never processed twice
+                same = "the same as" if stamp == self._last_stamp else "before"
+                raise InputDataError(
+                    f"stamp {stamp / 1e9:.9f} s is {same} the previous frame's "
+                    f"({self._last_stamp / 1e9:.9f} s): dropped"
+                )
             frame = self.convert(topic, msg)
         except (GlamrError, ValueError, TypeError, AttributeError, IndexError) as err:
             self._reject(f"{topic}: {err}")
             self._ack(stamp)
             return
+        if stamp is not None:
+            if self._last_stamp is not None and stamp - self._last_stamp > self._max_gap_ns:
+                self.discontinuities += 1
+                self.get_logger().warning(
+                    f"{topic}: stamps jump by {(stamp - self._last_stamp) / 1e9:.1f} s (more "
+                    f"than max_gap_s {self._max_gap_ns / 1e9:g}): a discontinuity, cut here"
+                )
+                self.on_discontinuity()
+            frame = self.renumber(frame)
         with self._stats_lock:
             self.frames_in += 1
             self._window_in += 1
@@ -292,6 +360,9 @@ class StageNode(Node):
             self._reject(f"{topic}: {err}")
             self._ack(stamp)
             return
+        if stamp is not None:
+            self._last_stamp = stamp  # taken in: later frames must come after it
+        self._last_index = getattr(frame, "frame_index", self._last_index)
         if outs:
             self.publish(outs)
             with self._stats_lock:
@@ -333,12 +404,11 @@ class StageNode(Node):
             return
         if not self._promised:
             # no end announced, but the upstream has gone (finished, or died without saying so)
-            # and nothing came for a long time: end the stream (a restart returns much sooner)
-            gone = (
-                self.common.offline
-                and self.frames_in > 0
-                and all(self.count_publishers(t) == 0 for t in self.input_topics)
-            )
+            # and nothing came for a long time: end the stream (a restart returns much sooner).
+            # Whether or not any frame came: an upstream that rejected everything is gone too.
+            pubs = sum(self.count_publishers(t) for t in self.input_topics)
+            self._had_upstream = self._had_upstream or pubs > 0
+            gone = self.common.offline and self._had_upstream and pubs == 0
             if not (gone and time.monotonic() - self._last_input > UPSTREAM_GONE_S):
                 return
             self._promised = {t: 0 for t in self.input_topics}
@@ -363,7 +433,9 @@ class StageNode(Node):
                 self.get_logger().warning(
                     f"input ended with {seen} of {promised} frames (the rest was lost upstream)"
                 )
-            counts = dict(self.out_counts)
+            # every output topic, 0 where nothing was published: an empty announcement would
+            # leave the next stage waiting for ever (a stage that rejected every frame)
+            counts = {t: 0 for t in self.output_topics()} | dict(self.out_counts)
             for t in list(counts):
                 counts[t + LAST_INDEX] = self._last_out_index
             self._end_pub.publish(String(data=lockstep.encode_done(counts)))
@@ -372,6 +444,10 @@ class StageNode(Node):
             if self.common.offline and self.common.exit_on_end:
                 self._linger()
                 self.exit_code = 0
+
+    def output_topics(self) -> list[str]:
+        """The topics this node publishes frames on (not diagnostics or protocol topics)."""
+        return [p.topic_name for p in self.publishers if p.topic_name not in _NOT_OUTPUTS]
 
     def _linger(self) -> None:
         """Before exiting: wait until every reliable subscriber has acknowledged what this node
@@ -421,6 +497,7 @@ class StageNode(Node):
                 "queue_depth": str(len(self._queue)),
                 "drops": str(self.dropped),
                 "rejected": str(self.rejected),
+                "discontinuities": str(self.discontinuities),
                 "mode": self.common.mode,
             }
         vals.update(self.status_values())

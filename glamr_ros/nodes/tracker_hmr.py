@@ -21,7 +21,6 @@ from glamr_msgs.msg import CameraMotion, PersonObservationArray
 from sensor_msgs.msg import CameraInfo, CompressedImage, Image
 
 from glamr_core import imageconv, msgconv
-from glamr_core.errors import InputDataError
 from glamr_core.types import CameraIntrinsics, FrameObservations
 from glamr_ros.graph import params
 from glamr_ros.graph.node_runner import node_main
@@ -74,13 +73,7 @@ class TrackerHmrNode(StageNode):
             self.intrinsics = k
 
     def convert(self, topic: str, msg: Any) -> tuple[np.ndarray, int, str]:
-        if topic == COMPRESSED_TOPIC:
-            rgb = imageconv.compressed_to_array(msg, "rgb8")
-        else:
-            pixels = imageconv.image_to_array(msg)
-            if pixels.ndim != 3:
-                raise InputDataError(f"{topic}: stage I needs a colour image, got {msg.encoding}")
-            rgb = imageconv.convert_color(pixels, str(msg.encoding), "rgb8")
+        rgb = imageconv.colour_image(msg, topic == COMPRESSED_TOPIC, "rgb8")  # or rejected
         stamp = int(msg.header.stamp.sec) * 1_000_000_000 + int(msg.header.stamp.nanosec)
         return np.ascontiguousarray(rgb), stamp, msg.header.frame_id or "camera"
 
@@ -95,6 +88,12 @@ class TrackerHmrNode(StageNode):
             out.camera_delta = self.camera_motion.step_frame(rgb, out)
         self._index += 1
         return [out]
+
+    def on_discontinuity(self) -> None:
+        """A stamp jump: nobody is tracked across it, and the frame index skips one (the
+        later stages cut their per-person streams at the gap)."""
+        self.stage.tracker.cut()
+        self._index += 1
 
     def flush(self) -> list[FrameObservations]:
         return []

@@ -38,6 +38,7 @@ import argparse
 import importlib
 import itertools
 import os
+import struct
 import sys
 import threading
 import time
@@ -83,6 +84,10 @@ class PlayerConfig:
     """Seconds to play from the start offset; 0 plays to the end."""
     loop: bool = False
     """Play the bag again and again until stopped."""
+    loop_restamp: bool = False
+    """With loop: each pass's header stamps (and log times, /clock) continue after the last
+    pass's, one frame period later, so a graph takes the looped bag as one long stream
+    (otherwise every pass repeats the same stamps)."""
     topics: tuple[str, ...] = ()
     """Topics to play (bag names, before remapping); empty plays all."""
     remap: tuple[str, ...] = ()
@@ -206,6 +211,7 @@ class BagPlayer(Node):
             self._reader.close()
             raise
         self._stop = threading.Event()
+        self._offset_ns = 0  # loop_restamp: added to the stamps of the pass being played
         self._thread = threading.Thread(target=self._run_thread, name="bag_player", daemon=True)
         self._finish_timer = self.create_timer(0.05, self._check_finished)
         self._thread.start()
@@ -221,6 +227,7 @@ class BagPlayer(Node):
             start_offset=float(get("start_offset")),
             duration=float(get("duration")),
             loop=bool(get("loop")),
+            loop_restamp=bool(get("loop_restamp")),
             topics=tuple(t for t in get("topics") if t),
             remap=tuple(r for r in get("remap") if r),
             frame_topic=str(get("frame_topic")),
@@ -324,9 +331,12 @@ class BagPlayer(Node):
         try:
             self._wait_for_subscribers()
             while True:
-                self._play_once()
+                first, last, frames = self._play_once()
                 if not self.config.loop or self._stop.is_set():
                     break
+                if self.config.loop_restamp and last is not None and first is not None:
+                    period = (last - first) // max(frames - 1, 1) if frames > 1 else 33_333_333
+                    self._offset_ns += last - first + max(period, 1)
             if self.window is not None:
                 self._wait_window(self.window.wait_drained)
             if self._stop.is_set():
@@ -443,19 +453,29 @@ class BagPlayer(Node):
                 f"ready: {sorted(declared) or 'no declarations'}; matched {matched}"
             )
 
-    def _play_once(self) -> None:
+    def _play_once(self) -> tuple[int | None, int | None, int]:
+        """One pass; returns (first, last log time, frames) of the pass (before the offset)."""
         cfg = self.config
         duration = cfg.duration if cfg.duration > 0 else None
         t0_wall: float | None = None
         t0_log = 0
+        first: int | None = None
+        last: int | None = None
+        frames = 0
+        offset = self._offset_ns
         for msg in self._reader.messages(self.topics, cfg.start_offset, duration):
             if self._stop.is_set():
-                return
+                return first, last, frames
+            first = msg.stamp_ns if first is None else first
+            last = msg.stamp_ns
+            if offset:
+                msg = msg._replace(stamp_ns=msg.stamp_ns + offset, data=self._shifted(msg, offset))
             is_frame = msg.topic == self.frame_topic
+            frames += int(is_frame)
             if is_frame and self.window is not None:
                 self._wait_window(self.window.wait_room)
                 if self._stop.is_set():
-                    return
+                    return first, last, frames
             if cfg.rate > 0:
                 if t0_wall is None:
                     t0_wall, t0_log = time.perf_counter(), msg.stamp_ns
@@ -476,6 +496,16 @@ class BagPlayer(Node):
             # Stamps repeat in the next loop: let the consumers finish this one first.
             self._wait_window(self.window.wait_drained)
             self.window.reset()
+        return first, last, frames
+
+    def _shifted(self, msg: bagio.BagMessage, offset: int) -> bytes | memoryview:
+        """``msg``'s bytes with its header stamp moved by ``offset`` ns (loop_restamp)."""
+        if not bagio.has_header(msg.msgtype) or len(msg.data) < 12:
+            return msg.data
+        data = bytes(msg.data)
+        endian = "<" if data[1] == 1 else ">"
+        sec, nsec = divmod(bagio.header_stamp_ns(data) + offset, 1_000_000_000)
+        return data[:4] + struct.pack(f"{endian}iI", sec, nsec) + data[12:]
 
     def _wait_window(self, wait: Any) -> None:
         """Call ``wait(0.2)`` until it is True, the node stops, or ack_timeout passes."""

@@ -48,7 +48,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.node import Node
-from rclpy.qos import ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import try_shutdown
 from std_msgs.msg import String
@@ -62,6 +62,7 @@ from glamr_ros.graph.sigsafe import (
     enable_faulthandler,
     install_stop_handlers,
     release_signal_handlers,
+    stop_signals_deferred,
 )
 from glamr_ros.tools.bag_player import _msg_class, field_doc, spin_until_exit
 
@@ -206,9 +207,16 @@ class Recorder(Node):
             best_effort = all(
                 p.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT for p in pubs
             )
-            self._subscribe(topic, msgtype, best_effort)
+            # a topic that appeared mid-run with transient-local publishers (the per-person
+            # REP-155 topics): subscribe so too, and get the messages sent before we matched
+            latched = all(
+                p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs
+            )
+            self._subscribe(topic, msgtype, best_effort, latched)
 
-    def _subscribe(self, topic: str, msgtype: str, best_effort: bool) -> bool:
+    def _subscribe(
+        self, topic: str, msgtype: str, best_effort: bool, latched: bool = False
+    ) -> bool:
         """Record ``topic`` from now on (False, logged, if its type cannot be recorded)."""
         try:
             cls = _msg_class(msgtype)
@@ -219,10 +227,12 @@ class Recorder(Node):
         kind = "best_effort" if best_effort or self.config.qos == "best_effort" else "reliable"
         self._header[topic] = bagio.has_header(msgtype)
         self._subs[topic] = self.create_subscription(
-            cls, topic, self._callback(topic), lockstep.data_qos(self.config.qos_depth, kind),
-            raw=True,
+            cls, topic, self._callback(topic),
+            lockstep.data_qos(self.config.qos_depth, kind, latched), raw=True,
         )  # fmt: skip
-        self.get_logger().info(f"recording {topic} ({msgtype}, {kind})")
+        self.get_logger().info(
+            f"recording {topic} ({msgtype}, {kind}{', transient local' if latched else ''})"
+        )
         return True
 
     def _on_plan(self, msg: Any) -> None:
@@ -308,8 +318,9 @@ class Recorder(Node):
         """Finalise the bag (idempotent) and set the exit code."""
         if not self._closed:
             self._closed = True
-            self._flush_held()
-            self.writer.close()
+            with stop_signals_deferred():  # a stop signal now must not leave the bag half-done
+                self._flush_held()
+                self.writer.close()
         if self.exit_code is None:
             self.exit_code = code
             self._publish_diagnostics(final=True)

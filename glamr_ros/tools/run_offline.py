@@ -28,6 +28,7 @@ same files, with ``outputs/`` holding /humans/global_poses and /glamr/camera_pos
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import threading
@@ -39,15 +40,18 @@ import numpy as np
 import yaml
 
 from glamr_core import bagio, msgconv
-from glamr_core.errors import BagError, GraphError
+from glamr_core.errors import BagError, GlamrError, GraphError
 from glamr_core.paths import repo_root
 from glamr_core.types import CameraIntrinsics, FrameWorldPoses
+from glamr_ros.tools import preflight
 
 GRAPH_FILE = Path(__file__).resolve().parents[1] / "launch" / "glamr_graph.yaml"
 IMAGE_TOPICS = ("/camera/image_raw/compressed", "/camera/image_raw")
 OBS_TOPIC = "/glamr/observations"
 CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
 HUMANS_TOPIC = "/humans/global_poses"
+DEFAULT_MAX_LOSS = 0.05
+"""Share of the input frames that may be lost before ``glamr run`` exits 1."""
 STAGE_INPUTS = {
     "tracker_hmr": None,  # filled with the image topic
     "infiller": "/glamr/observations",
@@ -67,6 +71,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--respawn", action="store_true", help="restart stage nodes that die")
     parser.add_argument("--no-video", action="store_true", help="skip the overlay video")
     parser.add_argument("--timeout", type=float, default=3600.0, help="give up after s")
+    parser.add_argument("--max-loss", type=float, default=DEFAULT_MAX_LOSS, metavar="SHARE",
+                        help="exit 1 when more than this share of the frames was lost "
+                        f"(rejected, dropped, missing; default {DEFAULT_MAX_LOSS:g})")  # fmt: skip
+    parser.add_argument("--max-gap", type=float, default=preflight.MAX_GAP_S, metavar="S",
+                        help="a header stamp step larger than this (s) is a discontinuity: "
+                        "tracks are cut there (default %(default)g)")  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar / node output")
 
 
@@ -76,7 +86,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 class BagInfo:
     """What ``glamr run`` needs to know about the input bag."""
 
-    def __init__(self, path: Path) -> None:
+    def __init__(self, path: Path, max_gap_s: float = preflight.MAX_GAP_S) -> None:
         with bagio.BagReader(path) as bag:
             topics = dict(bag.topics)
             self.image_topic = next((t for t in IMAGE_TOPICS if t in topics), None)
@@ -86,16 +96,22 @@ class BagInfo:
                     f"{path} has neither images ({', '.join(IMAGE_TOPICS)}) nor {OBS_TOPIC}: "
                     "record a camera (glamr make-bag) or stage I observations (glamr make-synth)"
                 )
-            self.frames = sum(1 for _ in bag.messages([self.frame_topic]))
-            self.stamps = [m.stamp_ns for m in bag.messages([self.frame_topic])]
+            self.check = preflight.check_bag(bag, self.frame_topic, max_gap_s)
+            self.frames = self.check.frames
+            self.stamps = self.check.stamps  # header stamps: what the outputs carry
             self.topics = topics
         self.path = path
 
     @property
     def duration_s(self) -> float:
-        if len(self.stamps) < 2:
+        """The bag's duration from its frame stamps, less the discontinuities (stamp gaps
+        larger than ``max_gap_s``) and steps backwards."""
+        n = len(self.stamps)
+        if n < 2:
             return 0.0
-        return (self.stamps[-1] - self.stamps[0]) / 1e9 * len(self.stamps) / (len(self.stamps) - 1)
+        steps = np.diff(np.asarray(self.stamps, dtype=np.float64)) / 1e9
+        keep = (steps > 0.0) & (steps <= float(self.check.max_gap_s))
+        return float(steps[keep].sum()) * n / (n - 1)
 
 
 def _parse_params(items: list[str]) -> dict[str, dict[str, Any]]:
@@ -162,8 +178,58 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def run_graph(info: BagInfo, out: Path, args: argparse.Namespace) -> dict[str, Any]:
+class _Signals:
+    """SIGINT and SIGTERM of ``glamr run``: the first one stops the run cleanly (raised as
+    KeyboardInterrupt where the run can stop, remembered otherwise), a second one hurries the
+    stop (SIGTERM / SIGKILL to the nodes at once) instead of aborting the clean-up half-way."""
+
+    def __init__(self) -> None:
+        self.received: list[int] = []
+        self.launches: list[Any] = []
+        self.can_raise = False
+        self._old: dict[int, Any] = {}
+
+    def __enter__(self) -> _Signals:
+        import signal
+
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        self.received.append(signum)
+        if len(self.received) > 1:
+            for launch in self.launches:
+                launch.hurry()
+            return
+        if self.can_raise:
+            self.can_raise = False
+            raise KeyboardInterrupt
+
+    @property
+    def name(self) -> str:
+        import signal
+
+        return signal.Signals(self.received[0]).name if self.received else ""
+
+    @property
+    def exit_status(self) -> int:
+        import signal
+
+        return 128 + (self.received[0] if self.received else signal.SIGINT)
+
+
+def run_graph(
+    info: BagInfo, out: Path, args: argparse.Namespace, signals: _Signals | None = None
+) -> dict[str, Any]:
     """Run the graph over the bag; returns timing facts. Raises GraphError on failure."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from glamr_msgs.msg import HumanPoseArray
     from std_msgs.msg import String
 
@@ -171,16 +237,23 @@ def run_graph(info: BagInfo, out: Path, args: argparse.Namespace) -> dict[str, A
     from glamr_ros.graph.session import RELIABLE, RosGraph
     from glamr_ros.nodes.stage_node import STREAM_END_TOPIC, _end_sub_qos
 
+    signals = signals or _Signals()
     out_bag = out / "outputs"
+    overrides = _parse_params(args.param)
+    for name in STAGE_INPUTS:  # the stamp gap that is a discontinuity (--max-gap)
+        overrides.setdefault(name, {}).setdefault("max_gap_s", float(args.max_gap))
+    if overrides.get("bag_player", {}).get("loop"):  # one long stream, not repeated stamps
+        overrides["bag_player"].setdefault("loop_restamp", True)
     graph_d, play_d, largs = graph_description(
-        info, out_bag, out / "run_state", args.composed, args.respawn, _parse_params(args.param)
+        info, out_bag, out / "run_state", args.composed, args.respawn, overrides
     )
     echo = None if args.quiet else sys.stderr
     log_dir = out / "logs"
     g = RosGraph(parse_launch(graph_d, largs), log_dir / "graph", echo=None, cwd=repo_root())
-    timings: dict[str, Any] = {}
+    timings: dict[str, Any] = {"stage_ends": {}, "stages": {}}
     t_start = time.monotonic()
-    end: dict[str, int] = {}
+    end: dict[str, int] = timings["stage_ends"]
+    stages: dict[str, dict[str, str]] = timings["stages"]
     lock = threading.Condition()
 
     def on_end(msg: Any) -> None:
@@ -188,9 +261,24 @@ def run_graph(info: BagInfo, out: Path, args: argparse.Namespace) -> dict[str, A
             end.update(msgconv_counts(msg.data))
             lock.notify_all()
 
+    def on_diag(msg: Any) -> None:
+        for st in msg.status:
+            if st.name.lstrip("/") in STAGE_INPUTS:
+                vals = {kv.key: kv.value for kv in st.values}
+                vals["message"] = st.message
+                stages[st.name.lstrip("/")] = vals
+
     inputs: dict[int, float] = {}
-    with g:
+    arrivals: list[float] = []
+    player: Any = None
+    signals.can_raise = True
+    try:
+        signals.launches.append(g)
+        g.start()
+        assert g.launch is not None
+        signals.launches[-1] = g.launch
         humans = g.subscribe(HUMANS_TOPIC, HumanPoseArray)
+        g.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         if getattr(args, "latency", False):
             from glamr_ros.tools.bag_player import _msg_class
 
@@ -211,33 +299,38 @@ def run_graph(info: BagInfo, out: Path, args: argparse.Namespace) -> dict[str, A
         assert g.env is not None
         player = Launch(parse_launch(play_d, largs), g.env, log_dir=log_dir / "player",
                         echo=None, cwd=repo_root())  # fmt: skip
+        signals.launches.append(player)
         t_play = time.monotonic()
         player.start()
         progress = _Progress(info.frames, args.quiet)
         try:
-            try:
-                _follow(g, player, humans, progress, lock, end, t_start, args)
-            except KeyboardInterrupt:
-                # Ctrl-C: stop the graph cleanly and keep what was committed (run() reports it).
-                timings["interrupted"] = True
-                print("\nglamr run: interrupted; stopping the graph (Ctrl-C again to abort)",
-                      file=sys.stderr)  # fmt: skip
-            progress.show(len(humans.messages), force=True)
-            timings["processing_s"] = time.monotonic() - t_play
-            arrivals = list(humans.arrival)
-            if inputs:
-                stamps = [msgconv.stamp_ns_of(m) for m in humans.messages]
-                timings["latency_s"] = [
-                    a - inputs[s] for s, a in zip(stamps, arrivals, strict=True) if s in inputs
-                ]
+            _follow(g, player, humans, progress, lock, end, t_start, args)
+        except KeyboardInterrupt:
+            # Ctrl-C / SIGTERM: stop the graph cleanly and keep what was committed (run()
+            # reports it); a second one hurries the stop
+            timings["interrupted"] = signals.name or True
+            print(f"\nglamr run: interrupted ({signals.name or 'SIGINT'}); stopping the graph "
+                  "(Ctrl-C again to stop it at once)", file=sys.stderr)  # fmt: skip
+        signals.can_raise = False
+        progress.show(len(humans.messages), force=True)
+        timings["processing_s"] = time.monotonic() - t_play
+        arrivals = list(humans.arrival)
+        if inputs:
+            stamps = [msgconv.stamp_ns_of(m) for m in humans.messages]
+            timings["latency_s"] = [
+                a - inputs[s] for s, a in zip(stamps, arrivals, strict=True) if s in inputs
+            ]
+        if not signals.received:
             time.sleep(1.0)  # let the recorder write the last messages of the other topics
-        finally:
+    finally:
+        signals.can_raise = False
+        if player is not None:
             player.stop("run finished")
         rc = g.stop()
-        if echo is not None:
-            for name in [p.name for p in g.launch.processes] if g.launch else []:
-                for line in g.lines(name)[-3:]:
-                    print(f"[{name}] {line}", file=echo)
+    if echo is not None:
+        for name in [p.name for p in g.launch.processes] if g.launch else []:
+            for line in g.lines(name)[-3:]:
+                print(f"[{name}] {line}", file=echo)
     timings["graph_exit_status"] = rc
     timings["first_output_s"] = arrivals[0] - t_play if arrivals else None
     return timings
@@ -285,13 +378,15 @@ def _wait_subscribed(g: Any, topic: str, node_name: str, timeout: float) -> None
 
 
 def _intrinsics(bag: Path, info: BagInfo) -> CameraIntrinsics | None:
-    with bagio.BagReader(bag) as r:
+    with bagio.BagReader(bag) as r:  # the first message that decodes (frames may not)
         if OBS_TOPIC in r.topics:
             for m in r.messages([OBS_TOPIC]):
-                return msgconv.msg_to_observations(r.deserialize(m)).intrinsics
+                with contextlib.suppress(GlamrError, ValueError):
+                    return msgconv.msg_to_observations(r.deserialize(m)).intrinsics
         if "/camera/camera_info" in r.topics:
             for m in r.messages(["/camera/camera_info"]):
-                return msgconv.camera_info_to_intrinsics(r.deserialize(m))
+                with contextlib.suppress(GlamrError, ValueError):
+                    return msgconv.camera_info_to_intrinsics(r.deserialize(m))
     return None
 
 
@@ -347,6 +442,7 @@ def summarise(
         "frames_out": len(frames), "committed": sum(1 for f in frames if f.committed),
         "missing_frames": missing, "duplicate_frames": len(idx) - len(set(idx)),
         "people": people, "bag_duration_s": info.duration_s, "timings": timings,
+        "input_check": info.check.as_dict(), "lost": _loss(info, missing, timings),
     }  # fmt: skip
     proc = timings.get("processing_s")
     if proc:
@@ -365,12 +461,33 @@ def summarise(
         from glamr_core.evaluation import score_sequence
         from glamr_core.synth.bags import read_sequence_bag
 
-        seq = read_sequence_bag(info.path)
+        try:
+            seq = read_sequence_bag(info.path)
+        except GlamrError as err:  # e.g. observations that do not decode (rejected in the run)
+            s["metrics"] = {"error": str(err)}
+            return s
         fps = float(seq.info.get("fps", 30.0)) if seq.info else 30.0
         sc = score_sequence(info.path.name, [frames], seq.ground_truth, fps)
         s["metrics"] = {k: (None if not np.isfinite(v) else float(v))
                         for k, v in sc.total.values.items()}  # fmt: skip
     return s
+
+
+def _loss(info: BagInfo, missing: list[int], timings: dict[str, Any]) -> dict[str, Any]:
+    """How many of the input frames (distinct stamps: a repeated stamp is one frame sent
+    twice) have no committed output, and why, from the stages' last /diagnostics."""
+    missing_stamps = {info.stamps[i] for i in missing}
+    of = max(info.check.unique_stamps, 1)
+    why = []
+    for name, vals in timings.get("stages", {}).items():
+        for key in ("rejected", "drops"):
+            if vals.get(key, "0") not in ("0", ""):
+                reason = f": {vals['message'][:120]}" if key == "rejected" else ""
+                why.append(f"{vals[key]} {key} by {name}{reason}")
+    if info.check.duplicates:
+        why.append(f"{info.check.duplicates} duplicate stamps dropped (not counted as lost)")
+    return {"frames": len(missing_stamps), "of": of, "share": len(missing_stamps) / of,
+            "why": "; ".join(why) or "missing downstream"}  # fmt: skip
 
 
 def write_reports(
@@ -389,38 +506,86 @@ def write_reports(
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
 
+def _prepare_out(out: Path) -> None:
+    """Create the (new or empty) output folder; GraphError with a one-line reason if not."""
+    if out.exists() and not out.is_dir():
+        raise GraphError(f"--out {out} is a file: give a folder (new or empty)")
+    if out.is_dir() and any(out.iterdir()):
+        raise GraphError(f"{out} is not empty: give a new output folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".glamr_write_check"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise GraphError(f"cannot write the output folder {out}: {err.strerror or err}") from err
+
+
+def recording_losses(out_bag: Path, promised: dict[str, int]) -> dict[str, list[int]]:
+    """``{topic: [recorded, published]}`` for every topic the stages announced at their end
+    (/glamr/stream_end) of which the outputs bag holds fewer messages."""
+    from glamr_ros.nodes.stage_node import LAST_INDEX
+
+    try:
+        with bagio.BagReader(out_bag) as r:
+            have = {t: i.msgcount for t, i in r.topics.items()}
+    except BagError:
+        have = {}
+    return {
+        t: [have.get(t, 0), n]
+        for t, n in sorted(promised.items())
+        if not t.endswith(LAST_INDEX) and have.get(t, 0) < n
+    }
+
+
 def run(args: argparse.Namespace) -> int:
     """``glamr run``: run the graph (or the batch reference), write the outputs."""
     from glamr_core.synth.bags import read_result_bag
 
-    info = BagInfo(args.bag)
-    out: Path = args.out
-    if out.exists() and any(out.iterdir()):
-        raise GraphError(f"{out} is not empty: give a new output folder")
-    out.mkdir(parents=True, exist_ok=True)
+    # the nodes run in the repository root: every path they get is absolute
+    args.bag = Path(args.bag).expanduser().absolute()
+    out: Path = Path(args.out).expanduser().absolute()
+    args.out = out
+    if not 0.0 <= args.max_loss <= 1.0:
+        raise GraphError(f"--max-loss must be a share from 0 to 1, got {args.max_loss:g}")
+    info = BagInfo(args.bag, float(args.max_gap))
+    if not args.quiet or not info.check.clean:
+        for line in info.check.lines():
+            print(line, file=sys.stderr)
+    allow_backwards = any("allow_non_monotonic:=true" in p.lower() for p in args.param)
+    problem = info.check.fatal()
+    if problem and not (allow_backwards and "backwards" in problem):
+        raise GraphError(f"{args.bag}: {problem}")
+    _prepare_out(out)
     if args.batch:
         from glamr_core.synth.bags import write_result_bag
 
         t0 = time.monotonic()
         frames = run_batch_on_bag(info)
-        timings = {"processing_s": time.monotonic() - t0}
+        timings: dict[str, Any] = {"processing_s": time.monotonic() - t0}
         write_result_bag(frames, out / "outputs")
         method = "batch"
     else:
-        try:
-            timings = run_graph(info, out, args)
-        except KeyboardInterrupt:  # during start-up (run_graph handles it while playing)
-            print("\nglamr run: interrupted during start-up", file=sys.stderr)
-            timings = {"interrupted": True}
+        with _Signals() as signals:
+            try:
+                timings = run_graph(info, out, args, signals)
+            except KeyboardInterrupt:  # during start-up (run_graph handles it while playing)
+                print(f"\nglamr run: interrupted ({signals.name or 'SIGINT'}) during start-up",
+                      file=sys.stderr)  # fmt: skip
+                timings = {"interrupted": signals.name or True}
         try:
             frames = read_result_bag(out / "outputs")
-        except BagError:
-            if not timings.get("interrupted"):
+        except BagError as err:
+            if timings.get("interrupted"):
+                print(f"glamr run: interrupted before any output; logs in {out / 'logs'}",
+                      file=sys.stderr)  # fmt: skip
+                return signals.exit_status
+            if "stage_ends" not in timings or HUMANS_TOPIC in (str(err) or ""):
                 raise
-            print(f"glamr run: interrupted before any output; logs in {out / 'logs'}",
-                  file=sys.stderr)  # fmt: skip
-            return 130
+            frames = []  # the graph ended without committing any frame: reported below
         method = "causal graph" + (" (composed)" if args.composed else "")
+        timings["recording_losses"] = recording_losses(out / "outputs",
+                                                       timings.get("stage_ends", {}))  # fmt: skip
     summary = summarise(info, frames, timings, method)
     write_reports(info, out, frames, summary, not args.no_video)
     print(f"glamr run: {summary['frames_in']} frames in, {summary['frames_out']} committed out, "
@@ -428,10 +593,19 @@ def run(args: argparse.Namespace) -> int:
     if "camera_rotation_error_deg" in summary:
         print(f"camera rotation error: median {summary['camera_rotation_error_deg']['median']:.2f}"
               " deg")  # fmt: skip
+    for t, (got, n) in timings.get("recording_losses", {}).items():
+        print(f"glamr run: warning: the outputs bag holds {got} of the {n} messages published "
+              f"on {t}", file=sys.stderr)  # fmt: skip
     if timings.get("interrupted"):
-        print("glamr run: interrupted by the user; the outputs above are the frames committed "
-              "until then", file=sys.stderr)  # fmt: skip
-        return 130
+        print("glamr run: interrupted; the outputs above are the frames committed until then",
+              file=sys.stderr)  # fmt: skip
+        return signals.exit_status
+    lost = summary["lost"]
+    if lost["share"] > args.max_loss:
+        print(f"glamr run: error: {lost['frames']} of {lost['of']} frames lost "
+              f"({lost['why']}); more than --max-loss {args.max_loss:g}; summary in "
+              f"{out / 'summary.json'}", file=sys.stderr)  # fmt: skip
+        return 1
     return 0
 
 

@@ -219,7 +219,8 @@ def _start_run_playing(
     returned once the player has matched its subscribers (frames are flowing)."""
     bag = _synth_bag(tmp_path / "seq", seconds=8.0, people=1)
     cmd = [sys.executable, "-m", "glamr_ros.tools.cli", "run", str(bag), "--out", str(out),
-           "--quiet", "--no-video", *extra, "--param", "bag_player.rate:=1.0"]  # fmt: skip
+           "--quiet", "--no-video", "--max-loss", "1", *extra,
+           "--param", "bag_player.rate:=1.0"]  # fmt: skip
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, start_new_session=start_new_session)  # fmt: skip
     player_log = out / "logs" / "player" / "bag_player.log"

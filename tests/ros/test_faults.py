@@ -1,0 +1,346 @@
+"""Fault injection for ``glamr run`` (issue 20): hostile bags made here and signals, each case
+checked for its exit status, a one-line message without a traceback, a bounded wall time, no
+process left behind, a finalised outputs bag and the loss reported.
+
+Bags are made from a small synthetic observation-level bag (stages II-IV, no detector: quick to
+start) or tiny image bags (tests/bag_helpers.py). Leftover processes are found by their command
+line, which holds the run's output folder (each node runs ``node_runner <out>/logs/...``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from glamr_core import bagio
+from glamr_core.synth.bags import write_sequence_bag
+from glamr_core.synth.scene import SequenceSpec, generate_sequence
+from tests.bag_helpers import image_msg
+from tests.core.synth.helpers import joints_fn, pool
+
+ROOT = Path(__file__).resolve().parents[2]
+OBS = "/glamr/observations"
+
+
+def _synth_bag(path: Path, seconds: float = 2.0, people: int = 2) -> Path:
+    spec = SequenceSpec(name="t", seed=3, duration_s=seconds, num_people=people)
+    return write_sequence_bag(generate_sequence(spec, pool(), joints_fn, "test"), path)
+
+
+def _restamp(data: bytes, stamp_ns: int) -> bytes:
+    """CDR bytes of a message whose first field is a Header, with another header stamp."""
+    endian = "<" if data[1] == 1 else ">"
+    sec, nsec = divmod(stamp_ns, 1_000_000_000)
+    return data[:4] + struct.pack(f"{endian}iI", sec, nsec) + data[12:]
+
+
+def _rewrite(src: Path, dst: Path, change: object) -> Path:
+    """A copy of ``src`` where ``change(index, data) -> bytes | None`` rewrites (or, with
+    None, drops) each message of /glamr/observations; other topics are copied."""
+    with bagio.BagReader(src) as r, bagio.BagWriter(dst) as w:
+        for t, info in r.topics.items():
+            w.add_topic(t, info.msgtype)
+        i = 0
+        for m in r.messages():
+            data = bytes(m.data)
+            if m.topic == OBS:
+                new = change(i, data)  # type: ignore[operator]
+                i += 1
+                if new is None:
+                    continue
+                data = new
+            w.write(m.topic, m.stamp_ns, data)
+    return dst
+
+
+def _leftovers(out: Path) -> list[str]:
+    """Processes still alive whose command line names ``out`` (the run's nodes)."""
+    found = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = next(
+                (ln for ln in (d / "status").read_text().splitlines() if ln.startswith("State")),
+                "",
+            )
+        except OSError:
+            continue
+        if str(out) in cmd and "zombie" not in state:
+            found.append(f"{d.name}: {cmd[:160]}")
+    return found
+
+
+def _wait_no_leftovers(out: Path, within: float = 15.0) -> list[str]:
+    deadline = time.monotonic() + within
+    while (left := _leftovers(out)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return left
+
+
+def _start(bag: Path, out: str, *extra: str, cwd: Path = ROOT) -> subprocess.Popen[str]:
+    cmd = [sys.executable, "-m", "glamr_ros.tools.cli", "run", str(bag), "--out", out,
+           "--quiet", "--no-video", *extra]  # fmt: skip
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen(cmd, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True, env=env)  # fmt: skip
+
+
+def _run(bag: Path, out: Path | str, *extra: str, cwd: Path = ROOT, bound: float = 240.0
+         ) -> tuple[int, str, float]:  # fmt: skip
+    t0 = time.monotonic()
+    proc = _start(bag, str(out), *extra, cwd=cwd)
+    try:
+        text, _ = proc.communicate(timeout=bound)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        text, _ = proc.communicate()
+        pytest.fail(f"glamr run still running after {bound} s (a hang):\n{text[-3000:]}")
+    return proc.returncode, text, time.monotonic() - t0
+
+
+def _no_traceback(text: str) -> None:
+    assert "Traceback" not in text and "terminate called" not in text, text[-4000:]
+
+
+def _wait_playing(proc: subprocess.Popen[str], out: Path, timeout: float = 150.0) -> None:
+    log = out / "logs" / "player" / "bag_player.log"
+    deadline = time.monotonic() + timeout
+    while not (log.exists() and "matched" in log.read_text()):
+        assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
+        assert time.monotonic() < deadline, "the player never started playing"
+        time.sleep(0.1)
+
+
+def _readable(bag: Path) -> dict[str, int]:
+    with bagio.BagReader(bag) as r:
+        return {t: sum(1 for _ in r.messages([t])) for t in r.topics}
+
+
+# -- hostile bags ------------------------------------------------------------------------------
+
+
+def test_every_frame_rejected_ends_at_once_with_the_loss_and_exit_1(tmp_path: Path) -> None:
+    """Every observation undecodable (the pre-flight check does not decode observations): the
+    stages announce empty ends instead of waiting, the run ends (no 3600 s hang), exits 1 naming
+    the rejection, and the summary and the outputs bag are written."""
+    bag = _rewrite(_synth_bag(tmp_path / "seq"), tmp_path / "bad", lambda i, d: d[:40])
+    out = tmp_path / "run"
+    rc, text, wall = _run(bag, out, "--timeout", "200", bound=230)
+    _no_traceback(text)
+    assert rc == 1, text
+    assert "60 of 60 frames lost" in text and "rejected by infiller" in text, text
+    assert wall < 200
+    s = json.loads((out / "summary.json").read_text())
+    assert s["frames_out"] == 0 and s["lost"]["share"] == 1.0
+    assert int(s["timings"]["stages"]["infiller"]["rejected"]) == 60
+    _readable(out / "outputs")
+    assert _wait_no_leftovers(out) == []
+
+
+def _image_bag(path: Path, n: int, **kw: object) -> Path:
+    """``n`` tiny rgb8 frames; ``kw`` changes fields of every message (encoding, width, ...)."""
+    with bagio.BagWriter(path) as bag:
+        bag.add_topic("/camera/image_raw", "sensor_msgs/msg/Image")
+        for i in range(n):
+            stamp = 1_700_000_000_000_000_000 + i * 33_333_333
+            msg = image_msg(i, stamp, 48, 64)
+            for k, v in kw.items():
+                setattr(msg, k, v)
+            bag.write_msg("/camera/image_raw", stamp, msg)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        ({"encoding": "mono8"}, "stage I needs a colour image"),
+        ({"encoding": "yuv422_weird"}, "is usable"),
+        ({"width": 0, "height": 0, "step": 0}, "has no pixels"),
+        ({"width": 640}, "bytes (step >="),
+    ],
+    ids=["mono", "unknown_encoding", "0x0", "size_mismatch"],
+)
+def test_a_bag_with_no_usable_frame_is_refused_before_anything_starts(
+    tmp_path: Path, fields: dict[str, object], message: str
+) -> None:
+    bag = _image_bag(tmp_path / "bag", 5, **fields)
+    out = tmp_path / "run"
+    rc, text, wall = _run(bag, out, bound=60)
+    _no_traceback(text)
+    assert rc == 1 and "none of the 5 frames checked" in text and message in text, text
+    assert wall < 30 and not out.exists()
+
+
+def test_garbage_metadata_is_blamed_on_metadata_not_on_the_mcap(tmp_path: Path) -> None:
+    bag = _synth_bag(tmp_path / "seq", seconds=0.5, people=1)
+    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed\n  : : :\n")
+    rc, text, _ = _run(bag, tmp_path / "run", bound=60)
+    _no_traceback(text)
+    assert rc == 1 and "metadata.yaml" in text and "MCAP" not in text, text
+
+
+@pytest.mark.parametrize("where", ["a_file", "under_a_file", "proc"])
+def test_an_unwritable_out_is_one_line_and_exit_1(tmp_path: Path, where: str) -> None:
+    bag = _synth_bag(tmp_path / "seq", seconds=0.5, people=1)
+    (tmp_path / "f").write_text("x")
+    out = {"a_file": tmp_path / "f", "under_a_file": tmp_path / "f" / "run",
+           "proc": Path("/proc/glamr_run")}[where]  # fmt: skip
+    rc, text, _ = _run(bag, out, bound=60)
+    _no_traceback(text)
+    lines = [ln for ln in text.splitlines() if "error" in ln]
+    assert rc == 1 and len(lines) == 1 and str(out) in lines[0], text
+
+
+def test_stamp_faults_are_counted_dropped_and_cut(tmp_path: Path) -> None:
+    """A 1-hour stamp jump (a discontinuity: the infiller cuts its streams, the real-time
+    factor ignores it), a duplicate stamp (dropped once, counted) in one run; exit 0."""
+    hour = 3600 * 1_000_000_000
+    stamps: list[int] = []
+
+    def change(i: int, d: bytes) -> bytes:
+        stamps.append(bagio.header_stamp_ns(d))
+        if i == 10:  # the same stamp as frame 9
+            return _restamp(d, stamps[9])
+        return _restamp(d, stamps[i] + hour) if i >= 30 else d
+
+    bag = _rewrite(_synth_bag(tmp_path / "seq", people=1), tmp_path / "stamps", change)
+    out = tmp_path / "run"
+    rc, text, _ = _run(bag, out)
+    _no_traceback(text)
+    assert rc == 0, text
+    s = json.loads((out / "summary.json").read_text())
+    check = s["input_check"]
+    assert check["duplicate_stamps"] == 1 and len(check["stamp_gaps"]) == 1, check
+    assert check["stamp_gaps"][0]["frame"] == 30
+    assert s["bag_duration_s"] < 5.0  # not an hour
+    assert s["frames_out"] == 59 and s["missing_frames"] == [], s["frames_out"]
+    stages = s["timings"]["stages"]
+    assert stages["infiller"]["discontinuities"] == "1", stages["infiller"]
+    assert int(stages["infiller"]["rejected"]) == 1  # the duplicate, dropped
+    assert "duplicate stamp" in text and "stamp gap of 3600.0 s" in text, text
+
+
+def test_relative_out_from_another_folder_and_every_per_person_message_recorded(
+    tmp_path: Path,
+) -> None:
+    """``--out`` and the bag relative to a folder that is not the repository root; the
+    per-person REP-155 topics are in the outputs bag from their first message (as many as the
+    optimizer published), and the summary reports no recording loss."""
+    _synth_bag(tmp_path / "seq", people=2)
+    rc, text, _ = _run(Path("seq"), "rel/run", cwd=tmp_path)
+    _no_traceback(text)
+    assert rc == 0, text
+    out = tmp_path / "rel" / "run"
+    s = json.loads((out / "summary.json").read_text())
+    assert s["timings"]["recording_losses"] == {}
+    ends = s["timings"]["stage_ends"]
+    counts = _readable(out / "outputs")
+    person = [t for t in ends if t.startswith("/humans/bodies/") and "#" not in t]
+    assert len(person) >= 4, ends
+    for t in person:
+        assert counts.get(t) == ends[t], (t, counts.get(t), ends[t])
+
+
+# -- signals -----------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["sigterm", "sigint_twice"])
+def test_a_signal_stops_every_node_and_finalises_the_outputs(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
+    """SIGTERM (kill, timeout, CI) stops the run like Ctrl-C: exit 143, no node left, the
+    outputs bag finalised. A second Ctrl-C mid-run hurries the stop and does not claim the
+    run was interrupted during start-up."""
+    bag = _synth_bag(tmp_path / "seq", seconds=8.0, people=1)
+    out = tmp_path / "run"
+    proc = _start(bag, str(out), "--param", "bag_player.rate:=1.0")
+    _wait_playing(proc, out)
+    time.sleep(2.0)
+    t0 = time.monotonic()
+    os.kill(proc.pid, sig)
+    if sig == signal.SIGINT:
+        time.sleep(0.3)
+        os.kill(proc.pid, sig)
+    text, _ = proc.communicate(timeout=60)
+    assert time.monotonic() - t0 < 30
+    _no_traceback(text)
+    assert proc.returncode == 128 + sig, text
+    assert "during start-up" not in text, text
+    assert _wait_no_leftovers(out, 5.0) == []
+    assert (out / "summary.json").exists()
+    _readable(out / "outputs")
+
+
+def test_nodes_die_with_a_killed_glamr_run_and_the_bag_is_finalised(tmp_path: Path) -> None:
+    """SIGKILL of ``glamr run`` (no chance to stop anything): every node gets SIGTERM from the
+    kernel (PR_SET_PDEATHSIG) and ends; the recorder finalises its bag."""
+    bag = _synth_bag(tmp_path / "seq", seconds=8.0, people=1)
+    out = tmp_path / "run"
+    proc = _start(bag, str(out), "--param", "bag_player.rate:=1.0")
+    _wait_playing(proc, out)
+    assert _leftovers(out), "no node found by its command line"
+    time.sleep(1.0)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=30)
+    assert _wait_no_leftovers(out, 20.0) == []
+    counts = _readable(out / "outputs")
+    assert counts.get("/glamr/observations", 0) > 0
+
+
+def test_a_0x0_image_is_rejected_and_tracker_hmr_keeps_running(ros_graph: Any) -> None:
+    """docs/graph.md promises rejection: a 0x0 Image (which made cv2 assert in stage I) is
+    counted as rejected on /diagnostics with the reason; the node keeps running."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import Image
+
+    params = {"lockstep": False, "camera_motion": False}
+    g = ros_graph({"nodes": [{"name": "tracker_hmr", "node": "tracker_hmr",
+                              "parameters": params}]})  # fmt: skip
+    g.wait_for_subscribers("/camera/image_raw", timeout=120)
+    diag = g.subscribe("/diagnostics", DiagnosticArray)
+    pub = g.publisher("/camera/image_raw", Image)
+    g.wait_until(lambda: pub.get_subscription_count() > 0, 10, "match")
+    msg = Image(height=0, width=0, encoding="rgb8", step=0)
+    msg.header.stamp.sec = 5
+    pub.publish(msg)
+
+    def rejected() -> list[str]:
+        return [s.message for d in diag.messages for s in d.status
+                if s.name == "/tracker_hmr" and s.level == b"\x02"]  # fmt: skip
+
+    g.wait_until(lambda: bool(rejected()), 60, "an ERROR diagnostic from tracker_hmr")
+    assert "has no pixels" in rejected()[0], rejected()
+    time.sleep(1.0)
+    g.check_alive()
+
+
+def test_a_looped_bag_runs_on_as_one_stream_and_ctrl_c_stops_it(tmp_path: Path) -> None:
+    """``--param bag_player.loop:=true``: every pass continues the stamps (loop_restamp), so
+    the graph commits frames of several passes instead of rejecting the repeats; Ctrl-C stops
+    it within seconds, no node left."""
+    bag = _synth_bag(tmp_path / "seq", seconds=1.0, people=1)
+    out = tmp_path / "run"
+    proc = _start(bag, str(out), "--param", "bag_player.loop:=true", "--max-loss", "1")
+    _wait_playing(proc, out)
+    time.sleep(20.0)
+    t0 = time.monotonic()
+    os.kill(proc.pid, signal.SIGINT)
+    text, _ = proc.communicate(timeout=60)
+    assert time.monotonic() - t0 < 20, text
+    _no_traceback(text)
+    assert proc.returncode == 130, text
+    assert _wait_no_leftovers(out, 5.0) == []
+    s = json.loads((out / "summary.json").read_text())
+    assert s["frames_out"] > s["frames_in"] == 30, s["frames_out"]
+    assert s["duplicate_frames"] == 0
