@@ -136,7 +136,9 @@ def has_header(msgtype: str) -> bool:
 
 def _wrap(err: Exception, path: Path) -> BagError:
     text = str(err)
-    if "Truncated" in text or "footer" in text or "end magic" in text:
+    if "metadata" in text.lower():
+        hint = "the bag's metadata.yaml is damaged; restore it, or read the .mcap file directly"
+    elif "Truncated" in text or "footer" in text or "end magic" in text:
         hint = (
             "the MCAP file is truncated (the recorder was killed before it finalised the bag?); "
             "re-record it, or recover what is there with `mcap recover`"

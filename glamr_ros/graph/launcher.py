@@ -22,7 +22,11 @@ forwarded as ``[name] line`` and saved to ``<log_dir>/<name>.log``. A node that 
 (and has no respawn left) is a failure: the launcher stops all others and exits 1. Stopping
 (Ctrl-C, SIGTERM, a failure, or an ``on_exit: shutdown`` node finishing) sends SIGINT to every
 process group, then SIGTERM after ``shutdown_timeout`` s, then SIGKILL after ``kill_timeout`` s.
-The exit status is 0 only if no node failed and every node stopped on SIGINT.
+The exit status is 0 only if no node failed and every node stopped on SIGINT. Every child gets
+this process's pid in ``GLAMR_PARENT_PID``; node_runner children then ask the kernel for SIGTERM
+when it dies (:func:`glamr_ros.graph.sigsafe.die_with_parent`), so no node outlives a launcher
+that was killed without stopping them. Spawn from the main thread only (the kernel signals when
+the spawning thread ends).
 
 The same :class:`Launch` class runs the graphs of the test harness (:mod:`glamr_ros.graph.session`).
 """

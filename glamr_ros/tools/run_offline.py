@@ -308,7 +308,8 @@ def run_graph(
         except KeyboardInterrupt:
             # Ctrl-C / SIGTERM: stop the graph cleanly and keep what was committed (run()
             # reports it); a second one hurries the stop
-            timings["interrupted"] = signals.name or True
+            timings["interrupted"] = True
+            timings["signal"] = signals.name or "SIGINT"
             print(f"\nglamr run: interrupted ({signals.name or 'SIGINT'}); stopping the graph "
                   "(Ctrl-C again to stop it at once)", file=sys.stderr)  # fmt: skip
         signals.can_raise = False
@@ -572,7 +573,7 @@ def run(args: argparse.Namespace) -> int:
             except KeyboardInterrupt:  # during start-up (run_graph handles it while playing)
                 print(f"\nglamr run: interrupted ({signals.name or 'SIGINT'}) during start-up",
                       file=sys.stderr)  # fmt: skip
-                timings = {"interrupted": signals.name or True}
+                timings = {"interrupted": True, "signal": signals.name or "SIGINT"}
         try:
             frames = read_result_bag(out / "outputs")
         except BagError as err:

@@ -184,10 +184,12 @@ def test_a_bag_with_no_usable_frame_is_refused_before_anything_starts(
 
 def test_garbage_metadata_is_blamed_on_metadata_not_on_the_mcap(tmp_path: Path) -> None:
     bag = _synth_bag(tmp_path / "seq", seconds=0.5, people=1)
-    (bag / "metadata.yaml").write_text("rosbag2_bagfile_information: [unclosed\n  : : :\n")
-    rc, text, _ = _run(bag, tmp_path / "run", bound=60)
-    _no_traceback(text)
-    assert rc == 1 and "metadata.yaml" in text and "MCAP" not in text, text
+    for i, garbage in enumerate(["hello world\n", "rosbag2_bagfile_information: [unclosed\n",
+                                 "rosbag2_bagfile_information: {version: 9}\n"]):  # fmt: skip
+        (bag / "metadata.yaml").write_text(garbage)
+        rc, text, _ = _run(bag, tmp_path / f"run{i}", bound=60)
+        _no_traceback(text)
+        assert rc == 1 and "metadata.yaml" in text and "MCAP" not in text, text
 
 
 @pytest.mark.parametrize("where", ["a_file", "under_a_file", "proc"])
