@@ -65,6 +65,9 @@ class CommonConfig:
     rejoins the lockstep run (empty: off)."""
     torch_threads: int = 1
     """torch intra-op threads of this process."""
+    max_gap_s: float = 2.0
+    """A step between two frames' header stamps larger than this (s) is a discontinuity of the
+    stream: the first stage cuts tracks and per-person streams there, /diagnostics counts it."""
 
     def __post_init__(self) -> None:
         if self.mode not in ("offline", "live"):
@@ -75,6 +78,8 @@ class CommonConfig:
             raise ConfigError("diagnostics_period must be > 0 s")
         if self.torch_threads < 1:
             raise ConfigError("torch_threads must be >= 1")
+        if self.max_gap_s <= 0:
+            raise ConfigError("max_gap_s must be > 0 s")
 
     @property
     def offline(self) -> bool:
