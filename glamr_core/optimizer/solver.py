@@ -27,10 +27,12 @@ from glamr_core.optimizer.energy import (
     assign_variables,
     block_energy,
     block_linearise,
+    block_residuals,
     build_blocks,
     retract,
     window_energy,
 )
+from glamr_core.optimizer.kernels import KERNELS, Kernel, so3_exp
 from glamr_core.optimizer.problem import Window
 
 
@@ -100,61 +102,94 @@ def _set_state(dst: Window, src: Window) -> None:
 
 
 @dataclass
-class _LmLayout:
-    """What stays fixed over one LM solve: where each block's slots and the free variables lie
-    in the flat pose arrays, and where each Jacobian product lands in the band."""
+class _LmBlock:
+    """One block as the LM loop evaluates it: its numpy kernel (or None: the torch
+    ``block_linearise`` fallback), where its slots lie in the flat pose arrays, its data and
+    weights as numpy arrays, and where its Jacobian products land in the band."""
 
-    slots: list[Tensor]  # per block (n, m): flat pose index of each slot
-    var_slot: Tensor  # (n_vars,) flat pose index of each free variable
-    pair_pos: list[np.ndarray]  # type: ignore[type-arg]  # per block: kept entries of (n, 6m, 6m)
-    col_pos: list[np.ndarray]  # type: ignore[type-arg]  # per block: kept entries of (n, 6m)
-    pair_flat: np.ndarray  # type: ignore[type-arg]  # band index of every kept entry, blocks in order
-    col_flat: np.ndarray  # type: ignore[type-arg]
+    block: Block
+    kernel: Kernel | None
+    slots: np.ndarray  # type: ignore[type-arg]  # (n, m) flat pose index of each slot
+    data: tuple[np.ndarray, ...]  # type: ignore[type-arg]
+    scale: np.ndarray  # type: ignore[type-arg]  # (n, r)
+    scale2: np.ndarray  # type: ignore[type-arg]  # scale ** 2
+    pair_pos: np.ndarray  # type: ignore[type-arg]  # kept entries of the flat (n, 6m, 6m)
+    col_pos: np.ndarray  # type: ignore[type-arg]  # kept entries of the flat (n, 6m)
 
 
-def _flat_state(w: Window) -> tuple[Tensor, Tensor]:
+def _flat_state(w: Window) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
     """The window's poses as flat arrays R (V, 3, 3), t (V, 3), V = (1 + P) Tw: the cameras of
     the window's frames first, then each person's roots (absent entries hold finite values)."""
     P, T = w.num_people, w.num_frames
     R = torch.cat([w.cam_R[None], w.root_R], 0).reshape((1 + P) * T, 3, 3)
     t = torch.cat([w.cam_t[None], w.root_p], 0).reshape((1 + P) * T, 3)
-    return R, t
+    return R.numpy().copy(), t.numpy().copy()
 
 
-def _set_flat_state(w: Window, R: Tensor, t: Tensor) -> None:
+def _set_flat_state(w: Window, R: np.ndarray, t: np.ndarray) -> None:  # type: ignore[type-arg]
     P, T = w.num_people, w.num_frames
-    w.cam_R, w.cam_t = R[:T], t[:T]
-    w.root_R, w.root_p = R[T:].reshape(P, T, 3, 3), t[T:].reshape(P, T, 3)
+    Rt, tt = torch.from_numpy(R), torch.from_numpy(t)
+    w.cam_R, w.cam_t = Rt[:T], tt[:T]
+    w.root_R, w.root_p = Rt[T:].reshape(P, T, 3, 3), tt[T:].reshape(P, T, 3)
 
 
-def _lm_layout(w: Window, blocks: list[Block], pats: list[_Pattern], cam_id: Tensor,
-               root_id: Tensor, n_vars: int) -> _LmLayout:  # fmt: skip
+def _lm_blocks(w: Window, blocks: list[Block], pats: list[_Pattern], cam_id: Tensor,
+               root_id: Tensor, n_vars: int
+               ) -> tuple[list[_LmBlock], np.ndarray, np.ndarray, np.ndarray]:  # type: ignore[type-arg]  # fmt: skip
+    """The blocks as the LM loop evaluates them, the flat pose index of each free variable
+    (n_vars,), and the band indices of every kept Jacobian product (blocks in order)."""
     T = w.num_frames
-    slots = []
-    for b in blocks:
+    out = []
+    for b, p in zip(blocks, pats, strict=True):
         cols = [b.slot_t[:, k] if cam else (b.slot_p[:, k] + 1) * T + b.slot_t[:, k]
                 for k, cam in enumerate(b.slot_cam)]  # fmt: skip
-        slots.append(torch.stack(cols, 1))
-    ids = torch.cat([cam_id[None], root_id], 0).reshape(-1)  # (V,), -1 = not a variable
-    var_slot = torch.zeros(n_vars, dtype=torch.long)
-    var_slot[ids[ids >= 0]] = torch.nonzero(ids >= 0, as_tuple=True)[0]
-    return _LmLayout(
-        slots, var_slot,
-        [np.flatnonzero(p.pair_mask) for p in pats], [np.flatnonzero(p.col_mask) for p in pats],
-        np.concatenate([p.pair_flat for p in pats]), np.concatenate([p.col_flat for p in pats]),
-    )  # fmt: skip
+        sc = b.scale.numpy()
+        out.append(_LmBlock(b, KERNELS.get(b.fn), torch.stack(cols, 1).numpy(),
+                            tuple(d.numpy() for d in b.data), sc, sc * sc,
+                            np.flatnonzero(p.pair_mask), np.flatnonzero(p.col_mask)))  # fmt: skip
+    ids = torch.cat([cam_id[None], root_id], 0).reshape(-1).numpy()  # (V,), -1 = not a variable
+    var_slot = np.zeros(n_vars, dtype=np.int64)
+    var_slot[ids[ids >= 0]] = np.flatnonzero(ids >= 0)
+    return (out, var_slot, np.concatenate([p.pair_flat for p in pats]),
+            np.concatenate([p.col_flat for p in pats]))  # fmt: skip
 
 
-def _flat_energy(blocks: list[Block], lay: _LmLayout, R: Tensor, t: Tensor
-                 ) -> tuple[float, dict[str, float]]:  # fmt: skip
-    """energy.window_energy on flat poses (same sums in the same order)."""
+_Lin = tuple[np.ndarray, np.ndarray]  # type: ignore[type-arg]
+
+
+def _evaluate(lbs: list[_LmBlock], R: np.ndarray, t: np.ndarray, jac: bool  # type: ignore[type-arg]
+              ) -> tuple[float, dict[str, float], list[_Lin]]:  # fmt: skip
+    """Robust energy (energy.window_energy's sums), its split per term and, with ``jac``, each
+    block's IRLS-weighted residuals and Jacobians (energy.block_linearise) at poses R, t."""
     total = 0.0
     terms = dict.fromkeys(TERMS, 0.0)
-    for b, idx in zip(blocks, lay.slots, strict=True):
-        e = float(block_energy(b, R[idx], t[idx]))
+    lins: list[_Lin] = []
+    for lb in lbs:
+        b, idx = lb.block, lb.slots
+        Rs, ts = R[idx], t[idx]
+        J: np.ndarray | None  # type: ignore[type-arg]
+        if lb.kernel is not None:
+            raw, J = lb.kernel(Rs, ts, *lb.data, jac)
+        else:
+            tR, tt = torch.from_numpy(Rs), torch.from_numpy(ts)
+            raw = block_residuals(b, tR, tt).numpy()
+            J = None
+            if jac:
+                rw, Jw = block_linearise(b, tR, tt)
+                lins.append((rw.numpy(), Jw.numpy()))
+        sq = raw * raw
+        wr = lb.scale
+        if b.robust_sigma is not None:
+            s2 = b.robust_sigma**2
+            rho = s2 / (s2 + sq)
+            sq = sq * rho
+            wr = wr * rho
+        e = float((lb.scale2 * sq).sum())
         total += e
         terms[b.term] = terms.get(b.term, 0.0) + e
-    return total, terms
+        if J is not None:
+            lins.append((wr * raw, wr[..., None] * J))
+    return total, terms, lins
 
 
 def solve_lm(
@@ -162,9 +197,11 @@ def solve_lm(
 ) -> SolveStats:
     """Levenberg-Marquardt on the window's free variables; updates ``w`` in place.
 
-    The poses live in flat arrays during the solve (one gather per block, one retraction of
-    all variables per step) and the normal equations of all blocks are accumulated by one
-    bincount into the band (index patterns computed once per solve)."""
+    The poses live in flat numpy arrays during the solve (one gather per block, one retraction
+    of all variables per step); the blocks are evaluated by their numpy kernels
+    (glamr_core.optimizer.kernels: residual and analytic Jacobian in one pass, so a candidate's
+    evaluation is also the next linearisation), and the normal equations of all blocks are
+    accumulated by one bincount into the band (index patterns computed once per solve)."""
     t0 = time.perf_counter()
     with torch.no_grad():
         blocks = build_blocks(w, weights, cfg.pen_gate_m, anchor_weight)
@@ -174,21 +211,19 @@ def solve_lm(
             e0, terms = window_energy(blocks, w)
             return SolveStats("lm", 0, 0, e0, e0, 0, 0.0, terms)
         pats, bw = _patterns(blocks, N)
-        lay = _lm_layout(w, blocks, pats, cam_id, root_id, n_vars)
+        lbs, vs, pair_flat, col_flat = _lm_blocks(w, blocks, pats, cam_id, root_id, n_vars)
         R, t = _flat_state(w)
-        e0, terms = _flat_energy(blocks, lay, R, t)
+        e0, terms, lins = _evaluate(lbs, R, t, True)
         energy, mu, it, accepted = e0, cfg.damping_init, 0, 0
         rel = 1.0
-        vs = lay.var_slot
         while it < cfg.max_iters:
             h_vals, g_vals = [], []
-            for b, idx, pp, cp in zip(blocks, lay.slots, lay.pair_pos, lay.col_pos, strict=True):
-                r, J = block_linearise(b, R[idx], t[idx])
-                Jt = J.transpose(1, 2)
-                h_vals.append(torch.bmm(Jt, J).numpy().reshape(-1)[pp])
-                g_vals.append(torch.bmm(Jt, r[:, :, None]).numpy().reshape(-1)[cp])
-            H = np.bincount(lay.pair_flat, np.concatenate(h_vals), minlength=(bw + 1) * N)
-            g = np.bincount(lay.col_flat, np.concatenate(g_vals), minlength=N)
+            for lb, (r, J) in zip(lbs, lins, strict=True):
+                Jt = J.transpose(0, 2, 1)
+                h_vals.append((Jt @ J).reshape(-1)[lb.pair_pos])
+                g_vals.append((Jt @ r[:, :, None]).reshape(-1)[lb.col_pos])
+            H = np.bincount(pair_flat, np.concatenate(h_vals), minlength=(bw + 1) * N)
+            g = np.bincount(col_flat, np.concatenate(g_vals), minlength=N)
             ab = H.reshape(bw + 1, N)
             diag = ab[0].copy()
             improved = False
@@ -201,12 +236,13 @@ def solve_lm(
                 except np.linalg.LinAlgError:
                     mu *= 10.0
                     continue
-                delta = torch.from_numpy(dx).reshape(n_vars, 6)
-                cR, ct = R.clone(), t.clone()
-                cR[vs], ct[vs] = retract(R[vs], t[vs], delta)
-                e_new, t_new = _flat_energy(blocks, lay, cR, ct)
+                delta = dx.reshape(n_vars, 6)
+                cR, ct = R.copy(), t.copy()
+                cR[vs] = R[vs] @ so3_exp(delta[:, :3])
+                ct[vs] = t[vs] + delta[:, 3:]
+                e_new, t_new, l_new = _evaluate(lbs, cR, ct, True)
                 if np.isfinite(e_new) and e_new < energy:
-                    R, t = cR, ct
+                    R, t, lins = cR, ct, l_new
                     terms = t_new
                     rel = (energy - e_new) / max(energy, 1e-12)
                     energy, mu, improved = e_new, max(mu / 3.0, 1e-9), True

@@ -1,0 +1,336 @@
+"""numpy kernels of the energy's residual blocks: residuals and analytic Jacobians in one pass.
+
+The residual functions of glamr_core.optimizer.energy (torch, batched) are the energy's
+definition; the Levenberg-Marquardt loop (glamr_core.optimizer.solver) evaluates the same
+residuals here in numpy, because at a window's sizes (tens of instances of 3x3 products per
+block) the cost is per-operation overhead, which is several times lower in numpy than in torch,
+and because a kernel returns the residual and its Jacobian from shared intermediates (the
+residual of an accepted candidate is the next linearisation point's residual).
+
+A kernel ``k(Rs, ts, *data, jac) -> (raw (n, r), J (n, r, 6m) | None)`` takes the slot poses
+Rs (n, m, 3, 3), ts (n, m, 3) and the block's data as numpy arrays; J is with respect to the
+slot increments (rotation (3) then translation (3) per slot: ``R exp([d]x)``, ``t + d``), the
+column order of :func:`glamr_core.optimizer.energy.block_linearise`. :data:`KERNELS` maps the
+torch residual function to its kernel; a block whose function has none is linearised by
+``block_linearise`` (so a new term needs no kernel to work, only to be fast).
+tests/core/optimizer/test_kernels.py checks every kernel against its torch residual and
+against central differences.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+import numpy.typing as npt
+
+from glamr_core.geometry import _SMALL
+from glamr_core.optimizer import energy as E
+
+F = npt.NDArray[np.float64]
+Kernel = Callable[..., tuple[F, F | None]]
+
+
+def _skew(v: F) -> F:
+    o = np.zeros_like(v[..., 0])
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return np.stack([o, -z, y, z, o, -x, -y, x, o], -1).reshape(*v.shape[:-1], 3, 3)
+
+
+_EYE = np.eye(3)
+_NSK = -_skew(_EYE)  # (3, 3, 3): -[e_k]x, so d col_k(R exp([d]x)) / d d = R @ _NSK[k]
+
+
+def rot6d(R: F) -> F:
+    """(..., 6): the first two columns of R (glamr_core.geometry.matrix_to_rot6d)."""
+    return np.concatenate([R[..., :, 0], R[..., :, 1]], -1)
+
+
+def d6d(R: F) -> F:
+    """(..., 6, 3): d 6D(R exp([d]x)) / d d at 0."""
+    return np.concatenate([R @ _NSK[0], R @ _NSK[1]], -2)
+
+
+def heading_jac(R: F) -> tuple[F, F]:
+    """Heading (n,) (glamr_core.geometry.heading: atan2(R_12 - R_00, R_02 + R_10)) and its
+    derivative (n, 3) w.r.t. the increment d of R exp([d]x) (energy._heading_jac)."""
+    a, b = R[:, 1, 2] - R[:, 0, 0], R[:, 0, 2] + R[:, 1, 0]
+    # rows of d col_j / d d = R @ _NSK[j]: col 0 -> (0, -R[:, 2], R[:, 1]); col 2 -> (-R1, R0, 0)
+    da = np.empty((R.shape[0], 3))
+    db = np.empty((R.shape[0], 3))
+    da[:, 0], da[:, 1], da[:, 2] = -R[:, 1, 1], R[:, 1, 0] + R[:, 0, 2], -R[:, 0, 1]
+    db[:, 0], db[:, 1], db[:, 2] = -R[:, 0, 1], R[:, 0, 0] - R[:, 1, 2], R[:, 1, 1]
+    dh = (b[:, None] * da - a[:, None] * db) / (a * a + b * b)[:, None]
+    return np.arctan2(a, b), dh
+
+
+def _eta_jac(R: F, jac: bool) -> tuple[F, F, F | None]:
+    """Heading h (n,), eta = 6D(Rz(h)^T R) (n, 6) and d eta / d(rot) (n, 6, 3)."""
+    h, dh = heading_jac(R) if jac else (np.arctan2(R[:, 1, 2] - R[:, 0, 0],
+                                                   R[:, 0, 2] + R[:, 1, 0]), None)  # fmt: skip
+    c, s = np.cos(h), np.sin(h)
+    z = np.zeros_like(c)
+    RzT = np.stack([c, s, z, -s, c, z, z, z, z + 1.0], -1).reshape(-1, 3, 3)
+    M = RzT @ R
+    eta = rot6d(M)
+    if not jac:
+        return h, eta, None
+    assert dh is not None
+    dRzT = np.stack([-s, c, z, -c, -s, z, z, z, z], -1).reshape(-1, 3, 3)
+    dM = dRzT @ R  # d M / d h
+    Jm = np.concatenate(
+        [dM[:, :, 0, None] * dh[:, None, :] + M @ _NSK[0],
+         dM[:, :, 1, None] * dh[:, None, :] + M @ _NSK[1]], -2
+    )  # fmt: skip
+    return h, eta, Jm
+
+
+def _cross(a: F, b: F) -> F:
+    """a x b over the last axis (broadcast), without numpy.cross's overhead."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
+def k_2d(Rs: F, ts: F, pts: F, kp: F, intr: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_2d` / :func:`energy.jac_2d`. Slots: camera, root.
+
+    With a^T = d(u or v) / dX_c (the pinhole derivative, zero in z where z is clamped) and
+    X_c = R_c^T (R_r q + p_r - t_c): d / d(rot_c) = a x X_c, d / dt_c = -R_c a,
+    d / d(rot_r) = -(R_r^T R_c a) x q, d / dp_r = R_c a (rows g^T [v]x = (g x v)^T)."""
+    Rc, tc, Rr, pr = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
+    n, K = pts.shape[0], pts.shape[1]
+    xw = pts @ Rr.transpose(0, 2, 1) + pr[:, None]
+    xc = (xw - tc[:, None]) @ Rc  # (n, K, 3)
+    zr = xc[..., 2]
+    z = np.maximum(zr, 0.05)
+    fx, fy = intr[:, 0, None], intr[:, 1, None]
+    u = fx * xc[..., 0] / z + intr[:, 2, None]
+    v = fy * xc[..., 1] / z + intr[:, 3, None]
+    raw = (np.stack([u, v], -1) - kp).reshape(n, 2 * K)
+    if not jac:
+        return raw, None
+    live = zr >= 0.05
+    inv_z = 1.0 / z
+    A = np.zeros((n, K, 2, 3))
+    A[..., 0, 0] = fx * inv_z
+    A[..., 1, 1] = fy * inv_z
+    A[..., 0, 2] = np.where(live, -fx * xc[..., 0] * inv_z * inv_z, 0.0)
+    A[..., 1, 2] = np.where(live, -fy * xc[..., 1] * inv_z * inv_z, 0.0)
+    G = A.reshape(n, 2 * K, 3) @ Rc.transpose(0, 2, 1)  # rows a^T R_c^T = (R_c a)^T
+    J = np.empty((n, K, 2, 12))
+    J[..., 0:3] = _cross(A, xc[:, :, None, :])
+    J[..., 3:6] = -G.reshape(n, K, 2, 3)
+    J[..., 6:9] = -_cross((G @ Rr).reshape(n, K, 2, 3), pts[:, :, None, :])
+    J[..., 9:12] = G.reshape(n, K, 2, 3)
+    return raw, J.reshape(n, 2 * K, 12)
+
+
+def k_traj(Rs: F, ts: F, hmr_R: F, hmr_p: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_traj` / :func:`energy.jac_traj`. Slots: camera, root."""
+    Rc, tc, Rr, pr = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
+    RcT = Rc.transpose(0, 2, 1)
+    M = RcT @ Rr
+    y = (RcT @ (pr - tc)[:, :, None])[..., 0]
+    raw = np.concatenate([rot6d(M) - rot6d(hmr_R), y - hmr_p], -1)
+    if not jac:
+        return raw, None
+    J = np.zeros((Rc.shape[0], 9, 12))
+    J[:, 0:3, 0:3] = _skew(M[..., 0])
+    J[:, 3:6, 0:3] = _skew(M[..., 1])
+    J[:, 0:6, 6:9] = d6d(M)
+    J[:, 6:9, 0:3] = _skew(y)
+    J[:, 6:9, 3:6] = -RcT
+    J[:, 6:9, 9:12] = RcT
+    return raw, J
+
+
+def k_reg_ego(Rs: F, ts: F, psi: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_reg_ego` / :func:`energy.jac_reg_ego`. Slots: root t-1, root t."""
+    R0, p0, R1, p1 = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
+    if jac:
+        h0, dh0 = heading_jac(R0)
+    else:
+        h0 = np.arctan2(R0[:, 1, 2] - R0[:, 0, 0], R0[:, 0, 2] + R0[:, 1, 0])
+    h1, eta, Jeta = _eta_jac(R1, jac)
+    c0, s0 = np.cos(h0), np.sin(h0)
+    v = p1[:, :2] - p0[:, :2]
+    out = np.stack([c0 * v[:, 0] + s0 * v[:, 1], -s0 * v[:, 0] + c0 * v[:, 1]], -1)
+    dh = h1 - h0
+    sd, cd = np.sin(dh), np.cos(dh)
+    raw = np.concatenate([out, p1[:, 2:3], eta, cd[:, None], sd[:, None]], -1) - psi
+    if not jac:
+        return raw, None
+    _, dh1 = heading_jac(R1)
+    n = R0.shape[0]
+    J = np.zeros((n, 11, 12))
+    J[:, 0:2, 0:3] = np.stack([out[:, 1], -out[:, 0]], -1)[:, :, None] * dh0[:, None, :]
+    rot = np.stack([c0, s0, -s0, c0], -1).reshape(n, 2, 2)
+    J[:, 0:2, 3:5] = -rot
+    J[:, 0:2, 9:11] = rot
+    J[:, 2, 11] = 1.0
+    J[:, 3:9, 6:9] = Jeta
+    J[:, 9, 0:3] = sd[:, None] * dh0
+    J[:, 9, 6:9] = -sd[:, None] * dh1
+    J[:, 10, 0:3] = -cd[:, None] * dh0
+    J[:, 10, 6:9] = cd[:, None] * dh1
+    return raw, J
+
+
+def k_reg_ego_start(Rs: F, ts: F, psi: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_reg_ego_start` (absolute z and eta). Slot: root."""
+    _, eta, Jeta = _eta_jac(Rs[:, 0], jac)
+    raw = np.concatenate([ts[:, 0, 2:3] - psi[:, 2:3], eta - psi[:, 3:9]], -1)
+    if not jac:
+        return raw, None
+    J = np.zeros((Rs.shape[0], 7, 6))
+    J[:, 0, 5] = 1.0
+    J[:, 1:7, 0:3] = Jeta
+    return raw, J
+
+
+def k_gauge(Rs: F, ts: F, q: F, Q: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_gauge` (start xy, heading direction). Slot: root."""
+    R = Rs[:, 0]
+    if jac:
+        h, dh = heading_jac(R)
+    else:
+        h = np.arctan2(R[:, 1, 2] - R[:, 0, 0], R[:, 0, 2] + R[:, 1, 0])
+    hq = np.arctan2(Q[:, 1, 2] - Q[:, 0, 0], Q[:, 0, 2] + Q[:, 1, 0])
+    c, s = np.cos(h), np.sin(h)
+    raw = np.concatenate([ts[:, 0, :2] - q[:, :2], (c - np.cos(hq))[:, None],
+                          (s - np.sin(hq))[:, None]], -1)  # fmt: skip
+    if not jac:
+        return raw, None
+    J = np.zeros((R.shape[0], 4, 6))
+    J[:, 0, 3] = 1.0
+    J[:, 1, 4] = 1.0
+    J[:, 2, 0:3] = -s[:, None] * dh
+    J[:, 3, 0:3] = c[:, None] * dh
+    return raw, J
+
+
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+def k_cam_up(Rs: F, ts: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_cam_up`. Slot: camera."""
+    R = Rs[:, 0]
+    raw = R[:, :, 1] + _Z
+    if not jac:
+        return raw, None
+    J = np.zeros((R.shape[0], 3, 6))
+    J[:, :, 0:3] = R @ _NSK[1]
+    return raw, J
+
+
+def _cam_diff(Rs: F, ts: F, coef: tuple[float, ...], jac: bool) -> tuple[F, F | None]:
+    r6 = rot6d(Rs)  # (n, m, 6)
+    c = np.asarray(coef)
+    raw = np.concatenate([np.einsum("k,nkd->nd", c, r6), np.einsum("k,nkd->nd", c, ts)], -1)
+    if not jac:
+        return raw, None
+    n, m = Rs.shape[0], len(coef)
+    J = np.zeros((n, 9, 6 * m))
+    D = d6d(Rs)  # (n, m, 6, 3)
+    for k, ck in enumerate(coef):
+        J[:, 0:6, 6 * k : 6 * k + 3] = ck * D[:, k]
+        J[:, 6:9, 6 * k + 3 : 6 * k + 6] = ck * _EYE
+    return raw, J
+
+
+def k_cam_acc(Rs: F, ts: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_cam_acc`. Slots: camera t-2, t-1, t."""
+    return _cam_diff(Rs, ts, (1.0, -2.0, 1.0), jac)
+
+
+def k_cam_vel(Rs: F, ts: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_cam_vel`. Slots: camera t-1, t."""
+    return _cam_diff(Rs, ts, (-1.0, 1.0), jac)
+
+
+def k_vo(Rs: F, ts: F, D: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_vo` / :func:`energy.jac_vo`. Slots: camera t-1, camera t."""
+    M = Rs[:, 0].transpose(0, 2, 1) @ Rs[:, 1]
+    raw = rot6d(M) - rot6d(D)
+    if not jac:
+        return raw, None
+    J = np.zeros((M.shape[0], 6, 12))
+    J[:, 0:3, 0:3] = _skew(M[..., 0])
+    J[:, 3:6, 0:3] = _skew(M[..., 1])
+    J[:, :, 6:9] = d6d(M)
+    return raw, J
+
+
+def k_cam_step(Rs: F, ts: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_cam_step`. Slots: camera t-1, camera t."""
+    raw = ts[:, 1] - ts[:, 0]
+    if not jac:
+        return raw, None
+    J = np.zeros((Rs.shape[0], 3, 12))
+    J[:, :, 3:6] = -_EYE
+    J[:, :, 9:12] = _EYE
+    return raw, J
+
+
+def k_anchor(Rs: F, ts: F, A: F, a: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_anchor` / :func:`energy.jac_anchor`. Slot: the camera or a root."""
+    raw = np.concatenate([rot6d(Rs[:, 0]) - rot6d(A), ts[:, 0] - a], -1)
+    if not jac:
+        return raw, None
+    J = np.zeros((Rs.shape[0], 9, 6))
+    J[:, 0:6, 0:3] = d6d(Rs[:, 0])
+    J[:, 6:9, 3:6] = _EYE
+    return raw, J
+
+
+def k_pen(Rs: F, ts: F, sa: F, sb: F, radii: F, jac: bool) -> tuple[F, F | None]:
+    """:func:`energy.res_pen` / :func:`energy.jac_pen`. Slots: root a, root b."""
+    Ra, ta, Rb, tb = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
+    n, S = sa.shape[0], sa.shape[1]
+    ca = sa @ Ra.transpose(0, 2, 1) + ta[:, None, :]
+    cb = sb @ Rb.transpose(0, 2, 1) + tb[:, None, :]
+    diff = ca[:, :, None, :] - cb[:, None, :, :]  # (n, S, S, 3)
+    d = np.sqrt((diff * diff).sum(-1) + 1e-12)
+    over = radii[:, :, None] + radii[:, None, :] - d
+    raw = np.maximum(over, 0.0).reshape(n, S * S)
+    if not jac:
+        return raw, None
+    u = np.where((over > 0)[..., None], diff / d[..., None], 0.0)
+    ua = u @ Ra[:, None]  # rows R_a^T u
+    ub = u @ Rb[:, None]
+    J = np.concatenate(
+        [np.cross(ua, sa[:, :, None, :]), -u, -np.cross(ub, sb[:, None, :, :]), u], -1
+    )
+    return raw, J.reshape(n, S * S, 12)
+
+
+def so3_exp(aa: F) -> F:
+    """(..., 3, 3) rotation matrices of axis-angle vectors (..., 3), the formula of
+    glamr_core.geometry.axis_angle_to_matrix (Taylor series below |angle|^2 = _SMALL)."""
+    th2 = (aa * aa).sum(-1)
+    small = th2 < _SMALL
+    th2s = np.where(small, 1.0, th2)
+    th = np.sqrt(th2s)
+    a = np.where(small, 1.0 - th2 / 6.0 + th2 * th2 / 120.0, np.sin(th) / th)
+    b = np.where(small, 0.5 - th2 / 24.0 + th2 * th2 / 720.0, (1.0 - np.cos(th)) / th2s)
+    k = _skew(aa)
+    return _EYE + a[..., None, None] * k + b[..., None, None] * (k @ k)
+
+
+KERNELS: dict[E.ResidualFn, Kernel] = {
+    E.res_2d: k_2d,
+    E.res_traj: k_traj,
+    E.res_reg_ego: k_reg_ego,
+    E.res_reg_ego_start: k_reg_ego_start,
+    E.res_gauge: k_gauge,
+    E.res_cam_up: k_cam_up,
+    E.res_cam_acc: k_cam_acc,
+    E.res_cam_vel: k_cam_vel,
+    E.res_vo: k_vo,
+    E.res_cam_step: k_cam_step,
+    E.res_anchor: k_anchor,
+    E.res_pen: k_pen,
+}
+"""numpy kernel per torch residual function (the global-trajectory ablation has none: it is
+linearised by ``energy.block_linearise``)."""

@@ -1,0 +1,120 @@
+"""The numpy kernels of the LM loop (glamr_core.optimizer.kernels): each one's residual against
+the torch residual function that defines the term, its analytic Jacobian against central
+differences, and the solver's energy / linearisation against energy.window_energy /
+energy.block_linearise (a block without a kernel falls back to the latter)."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from glamr_core.geometry import axis_angle_to_matrix
+from glamr_core.optimizer import solver as S
+from glamr_core.optimizer.config import EnergyWeights, SolverConfig
+from glamr_core.optimizer.energy import (
+    Block,
+    block_linearise,
+    block_residuals,
+    build_blocks,
+    window_energy,
+)
+from glamr_core.optimizer.evidence import CentreHold, RelativeRotation
+from glamr_core.optimizer.kernels import KERNELS, so3_exp
+from glamr_core.optimizer.problem import Window
+from tests.core.optimizer.test_energy import random_window
+
+
+def every_term_window(seed: int = 0) -> tuple[Window, EnergyWeights, float]:
+    """Two overlapping people, measured camera rotations and held centres, committed frames:
+    every kernel has instances (translation E_traj and camera velocity on too)."""
+    w = random_window(seed)
+    g = np.random.default_rng(seed + 10)
+    T = w.num_frames
+    D = axis_angle_to_matrix(g.normal(0, 0.05, (T, 3)))
+    w.camera_evidence = [(RelativeRotation(D[t]), CentreHold()) for t in range(T)]
+    w.anchored[:2] = True
+    cfg = EnergyWeights(traj_w_trans=1.0, cam_w_rot_vel=1.0, cam_w_trans_vel=1.0)
+    return w, cfg, 1.0
+
+
+def _unit(b: Block) -> Block:
+    """The block with unit weights and no robust kernel: block_linearise then gives the raw
+    residual and its plain Jacobian."""
+    return replace(b, scale=torch.ones_like(b.scale), robust_sigma=None)
+
+
+def _kernel_out(b: Block, Rs: torch.Tensor, ts: torch.Tensor, jac: bool
+                ) -> tuple[np.ndarray, np.ndarray | None]:  # type: ignore[type-arg]  # fmt: skip
+    return KERNELS[b.fn](Rs.numpy(), ts.numpy(), *(d.numpy() for d in b.data), jac)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_every_kernel_matches_its_residual_and_central_differences(seed: int) -> None:
+    w, cfg, anchor = every_term_window(seed)
+    blocks = build_blocks(w, cfg, anchor_weight=anchor)
+    names = {b.fn.__name__ for b in blocks if b.fn in KERNELS}
+    assert names == {f.__name__ for f in KERNELS}, names
+    for b in blocks:
+        if b.fn not in KERNELS:
+            continue
+        Rs, ts = b.gather(w.cam_R, w.cam_t, w.root_R, w.root_p)
+        raw, J = _kernel_out(b, Rs, ts, True)
+        raw_only, none = _kernel_out(b, Rs, ts, False)
+        assert none is None and np.array_equal(raw, raw_only)
+        ref = block_residuals(b, Rs, ts).numpy()
+        assert np.allclose(raw, ref, rtol=1e-12, atol=1e-12), b.fn.__name__
+        _, Jf = block_linearise(_unit(b), Rs, ts, analytic=False)
+        Jf_ = Jf.numpy()
+        assert J is not None and J.shape == Jf_.shape
+        if b.fn.__name__ == "res_pen":  # off the relu kink only
+            away = ((raw > 1e-5) | (raw == 0))[..., None].repeat(J.shape[-1], -1)
+            assert int((raw > 0).sum()) > 20
+            assert np.abs(J - Jf_)[away].max() < 1e-7
+        else:
+            scale = max(1.0, float(np.abs(Jf_).max()))
+            assert np.abs(J - Jf_).max() < 1e-6 * scale, b.fn.__name__
+
+
+def test_solver_energy_and_linearisation_equal_the_torch_definitions() -> None:
+    for space in ("egocentric", "global"):  # "global": reg blocks without a kernel (fallback)
+        w, cfg, anchor = every_term_window(2)
+        cfg = replace(cfg, trajectory_space=space)
+        blocks = build_blocks(w, cfg, anchor_weight=anchor)
+        cam_id, root_id, n_vars = S.assign_variables(w)
+        pats, _ = S._patterns(blocks, 6 * n_vars)
+        lbs, _, _, _ = S._lm_blocks(w, blocks, pats, cam_id, root_id, n_vars)
+        assert any(lb.kernel is None for lb in lbs) == (space == "global")
+        R, t = S._flat_state(w)
+        e, terms, lins = S._evaluate(lbs, R, t, True)
+        e_ref, terms_ref = window_energy(blocks, w)
+        assert e == pytest.approx(e_ref, rel=1e-12)
+        for k, v in terms_ref.items():
+            assert terms[k] == pytest.approx(v, rel=1e-12, abs=1e-12), k
+        for b, (r, J) in zip(blocks, lins, strict=True):
+            Rs, ts = b.gather(w.cam_R, w.cam_t, w.root_R, w.root_p)
+            r_ref, J_ref = block_linearise(b, Rs, ts)
+            assert np.allclose(r, r_ref.numpy(), rtol=1e-10, atol=1e-10), b.fn.__name__
+            scale = max(1.0, float(J_ref.abs().max()))
+            assert np.abs(J - J_ref.numpy()).max() < 1e-6 * scale, b.fn.__name__
+
+
+def test_so3_exp_is_the_geometry_formula() -> None:
+    g = np.random.default_rng(3)
+    aa = np.concatenate([g.normal(0, 1.0, (20, 3)), g.normal(0, 1e-4, (5, 3)), np.zeros((1, 3))])
+    assert np.allclose(so3_exp(aa), axis_angle_to_matrix(aa), rtol=0, atol=1e-15)
+
+
+def test_lm_lowers_the_energy_with_the_fallback_blocks_too() -> None:
+    for space in ("egocentric", "global"):
+        w, cfg, anchor = every_term_window(4)
+        cfg = replace(cfg, trajectory_space=space)
+        w0 = copy.deepcopy(w)
+        st = S.solve_window(w, cfg, SolverConfig(max_iters=8), anchor)
+        assert st.accepted >= 1 and st.energy_final < st.energy_init
+        e_after = window_energy(build_blocks(w, cfg, anchor_weight=anchor), w)[0]
+        assert st.energy_final == pytest.approx(e_after, rel=1e-9)
+        assert not torch.equal(w.root_p, w0.root_p)
