@@ -252,46 +252,50 @@ class CausalOptimizer:
         col = {i: k for k, i in enumerate(ids)}
         cam_R = np.stack([f.cam_R for f in frames])
         cam_t = np.stack([f.cam_t for f in frames])
-        root_R = np.tile(np.eye(3), (P, T, 1, 1))
-        root_p = np.zeros((P, T, 3))
-        prior_R = root_R.copy()
-        prior_p = np.zeros((P, T, 3))
-        present = np.zeros((P, T), bool)
-        visible = np.zeros((P, T), bool)
-        is_start = np.zeros((P, T), bool)
-        pts = np.zeros((P, T, K_pts, 3))
-        kp = np.zeros((P, T, K_pts, 2))
-        conf = np.zeros((P, T, K_pts))
-        hmr_R = root_R.copy()
-        hmr_p = np.zeros((P, T, 3))
-        ego = np.zeros((P, T, 11))
-        sph = np.zeros((P, T, S, 3))
-        gauge = np.zeros(P, bool)
-        anchored = np.zeros(T, bool)
+        anchored = np.array([f.committed_T is not None for f in frames], bool)
         a_cR, a_ct = cam_R.copy(), cam_t.copy()
-        a_rR, a_rp = root_R.copy(), root_p.copy()
-        for t, f in enumerate(frames):
-            if f.committed_T is not None:
-                anchored[t] = True
-                a_cR[t], a_ct[t] = f.committed_T[:3, :3], f.committed_T[:3, 3]
-            for i, q in f.people.items():
-                c = col[i]
-                present[c, t] = True
-                visible[c, t] = q.inp.visible
-                is_start[c, t] = q.is_start
-                root_R[c, t], root_p[c, t] = q.R, q.p
-                prior_R[c, t], prior_p[c, t] = q.prior_R, q.prior_p
-                pts[c, t] = q.inp.points_local
-                kp[c, t] = q.inp.kp2d
-                cf = np.asarray(q.inp.kp_conf, dtype=np.float64)
-                conf[c, t] = np.where(cf >= self.weights.kp_min_conf, cf, 0.0) * q.inp.visible
-                hmr_R[c, t], hmr_p[c, t] = q.inp.cam_rot, q.inp.cam_pos
-                ego[c, t] = q.inp.ego
-                sph[c, t] = q.inp.spheres_local
-                if q.is_start and i == self.gauge_id and f.index == self.gauge_frame:
-                    gauge[c] = True
-                if q.committed_R is not None and q.committed_p is not None:
-                    a_rR[c, t], a_rp[c, t] = q.committed_R, q.committed_p
+        for ta in np.flatnonzero(anchored).tolist():
+            cT = frames[ta].committed_T
+            assert cT is not None
+            a_cR[ta], a_ct[ta] = cT[:3, :3], cT[:3, 3]
+        # every (person, frame) entry at once: one fancy assignment per array
+        entries = [(col[i], t, i, q) for t, f in enumerate(frames) for i, q in f.people.items()]
+        cs = np.array([e[0] for e in entries], np.int64)
+        ts = np.array([e[1] for e in entries], np.int64)
+        qs = [e[3] for e in entries]
+
+        def dense(values: list[FloatArray], fill: FloatArray) -> FloatArray:
+            out = np.broadcast_to(fill, (P, T, *fill.shape)).copy()
+            if values:
+                out[cs, ts] = np.stack(values)
+            return out
+
+        eye, z3 = np.eye(3), np.zeros(3)
+        present = np.zeros((P, T), bool)
+        present[cs, ts] = True
+        visible = np.zeros((P, T), bool)
+        visible[cs, ts] = [q.inp.visible for q in qs]
+        is_start = np.zeros((P, T), bool)
+        is_start[cs, ts] = [q.is_start for q in qs]
+        root_R = dense([q.R for q in qs], eye)
+        root_p = dense([q.p for q in qs], z3)
+        prior_R = dense([q.prior_R for q in qs], eye)
+        prior_p = dense([q.prior_p for q in qs], z3)
+        pts = dense([q.inp.points_local for q in qs], np.zeros((K_pts, 3)))
+        kp = dense([q.inp.kp2d for q in qs], np.zeros((K_pts, 2)))
+        cf = dense([np.asarray(q.inp.kp_conf, dtype=np.float64) for q in qs], np.zeros(K_pts))
+        conf = np.where(cf >= self.weights.kp_min_conf, cf, 0.0) * visible[..., None]
+        hmr_R = dense([q.inp.cam_rot for q in qs], eye)
+        hmr_p = dense([q.inp.cam_pos for q in qs], z3)
+        ego = dense([q.inp.ego for q in qs], np.zeros(11))
+        sph = dense([q.inp.spheres_local for q in qs], np.zeros((S, 3)))
+        gauge = np.zeros(P, bool)
+        a_rR, a_rp = dense([], eye), dense([], z3)
+        for c, t, i, q in entries:
+            if q.is_start and i == self.gauge_id and frames[t].index == self.gauge_frame:
+                gauge[c] = True
+            if q.committed_R is not None and q.committed_p is not None:
+                a_rR[c, t], a_rp[c, t] = q.committed_R, q.committed_p
         w = empty_window(P, T, K_pts)
         tt = torch.from_numpy
         w.intr = torch.tensor(

@@ -52,34 +52,56 @@ class SolveStats:
 
 
 @dataclass
-class _Pattern:
-    cols: np.ndarray  # type: ignore[type-arg]  # (n, 6m) column of each Jacobian column, -1 frozen
-    pair_mask: np.ndarray  # type: ignore[type-arg]  # (n, 6m, 6m) lower-triangle entries kept
-    pair_flat: np.ndarray  # type: ignore[type-arg]  # flat band index of each kept entry
-    col_mask: np.ndarray  # type: ignore[type-arg]
+class _Band:
+    """Where each block's Jacobian products land in the LAPACK lower band of J^T J: the
+    half-bandwidth, per block the kept entries of its flat (n, 6m, 6m) J^T J (lower triangle,
+    free columns) and of its flat (n, 6m) J^T r, and the band / vector index of every kept
+    entry (blocks in order)."""
+
+    bw: int
+    pair_pos: list[np.ndarray]  # type: ignore[type-arg]
+    col_pos: list[np.ndarray]  # type: ignore[type-arg]
+    pair_flat: np.ndarray  # type: ignore[type-arg]
     col_flat: np.ndarray  # type: ignore[type-arg]
 
 
-def _patterns(blocks: list[Block], n_unknown: int) -> tuple[list[_Pattern], int]:
+_BAND_CACHE: dict[tuple[object, ...], _Band] = {}
+_BAND_CACHE_SIZE = 16
+
+
+def _band(blocks: list[Block], n_unknown: int) -> _Band:
+    """The band layout of the blocks' variable ids. It depends only on those ids, which repeat
+    from one causal window to the next, so it is cached by them."""
+    ids = [b.var_ids.numpy() for b in blocks]
+    key = (n_unknown, *((i.shape, i.tobytes()) for i in ids))
+    hit = _BAND_CACHE.get(key)
+    if hit is not None:
+        return hit
     cols_all = []
     bw = 0
-    for b in blocks:
-        ids = b.var_ids.numpy()
-        cols = np.where(ids[:, :, None] >= 0, ids[:, :, None] * 6 + np.arange(6), -1)
-        cols = cols.reshape(b.n, -1)
+    for v in ids:
+        cols = np.where(v[:, :, None] >= 0, v[:, :, None] * 6 + np.arange(6), -1)
+        cols = cols.reshape(v.shape[0], -1)
         cols_all.append(cols)
         valid = np.where(cols >= 0, cols, np.nan)
-        if b.n:
+        if v.shape[0]:
             span = np.nanmax(valid, axis=1) - np.nanmin(valid, axis=1)
             bw = max(bw, int(np.nanmax(span)))
-    pats = []
+    pair_pos, col_pos, pair_flat, col_flat = [], [], [], []
     for cols in cols_all:
         r, c = cols[:, :, None], cols[:, None, :]
         mask = (r >= 0) & (c >= 0) & (r >= c)
         rr, cc = np.broadcast_to(r, mask.shape)[mask], np.broadcast_to(c, mask.shape)[mask]
         cm = cols >= 0
-        pats.append(_Pattern(cols, mask, (rr - cc) * n_unknown + cc, cm, cols[cm]))
-    return pats, bw
+        pair_pos.append(np.flatnonzero(mask))
+        col_pos.append(np.flatnonzero(cm))
+        pair_flat.append((rr - cc) * n_unknown + cc)
+        col_flat.append(cols[cm])
+    band = _Band(bw, pair_pos, col_pos, np.concatenate(pair_flat), np.concatenate(col_flat))
+    if len(_BAND_CACHE) >= _BAND_CACHE_SIZE:
+        _BAND_CACHE.pop(next(iter(_BAND_CACHE)))
+    _BAND_CACHE[key] = band
+    return band
 
 
 def _apply_delta(w: Window, cam_id: Tensor, root_id: Tensor, delta: Tensor) -> Window:
@@ -133,25 +155,23 @@ def _set_flat_state(w: Window, R: np.ndarray, t: np.ndarray) -> None:  # type: i
     w.root_R, w.root_p = Rt[T:].reshape(P, T, 3, 3), tt[T:].reshape(P, T, 3)
 
 
-def _lm_blocks(w: Window, blocks: list[Block], pats: list[_Pattern], cam_id: Tensor,
-               root_id: Tensor, n_vars: int
-               ) -> tuple[list[_LmBlock], np.ndarray, np.ndarray, np.ndarray]:  # type: ignore[type-arg]  # fmt: skip
-    """The blocks as the LM loop evaluates them, the flat pose index of each free variable
-    (n_vars,), and the band indices of every kept Jacobian product (blocks in order)."""
+def _lm_blocks(w: Window, blocks: list[Block], band: _Band, cam_id: Tensor, root_id: Tensor,
+               n_vars: int) -> tuple[list[_LmBlock], np.ndarray]:  # type: ignore[type-arg]  # fmt: skip
+    """The blocks as the LM loop evaluates them and the flat pose index of each free variable
+    (n_vars,)."""
     T = w.num_frames
     out = []
-    for b, p in zip(blocks, pats, strict=True):
-        cols = [b.slot_t[:, k] if cam else (b.slot_p[:, k] + 1) * T + b.slot_t[:, k]
-                for k, cam in enumerate(b.slot_cam)]  # fmt: skip
+    for k, b in enumerate(blocks):
+        cols = [b.slot_t[:, j] if cam else (b.slot_p[:, j] + 1) * T + b.slot_t[:, j]
+                for j, cam in enumerate(b.slot_cam)]  # fmt: skip
         sc = b.scale.numpy()
         out.append(_LmBlock(b, KERNELS.get(b.fn), torch.stack(cols, 1).numpy(),
                             tuple(d.numpy() for d in b.data), sc, sc * sc,
-                            np.flatnonzero(p.pair_mask), np.flatnonzero(p.col_mask)))  # fmt: skip
+                            band.pair_pos[k], band.col_pos[k]))  # fmt: skip
     ids = torch.cat([cam_id[None], root_id], 0).reshape(-1).numpy()  # (V,), -1 = not a variable
     var_slot = np.zeros(n_vars, dtype=np.int64)
     var_slot[ids[ids >= 0]] = np.flatnonzero(ids >= 0)
-    return (out, var_slot, np.concatenate([p.pair_flat for p in pats]),
-            np.concatenate([p.col_flat for p in pats]))  # fmt: skip
+    return out, var_slot
 
 
 _Lin = tuple[np.ndarray, np.ndarray]  # type: ignore[type-arg]
@@ -210,8 +230,9 @@ def solve_lm(
         if n_vars == 0:
             e0, terms = window_energy(blocks, w)
             return SolveStats("lm", 0, 0, e0, e0, 0, 0.0, terms)
-        pats, bw = _patterns(blocks, N)
-        lbs, vs, pair_flat, col_flat = _lm_blocks(w, blocks, pats, cam_id, root_id, n_vars)
+        band = _band(blocks, N)
+        bw, pair_flat, col_flat = band.bw, band.pair_flat, band.col_flat
+        lbs, vs = _lm_blocks(w, blocks, band, cam_id, root_id, n_vars)
         R, t = _flat_state(w)
         e0, terms, lins = _evaluate(lbs, R, t, True)
         energy, mu, it, accepted = e0, cfg.damping_init, 0, 0

@@ -85,8 +85,7 @@ def test_solver_energy_and_linearisation_equal_the_torch_definitions() -> None:
         cfg = replace(cfg, trajectory_space=space)
         blocks = build_blocks(w, cfg, anchor_weight=anchor)
         cam_id, root_id, n_vars = S.assign_variables(w)
-        pats, _ = S._patterns(blocks, 6 * n_vars)
-        lbs, _, _, _ = S._lm_blocks(w, blocks, pats, cam_id, root_id, n_vars)
+        lbs, _ = S._lm_blocks(w, blocks, S._band(blocks, 6 * n_vars), cam_id, root_id, n_vars)
         assert any(lb.kernel is None for lb in lbs) == (space == "global")
         R, t = S._flat_state(w)
         e, terms, lins = S._evaluate(lbs, R, t, True)
@@ -118,3 +117,15 @@ def test_lm_lowers_the_energy_with_the_fallback_blocks_too() -> None:
         e_after = window_energy(build_blocks(w, cfg, anchor_weight=anchor), w)[0]
         assert st.energy_final == pytest.approx(e_after, rel=1e-9)
         assert not torch.equal(w.root_p, w0.root_p)
+
+
+def test_band_layout_is_cached_by_the_variable_ids() -> None:
+    w, cfg, anchor = every_term_window(5)
+    blocks = build_blocks(w, cfg, anchor_weight=anchor)
+    N = 6 * S.assign_variables(w)[2]
+    S._BAND_CACHE.clear()
+    first = S._band(blocks, N)
+    assert S._band(build_blocks(w, cfg, anchor_weight=anchor), N) is first
+    w.visible[1, 3] = False  # other instances: another layout
+    other = S._band(build_blocks(w, cfg, anchor_weight=anchor), N)
+    assert other is not first and len(other.pair_flat) < len(first.pair_flat)
