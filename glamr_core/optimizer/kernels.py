@@ -1,20 +1,20 @@
-"""numpy kernels of the energy's residual blocks: residuals and analytic Jacobians in one pass.
+"""numpy kernels of the energy's residual blocks: residuals, and analytic Jacobians from the
+residuals' intermediates.
 
 The residual functions of glamr_core.optimizer.energy (torch, batched) are the energy's
 definition; the Levenberg-Marquardt loop (glamr_core.optimizer.solver) evaluates the same
 residuals here in numpy, because at a window's sizes (tens of instances of 3x3 products per
-block) the cost is per-operation overhead, which is several times lower in numpy than in torch,
-and because a kernel returns the residual and its Jacobian from shared intermediates (the
-residual of an accepted candidate is the next linearisation point's residual).
+block) the cost is per-operation overhead, which is several times lower in numpy than in torch.
 
-A kernel ``k(Rs, ts, *data, jac) -> (raw (n, r), J (n, r, 6m) | None)`` takes the slot poses
-Rs (n, m, 3, 3), ts (n, m, 3) and the block's data as numpy arrays; J is with respect to the
-slot increments (rotation (3) then translation (3) per slot: ``R exp([d]x)``, ``t + d``), the
-column order of :func:`glamr_core.optimizer.energy.block_linearise`. :data:`KERNELS` maps the
-torch residual function to its kernel; a block whose function has none is linearised by
-``block_linearise`` (so a new term needs no kernel to work, only to be fast).
-tests/core/optimizer/test_kernels.py checks every kernel against its torch residual and
-against central differences.
+A kernel ``k(Rs, ts, *data) -> (raw (n, r), jac)`` takes the slot poses Rs (n, m, 3, 3),
+ts (n, m, 3) and the block's data as numpy arrays; ``jac()`` computes the Jacobian J (n, r, 6m)
+from the residual's intermediates when it is needed (an LM candidate is linearised only once it
+is accepted and the loop goes on). J is with respect to the slot increments (rotation (3)
+then translation (3) per slot: ``R exp([d]x)``, ``t + d``), the column order of
+:func:`glamr_core.optimizer.energy.block_linearise`. :data:`KERNELS` maps the torch residual
+function to its kernel; a block whose function has none is linearised by ``block_linearise``
+(so a new term needs no kernel to work, only to be fast). tests/core/optimizer/test_kernels.py
+checks every kernel against its torch residual and against central differences.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ from glamr_core.geometry import _SMALL
 from glamr_core.optimizer import energy as E
 
 F = npt.NDArray[np.float64]
-Kernel = Callable[..., tuple[F, F | None]]
+Jac = Callable[[], F]
+Kernel = Callable[..., tuple[F, Jac]]
 
 
 def _skew(v: F) -> F:
@@ -51,38 +52,44 @@ def d6d(R: F) -> F:
     return np.concatenate([R @ _NSK[0], R @ _NSK[1]], -2)
 
 
-def heading_jac(R: F) -> tuple[F, F]:
-    """Heading (n,) (glamr_core.geometry.heading: atan2(R_12 - R_00, R_02 + R_10)) and its
-    derivative (n, 3) w.r.t. the increment d of R exp([d]x) (energy._heading_jac)."""
+def _heading(R: F) -> F:
+    """Heading (n,) of rotations R (n, 3, 3): glamr_core.geometry.heading, atan2(R_12 - R_00,
+    R_02 + R_10)."""
+    return np.arctan2(R[:, 1, 2] - R[:, 0, 0], R[:, 0, 2] + R[:, 1, 0])
+
+
+def heading_jac(R: F) -> F:
+    """d heading / d d (n, 3) for the increment d of R exp([d]x) (energy._heading_jac)."""
     a, b = R[:, 1, 2] - R[:, 0, 0], R[:, 0, 2] + R[:, 1, 0]
     # rows of d col_j / d d = R @ _NSK[j]: col 0 -> (0, -R[:, 2], R[:, 1]); col 2 -> (-R1, R0, 0)
     da = np.empty((R.shape[0], 3))
     db = np.empty((R.shape[0], 3))
     da[:, 0], da[:, 1], da[:, 2] = -R[:, 1, 1], R[:, 1, 0] + R[:, 0, 2], -R[:, 0, 1]
     db[:, 0], db[:, 1], db[:, 2] = -R[:, 0, 1], R[:, 0, 0] - R[:, 1, 2], R[:, 1, 1]
-    dh = (b[:, None] * da - a[:, None] * db) / (a * a + b * b)[:, None]
-    return np.arctan2(a, b), dh
+    dh: F = (b[:, None] * da - a[:, None] * db) / (a * a + b * b)[:, None]
+    return dh
 
 
-def _eta_jac(R: F, jac: bool) -> tuple[F, F, F | None]:
-    """Heading h (n,), eta = 6D(Rz(h)^T R) (n, 6) and d eta / d(rot) (n, 6, 3)."""
-    h, dh = heading_jac(R) if jac else (np.arctan2(R[:, 1, 2] - R[:, 0, 0],
-                                                   R[:, 0, 2] + R[:, 1, 0]), None)  # fmt: skip
+def _eta(R: F) -> tuple[F, F, F, F, F]:
+    """Heading h (n,), its cos and sin, M = Rz(h)^T R (n, 3, 3) and eta = 6D(M) (n, 6)."""
+    h = _heading(R)
     c, s = np.cos(h), np.sin(h)
     z = np.zeros_like(c)
     RzT = np.stack([c, s, z, -s, c, z, z, z, z + 1.0], -1).reshape(-1, 3, 3)
     M = RzT @ R
-    eta = rot6d(M)
-    if not jac:
-        return h, eta, None
-    assert dh is not None
+    return h, c, s, M, rot6d(M)
+
+
+def _eta_jac(R: F, c: F, s: F, M: F, dh: F) -> F:
+    """d eta / d(rot) (n, 6, 3) from :func:`_eta`'s intermediates and the heading derivative;
+    d(Rz(h)^T)/dh = [[-s, c, 0], [-c, -s, 0], 0]."""
+    z = np.zeros_like(c)
     dRzT = np.stack([-s, c, z, -c, -s, z, z, z, z], -1).reshape(-1, 3, 3)
     dM = dRzT @ R  # d M / d h
-    Jm = np.concatenate(
+    return np.concatenate(
         [dM[:, :, 0, None] * dh[:, None, :] + M @ _NSK[0],
          dM[:, :, 1, None] * dh[:, None, :] + M @ _NSK[1]], -2
     )  # fmt: skip
-    return h, eta, Jm
 
 
 def _cross(a: F, b: F) -> F:
@@ -92,7 +99,7 @@ def _cross(a: F, b: F) -> F:
     return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
 
 
-def k_2d(Rs: F, ts: F, pts: F, kp: F, intr: F, jac: bool) -> tuple[F, F | None]:
+def k_2d(Rs: F, ts: F, pts: F, kp: F, intr: F) -> tuple[F, Jac]:
     """:func:`energy.res_2d` / :func:`energy.jac_2d`. Slots: camera, root.
 
     With a^T = d(u or v) / dX_c (the pinhole derivative, zero in z where z is clamped) and
@@ -108,183 +115,198 @@ def k_2d(Rs: F, ts: F, pts: F, kp: F, intr: F, jac: bool) -> tuple[F, F | None]:
     u = fx * xc[..., 0] / z + intr[:, 2, None]
     v = fy * xc[..., 1] / z + intr[:, 3, None]
     raw = (np.stack([u, v], -1) - kp).reshape(n, 2 * K)
-    if not jac:
-        return raw, None
-    live = zr >= 0.05
-    inv_z = 1.0 / z
-    A = np.zeros((n, K, 2, 3))
-    A[..., 0, 0] = fx * inv_z
-    A[..., 1, 1] = fy * inv_z
-    A[..., 0, 2] = np.where(live, -fx * xc[..., 0] * inv_z * inv_z, 0.0)
-    A[..., 1, 2] = np.where(live, -fy * xc[..., 1] * inv_z * inv_z, 0.0)
-    G = A.reshape(n, 2 * K, 3) @ Rc.transpose(0, 2, 1)  # rows a^T R_c^T = (R_c a)^T
-    J = np.empty((n, K, 2, 12))
-    J[..., 0:3] = _cross(A, xc[:, :, None, :])
-    J[..., 3:6] = -G.reshape(n, K, 2, 3)
-    J[..., 6:9] = -_cross((G @ Rr).reshape(n, K, 2, 3), pts[:, :, None, :])
-    J[..., 9:12] = G.reshape(n, K, 2, 3)
-    return raw, J.reshape(n, 2 * K, 12)
+
+    def jac() -> F:
+        live = zr >= 0.05
+        inv_z = 1.0 / z
+        A = np.zeros((n, K, 2, 3))
+        A[..., 0, 0] = fx * inv_z
+        A[..., 1, 1] = fy * inv_z
+        A[..., 0, 2] = np.where(live, -fx * xc[..., 0] * inv_z * inv_z, 0.0)
+        A[..., 1, 2] = np.where(live, -fy * xc[..., 1] * inv_z * inv_z, 0.0)
+        G = A.reshape(n, 2 * K, 3) @ Rc.transpose(0, 2, 1)  # rows a^T R_c^T = (R_c a)^T
+        J = np.empty((n, K, 2, 12))
+        J[..., 0:3] = _cross(A, xc[:, :, None, :])
+        J[..., 3:6] = -G.reshape(n, K, 2, 3)
+        J[..., 6:9] = -_cross((G @ Rr).reshape(n, K, 2, 3), pts[:, :, None, :])
+        J[..., 9:12] = G.reshape(n, K, 2, 3)
+        return J.reshape(n, 2 * K, 12)
+
+    return raw, jac
 
 
-def k_traj(Rs: F, ts: F, hmr_R: F, hmr_p: F, jac: bool) -> tuple[F, F | None]:
+def k_traj(Rs: F, ts: F, hmr_R: F, hmr_p: F) -> tuple[F, Jac]:
     """:func:`energy.res_traj` / :func:`energy.jac_traj`. Slots: camera, root."""
     Rc, tc, Rr, pr = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
     RcT = Rc.transpose(0, 2, 1)
     M = RcT @ Rr
     y = (RcT @ (pr - tc)[:, :, None])[..., 0]
     raw = np.concatenate([rot6d(M) - rot6d(hmr_R), y - hmr_p], -1)
-    if not jac:
-        return raw, None
-    J = np.zeros((Rc.shape[0], 9, 12))
-    J[:, 0:3, 0:3] = _skew(M[..., 0])
-    J[:, 3:6, 0:3] = _skew(M[..., 1])
-    J[:, 0:6, 6:9] = d6d(M)
-    J[:, 6:9, 0:3] = _skew(y)
-    J[:, 6:9, 3:6] = -RcT
-    J[:, 6:9, 9:12] = RcT
-    return raw, J
+
+    def jac() -> F:
+        J = np.zeros((Rc.shape[0], 9, 12))
+        J[:, 0:3, 0:3] = _skew(M[..., 0])
+        J[:, 3:6, 0:3] = _skew(M[..., 1])
+        J[:, 0:6, 6:9] = d6d(M)
+        J[:, 6:9, 0:3] = _skew(y)
+        J[:, 6:9, 3:6] = -RcT
+        J[:, 6:9, 9:12] = RcT
+        return J
+
+    return raw, jac
 
 
-def k_reg_ego(Rs: F, ts: F, psi: F, jac: bool) -> tuple[F, F | None]:
+def k_reg_ego(Rs: F, ts: F, psi: F) -> tuple[F, Jac]:
     """:func:`energy.res_reg_ego` / :func:`energy.jac_reg_ego`. Slots: root t-1, root t."""
     R0, p0, R1, p1 = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
-    if jac:
-        h0, dh0 = heading_jac(R0)
-    else:
-        h0 = np.arctan2(R0[:, 1, 2] - R0[:, 0, 0], R0[:, 0, 2] + R0[:, 1, 0])
-    h1, eta, Jeta = _eta_jac(R1, jac)
+    h0 = _heading(R0)
+    h1, c1, s1, M1, eta = _eta(R1)
     c0, s0 = np.cos(h0), np.sin(h0)
     v = p1[:, :2] - p0[:, :2]
     out = np.stack([c0 * v[:, 0] + s0 * v[:, 1], -s0 * v[:, 0] + c0 * v[:, 1]], -1)
     dh = h1 - h0
     sd, cd = np.sin(dh), np.cos(dh)
     raw = np.concatenate([out, p1[:, 2:3], eta, cd[:, None], sd[:, None]], -1) - psi
-    if not jac:
-        return raw, None
-    _, dh1 = heading_jac(R1)
-    n = R0.shape[0]
-    J = np.zeros((n, 11, 12))
-    J[:, 0:2, 0:3] = np.stack([out[:, 1], -out[:, 0]], -1)[:, :, None] * dh0[:, None, :]
-    rot = np.stack([c0, s0, -s0, c0], -1).reshape(n, 2, 2)
-    J[:, 0:2, 3:5] = -rot
-    J[:, 0:2, 9:11] = rot
-    J[:, 2, 11] = 1.0
-    J[:, 3:9, 6:9] = Jeta
-    J[:, 9, 0:3] = sd[:, None] * dh0
-    J[:, 9, 6:9] = -sd[:, None] * dh1
-    J[:, 10, 0:3] = -cd[:, None] * dh0
-    J[:, 10, 6:9] = cd[:, None] * dh1
-    return raw, J
+
+    def jac() -> F:
+        dh0, dh1 = heading_jac(R0), heading_jac(R1)
+        n = R0.shape[0]
+        J = np.zeros((n, 11, 12))
+        J[:, 0:2, 0:3] = np.stack([out[:, 1], -out[:, 0]], -1)[:, :, None] * dh0[:, None, :]
+        rot = np.stack([c0, s0, -s0, c0], -1).reshape(n, 2, 2)
+        J[:, 0:2, 3:5] = -rot
+        J[:, 0:2, 9:11] = rot
+        J[:, 2, 11] = 1.0
+        J[:, 3:9, 6:9] = _eta_jac(R1, c1, s1, M1, dh1)
+        J[:, 9, 0:3] = sd[:, None] * dh0
+        J[:, 9, 6:9] = -sd[:, None] * dh1
+        J[:, 10, 0:3] = -cd[:, None] * dh0
+        J[:, 10, 6:9] = cd[:, None] * dh1
+        return J
+
+    return raw, jac
 
 
-def k_reg_ego_start(Rs: F, ts: F, psi: F, jac: bool) -> tuple[F, F | None]:
+def k_reg_ego_start(Rs: F, ts: F, psi: F) -> tuple[F, Jac]:
     """:func:`energy.res_reg_ego_start` (absolute z and eta). Slot: root."""
-    _, eta, Jeta = _eta_jac(Rs[:, 0], jac)
+    R = Rs[:, 0]
+    _, c, s, M, eta = _eta(R)
     raw = np.concatenate([ts[:, 0, 2:3] - psi[:, 2:3], eta - psi[:, 3:9]], -1)
-    if not jac:
-        return raw, None
-    J = np.zeros((Rs.shape[0], 7, 6))
-    J[:, 0, 5] = 1.0
-    J[:, 1:7, 0:3] = Jeta
-    return raw, J
+
+    def jac() -> F:
+        J = np.zeros((Rs.shape[0], 7, 6))
+        J[:, 0, 5] = 1.0
+        J[:, 1:7, 0:3] = _eta_jac(R, c, s, M, heading_jac(R))
+        return J
+
+    return raw, jac
 
 
-def k_gauge(Rs: F, ts: F, q: F, Q: F, jac: bool) -> tuple[F, F | None]:
+def k_gauge(Rs: F, ts: F, q: F, Q: F) -> tuple[F, Jac]:
     """:func:`energy.res_gauge` (start xy, heading direction). Slot: root."""
     R = Rs[:, 0]
-    if jac:
-        h, dh = heading_jac(R)
-    else:
-        h = np.arctan2(R[:, 1, 2] - R[:, 0, 0], R[:, 0, 2] + R[:, 1, 0])
-    hq = np.arctan2(Q[:, 1, 2] - Q[:, 0, 0], Q[:, 0, 2] + Q[:, 1, 0])
+    h, hq = _heading(R), _heading(Q)
     c, s = np.cos(h), np.sin(h)
     raw = np.concatenate([ts[:, 0, :2] - q[:, :2], (c - np.cos(hq))[:, None],
                           (s - np.sin(hq))[:, None]], -1)  # fmt: skip
-    if not jac:
-        return raw, None
-    J = np.zeros((R.shape[0], 4, 6))
-    J[:, 0, 3] = 1.0
-    J[:, 1, 4] = 1.0
-    J[:, 2, 0:3] = -s[:, None] * dh
-    J[:, 3, 0:3] = c[:, None] * dh
-    return raw, J
+
+    def jac() -> F:
+        dh = heading_jac(R)
+        J = np.zeros((R.shape[0], 4, 6))
+        J[:, 0, 3] = 1.0
+        J[:, 1, 4] = 1.0
+        J[:, 2, 0:3] = -s[:, None] * dh
+        J[:, 3, 0:3] = c[:, None] * dh
+        return J
+
+    return raw, jac
 
 
 _Z = np.array([0.0, 0.0, 1.0])
 
 
-def k_cam_up(Rs: F, ts: F, jac: bool) -> tuple[F, F | None]:
+def k_cam_up(Rs: F, ts: F) -> tuple[F, Jac]:
     """:func:`energy.res_cam_up`. Slot: camera."""
     R = Rs[:, 0]
     raw = R[:, :, 1] + _Z
-    if not jac:
-        return raw, None
-    J = np.zeros((R.shape[0], 3, 6))
-    J[:, :, 0:3] = R @ _NSK[1]
-    return raw, J
+
+    def jac() -> F:
+        J = np.zeros((R.shape[0], 3, 6))
+        J[:, :, 0:3] = R @ _NSK[1]
+        return J
+
+    return raw, jac
 
 
-def _cam_diff(Rs: F, ts: F, coef: tuple[float, ...], jac: bool) -> tuple[F, F | None]:
+def _cam_diff(Rs: F, ts: F, coef: tuple[float, ...]) -> tuple[F, Jac]:
     r6 = rot6d(Rs)  # (n, m, 6)
     c = np.asarray(coef)
     raw = np.concatenate([np.einsum("k,nkd->nd", c, r6), np.einsum("k,nkd->nd", c, ts)], -1)
-    if not jac:
-        return raw, None
-    n, m = Rs.shape[0], len(coef)
-    J = np.zeros((n, 9, 6 * m))
-    D = d6d(Rs)  # (n, m, 6, 3)
-    for k, ck in enumerate(coef):
-        J[:, 0:6, 6 * k : 6 * k + 3] = ck * D[:, k]
-        J[:, 6:9, 6 * k + 3 : 6 * k + 6] = ck * _EYE
-    return raw, J
+
+    def jac() -> F:
+        n, m = Rs.shape[0], len(coef)
+        J = np.zeros((n, 9, 6 * m))
+        D = d6d(Rs)  # (n, m, 6, 3)
+        for k, ck in enumerate(coef):
+            J[:, 0:6, 6 * k : 6 * k + 3] = ck * D[:, k]
+            J[:, 6:9, 6 * k + 3 : 6 * k + 6] = ck * _EYE
+        return J
+
+    return raw, jac
 
 
-def k_cam_acc(Rs: F, ts: F, jac: bool) -> tuple[F, F | None]:
+def k_cam_acc(Rs: F, ts: F) -> tuple[F, Jac]:
     """:func:`energy.res_cam_acc`. Slots: camera t-2, t-1, t."""
-    return _cam_diff(Rs, ts, (1.0, -2.0, 1.0), jac)
+    return _cam_diff(Rs, ts, (1.0, -2.0, 1.0))
 
 
-def k_cam_vel(Rs: F, ts: F, jac: bool) -> tuple[F, F | None]:
+def k_cam_vel(Rs: F, ts: F) -> tuple[F, Jac]:
     """:func:`energy.res_cam_vel`. Slots: camera t-1, t."""
-    return _cam_diff(Rs, ts, (-1.0, 1.0), jac)
+    return _cam_diff(Rs, ts, (-1.0, 1.0))
 
 
-def k_vo(Rs: F, ts: F, D: F, jac: bool) -> tuple[F, F | None]:
+def k_vo(Rs: F, ts: F, D: F) -> tuple[F, Jac]:
     """:func:`energy.res_vo` / :func:`energy.jac_vo`. Slots: camera t-1, camera t."""
     M = Rs[:, 0].transpose(0, 2, 1) @ Rs[:, 1]
     raw = rot6d(M) - rot6d(D)
-    if not jac:
-        return raw, None
-    J = np.zeros((M.shape[0], 6, 12))
-    J[:, 0:3, 0:3] = _skew(M[..., 0])
-    J[:, 3:6, 0:3] = _skew(M[..., 1])
-    J[:, :, 6:9] = d6d(M)
-    return raw, J
+
+    def jac() -> F:
+        J = np.zeros((M.shape[0], 6, 12))
+        J[:, 0:3, 0:3] = _skew(M[..., 0])
+        J[:, 3:6, 0:3] = _skew(M[..., 1])
+        J[:, :, 6:9] = d6d(M)
+        return J
+
+    return raw, jac
 
 
-def k_cam_step(Rs: F, ts: F, jac: bool) -> tuple[F, F | None]:
+def k_cam_step(Rs: F, ts: F) -> tuple[F, Jac]:
     """:func:`energy.res_cam_step`. Slots: camera t-1, camera t."""
     raw = ts[:, 1] - ts[:, 0]
-    if not jac:
-        return raw, None
-    J = np.zeros((Rs.shape[0], 3, 12))
-    J[:, :, 3:6] = -_EYE
-    J[:, :, 9:12] = _EYE
-    return raw, J
+
+    def jac() -> F:
+        J = np.zeros((Rs.shape[0], 3, 12))
+        J[:, :, 3:6] = -_EYE
+        J[:, :, 9:12] = _EYE
+        return J
+
+    return raw, jac
 
 
-def k_anchor(Rs: F, ts: F, A: F, a: F, jac: bool) -> tuple[F, F | None]:
+def k_anchor(Rs: F, ts: F, A: F, a: F) -> tuple[F, Jac]:
     """:func:`energy.res_anchor` / :func:`energy.jac_anchor`. Slot: the camera or a root."""
     raw = np.concatenate([rot6d(Rs[:, 0]) - rot6d(A), ts[:, 0] - a], -1)
-    if not jac:
-        return raw, None
-    J = np.zeros((Rs.shape[0], 9, 6))
-    J[:, 0:6, 0:3] = d6d(Rs[:, 0])
-    J[:, 6:9, 3:6] = _EYE
-    return raw, J
+
+    def jac() -> F:
+        J = np.zeros((Rs.shape[0], 9, 6))
+        J[:, 0:6, 0:3] = d6d(Rs[:, 0])
+        J[:, 6:9, 3:6] = _EYE
+        return J
+
+    return raw, jac
 
 
-def k_pen(Rs: F, ts: F, sa: F, sb: F, radii: F, jac: bool) -> tuple[F, F | None]:
+def k_pen(Rs: F, ts: F, sa: F, sb: F, radii: F) -> tuple[F, Jac]:
     """:func:`energy.res_pen` / :func:`energy.jac_pen`. Slots: root a, root b."""
     Ra, ta, Rb, tb = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
     n, S = sa.shape[0], sa.shape[1]
@@ -294,15 +316,17 @@ def k_pen(Rs: F, ts: F, sa: F, sb: F, radii: F, jac: bool) -> tuple[F, F | None]
     d = np.sqrt((diff * diff).sum(-1) + 1e-12)
     over = radii[:, :, None] + radii[:, None, :] - d
     raw = np.maximum(over, 0.0).reshape(n, S * S)
-    if not jac:
-        return raw, None
-    u = np.where((over > 0)[..., None], diff / d[..., None], 0.0)
-    ua = u @ Ra[:, None]  # rows R_a^T u
-    ub = u @ Rb[:, None]
-    J = np.concatenate(
-        [np.cross(ua, sa[:, :, None, :]), -u, -np.cross(ub, sb[:, None, :, :]), u], -1
-    )
-    return raw, J.reshape(n, S * S, 12)
+
+    def jac() -> F:
+        u = np.where((over > 0)[..., None], diff / d[..., None], 0.0)
+        ua = u @ Ra[:, None]  # rows R_a^T u
+        ub = u @ Rb[:, None]
+        J = np.concatenate(
+            [np.cross(ua, sa[:, :, None, :]), -u, -np.cross(ub, sb[:, None, :, :]), u], -1
+        )
+        return J.reshape(n, S * S, 12)
+
+    return raw, jac
 
 
 def so3_exp(aa: F) -> F:

@@ -11,8 +11,10 @@ band of ``6 (3 (1 + P)) - 1`` sub-diagonals), adds Marquardt damping and solves 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -32,7 +34,7 @@ from glamr_core.optimizer.energy import (
     retract,
     window_energy,
 )
-from glamr_core.optimizer.kernels import KERNELS, Kernel, so3_exp
+from glamr_core.optimizer.kernels import KERNELS, Jac, Kernel, so3_exp
 from glamr_core.optimizer.problem import Window
 
 
@@ -175,28 +177,26 @@ def _lm_blocks(w: Window, blocks: list[Block], band: _Band, cam_id: Tensor, root
 
 
 _Lin = tuple[np.ndarray, np.ndarray]  # type: ignore[type-arg]
+_Pending = Callable[[], _Lin]
 
 
-def _evaluate(lbs: list[_LmBlock], R: np.ndarray, t: np.ndarray, jac: bool  # type: ignore[type-arg]
-              ) -> tuple[float, dict[str, float], list[_Lin]]:  # fmt: skip
-    """Robust energy (energy.window_energy's sums), its split per term and, with ``jac``, each
-    block's IRLS-weighted residuals and Jacobians (energy.block_linearise) at poses R, t."""
+def _evaluate(lbs: list[_LmBlock], R: np.ndarray, t: np.ndarray  # type: ignore[type-arg]
+              ) -> tuple[float, dict[str, float], list[_Pending]]:  # fmt: skip
+    """Robust energy (energy.window_energy's sums) at poses R, t, its split per term, and per
+    block a function giving its IRLS-weighted residuals and Jacobian there
+    (energy.block_linearise), computed only when called."""
     total = 0.0
     terms = dict.fromkeys(TERMS, 0.0)
-    lins: list[_Lin] = []
+    pending: list[_Pending] = []
     for lb in lbs:
         b, idx = lb.block, lb.slots
         Rs, ts = R[idx], t[idx]
-        J: np.ndarray | None  # type: ignore[type-arg]
         if lb.kernel is not None:
-            raw, J = lb.kernel(Rs, ts, *lb.data, jac)
+            raw, jac = lb.kernel(Rs, ts, *lb.data)
         else:
             tR, tt = torch.from_numpy(Rs), torch.from_numpy(ts)
             raw = block_residuals(b, tR, tt).numpy()
-            J = None
-            if jac:
-                rw, Jw = block_linearise(b, tR, tt)
-                lins.append((rw.numpy(), Jw.numpy()))
+            jac = None
         sq = raw * raw
         wr = lb.scale
         if b.robust_sigma is not None:
@@ -207,9 +207,18 @@ def _evaluate(lbs: list[_LmBlock], R: np.ndarray, t: np.ndarray, jac: bool  # ty
         e = float((lb.scale2 * sq).sum())
         total += e
         terms[b.term] = terms.get(b.term, 0.0) + e
-        if J is not None:
-            lins.append((wr * raw, wr[..., None] * J))
-    return total, terms, lins
+        pending.append(partial(_weighted, wr, raw, jac) if jac is not None
+                       else partial(_fallback, b, tR, tt))  # fmt: skip
+    return total, terms, pending
+
+
+def _weighted(wr: np.ndarray, raw: np.ndarray, jac: Jac) -> _Lin:  # type: ignore[type-arg]
+    return wr * raw, wr[..., None] * jac()
+
+
+def _fallback(b: Block, Rs: Tensor, ts: Tensor) -> _Lin:
+    r, J = block_linearise(b, Rs, ts)
+    return r.numpy(), J.numpy()
 
 
 def solve_lm(
@@ -219,9 +228,10 @@ def solve_lm(
 
     The poses live in flat numpy arrays during the solve (one gather per block, one retraction
     of all variables per step); the blocks are evaluated by their numpy kernels
-    (glamr_core.optimizer.kernels: residual and analytic Jacobian in one pass, so a candidate's
-    evaluation is also the next linearisation), and the normal equations of all blocks are
-    accumulated by one bincount into the band (index patterns computed once per solve)."""
+    (glamr_core.optimizer.kernels: the residual, and the analytic Jacobian from its
+    intermediates only where an accepted candidate is linearised next), and the normal
+    equations of all blocks are accumulated by one bincount into the band (index patterns
+    cached by the blocks' variable ids)."""
     t0 = time.perf_counter()
     with torch.no_grad():
         blocks = build_blocks(w, weights, cfg.pen_gate_m, anchor_weight)
@@ -234,12 +244,13 @@ def solve_lm(
         bw, pair_flat, col_flat = band.bw, band.pair_flat, band.col_flat
         lbs, vs = _lm_blocks(w, blocks, band, cam_id, root_id, n_vars)
         R, t = _flat_state(w)
-        e0, terms, lins = _evaluate(lbs, R, t, True)
+        e0, terms, pending = _evaluate(lbs, R, t)
         energy, mu, it, accepted = e0, cfg.damping_init, 0, 0
         rel = 1.0
         while it < cfg.max_iters:
             h_vals, g_vals = [], []
-            for lb, (r, J) in zip(lbs, lins, strict=True):
+            for lb, lin in zip(lbs, pending, strict=True):
+                r, J = lin()
                 Jt = J.transpose(0, 2, 1)
                 h_vals.append((Jt @ J).reshape(-1)[lb.pair_pos])
                 g_vals.append((Jt @ r[:, :, None]).reshape(-1)[lb.col_pos])
@@ -261,9 +272,9 @@ def solve_lm(
                 cR, ct = R.copy(), t.copy()
                 cR[vs] = R[vs] @ so3_exp(delta[:, :3])
                 ct[vs] = t[vs] + delta[:, 3:]
-                e_new, t_new, l_new = _evaluate(lbs, cR, ct, True)
+                e_new, t_new, p_new = _evaluate(lbs, cR, ct)
                 if np.isfinite(e_new) and e_new < energy:
-                    R, t, lins = cR, ct, l_new
+                    R, t, pending = cR, ct, p_new
                     terms = t_new
                     rel = (energy - e_new) / max(energy, 1e-12)
                     energy, mu, improved = e_new, max(mu / 3.0, 1e-9), True

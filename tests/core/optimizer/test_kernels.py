@@ -47,9 +47,10 @@ def _unit(b: Block) -> Block:
     return replace(b, scale=torch.ones_like(b.scale), robust_sigma=None)
 
 
-def _kernel_out(b: Block, Rs: torch.Tensor, ts: torch.Tensor, jac: bool
-                ) -> tuple[np.ndarray, np.ndarray | None]:  # type: ignore[type-arg]  # fmt: skip
-    return KERNELS[b.fn](Rs.numpy(), ts.numpy(), *(d.numpy() for d in b.data), jac)
+def _kernel_out(b: Block, Rs: torch.Tensor, ts: torch.Tensor
+                ) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]  # fmt: skip
+    raw, jac = KERNELS[b.fn](Rs.numpy(), ts.numpy(), *(d.numpy() for d in b.data))
+    return raw, jac()
 
 
 @pytest.mark.parametrize("seed", [0, 1])
@@ -62,14 +63,12 @@ def test_every_kernel_matches_its_residual_and_central_differences(seed: int) ->
         if b.fn not in KERNELS:
             continue
         Rs, ts = b.gather(w.cam_R, w.cam_t, w.root_R, w.root_p)
-        raw, J = _kernel_out(b, Rs, ts, True)
-        raw_only, none = _kernel_out(b, Rs, ts, False)
-        assert none is None and np.array_equal(raw, raw_only)
+        raw, J = _kernel_out(b, Rs, ts)
         ref = block_residuals(b, Rs, ts).numpy()
         assert np.allclose(raw, ref, rtol=1e-12, atol=1e-12), b.fn.__name__
         _, Jf = block_linearise(_unit(b), Rs, ts, analytic=False)
         Jf_ = Jf.numpy()
-        assert J is not None and J.shape == Jf_.shape
+        assert J.shape == Jf_.shape
         if b.fn.__name__ == "res_pen":  # off the relu kink only
             away = ((raw > 1e-5) | (raw == 0))[..., None].repeat(J.shape[-1], -1)
             assert int((raw > 0).sum()) > 20
@@ -88,12 +87,13 @@ def test_solver_energy_and_linearisation_equal_the_torch_definitions() -> None:
         lbs, _ = S._lm_blocks(w, blocks, S._band(blocks, 6 * n_vars), cam_id, root_id, n_vars)
         assert any(lb.kernel is None for lb in lbs) == (space == "global")
         R, t = S._flat_state(w)
-        e, terms, lins = S._evaluate(lbs, R, t, True)
+        e, terms, pending = S._evaluate(lbs, R, t)
         e_ref, terms_ref = window_energy(blocks, w)
         assert e == pytest.approx(e_ref, rel=1e-12)
         for k, v in terms_ref.items():
             assert terms[k] == pytest.approx(v, rel=1e-12, abs=1e-12), k
-        for b, (r, J) in zip(blocks, lins, strict=True):
+        for b, lin in zip(blocks, pending, strict=True):
+            r, J = lin()
             Rs, ts = b.gather(w.cam_R, w.cam_t, w.root_R, w.root_p)
             r_ref, J_ref = block_linearise(b, Rs, ts)
             assert np.allclose(r, r_ref.numpy(), rtol=1e-10, atol=1e-10), b.fn.__name__
