@@ -11,8 +11,10 @@ band of ``6 (3 (1 + P)) - 1`` sub-diagonals), adds Marquardt damping and solves 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -27,10 +29,12 @@ from glamr_core.optimizer.energy import (
     assign_variables,
     block_energy,
     block_linearise,
+    block_residuals,
     build_blocks,
     retract,
     window_energy,
 )
+from glamr_core.optimizer.kernels import KERNELS, Jac, Kernel, so3_exp
 from glamr_core.optimizer.problem import Window
 
 
@@ -50,34 +54,56 @@ class SolveStats:
 
 
 @dataclass
-class _Pattern:
-    cols: np.ndarray  # type: ignore[type-arg]  # (n, 6m) column of each Jacobian column, -1 frozen
-    pair_mask: np.ndarray  # type: ignore[type-arg]  # (n, 6m, 6m) lower-triangle entries kept
-    pair_flat: np.ndarray  # type: ignore[type-arg]  # flat band index of each kept entry
-    col_mask: np.ndarray  # type: ignore[type-arg]
+class _Band:
+    """Where each block's Jacobian products land in the LAPACK lower band of J^T J: the
+    half-bandwidth, per block the kept entries of its flat (n, 6m, 6m) J^T J (lower triangle,
+    free columns) and of its flat (n, 6m) J^T r, and the band / vector index of every kept
+    entry (blocks in order)."""
+
+    bw: int
+    pair_pos: list[np.ndarray]  # type: ignore[type-arg]
+    col_pos: list[np.ndarray]  # type: ignore[type-arg]
+    pair_flat: np.ndarray  # type: ignore[type-arg]
     col_flat: np.ndarray  # type: ignore[type-arg]
 
 
-def _patterns(blocks: list[Block], n_unknown: int) -> tuple[list[_Pattern], int]:
+_BAND_CACHE: dict[tuple[object, ...], _Band] = {}
+_BAND_CACHE_SIZE = 16
+
+
+def _band(blocks: list[Block], n_unknown: int) -> _Band:
+    """The band layout of the blocks' variable ids. It depends only on those ids, which repeat
+    from one causal window to the next, so it is cached by them."""
+    ids = [b.var_ids.numpy() for b in blocks]
+    key = (n_unknown, *((i.shape, i.tobytes()) for i in ids))
+    hit = _BAND_CACHE.get(key)
+    if hit is not None:
+        return hit
     cols_all = []
     bw = 0
-    for b in blocks:
-        ids = b.var_ids.numpy()
-        cols = np.where(ids[:, :, None] >= 0, ids[:, :, None] * 6 + np.arange(6), -1)
-        cols = cols.reshape(b.n, -1)
+    for v in ids:
+        cols = np.where(v[:, :, None] >= 0, v[:, :, None] * 6 + np.arange(6), -1)
+        cols = cols.reshape(v.shape[0], -1)
         cols_all.append(cols)
         valid = np.where(cols >= 0, cols, np.nan)
-        if b.n:
+        if v.shape[0]:
             span = np.nanmax(valid, axis=1) - np.nanmin(valid, axis=1)
             bw = max(bw, int(np.nanmax(span)))
-    pats = []
+    pair_pos, col_pos, pair_flat, col_flat = [], [], [], []
     for cols in cols_all:
         r, c = cols[:, :, None], cols[:, None, :]
         mask = (r >= 0) & (c >= 0) & (r >= c)
         rr, cc = np.broadcast_to(r, mask.shape)[mask], np.broadcast_to(c, mask.shape)[mask]
         cm = cols >= 0
-        pats.append(_Pattern(cols, mask, (rr - cc) * n_unknown + cc, cm, cols[cm]))
-    return pats, bw
+        pair_pos.append(np.flatnonzero(mask))
+        col_pos.append(np.flatnonzero(cm))
+        pair_flat.append((rr - cc) * n_unknown + cc)
+        col_flat.append(cols[cm])
+    band = _Band(bw, pair_pos, col_pos, np.concatenate(pair_flat), np.concatenate(col_flat))
+    if len(_BAND_CACHE) >= _BAND_CACHE_SIZE:
+        _BAND_CACHE.pop(next(iter(_BAND_CACHE)))
+    _BAND_CACHE[key] = band
+    return band
 
 
 def _apply_delta(w: Window, cam_id: Tensor, root_id: Tensor, delta: Tensor) -> Window:
@@ -100,61 +126,99 @@ def _set_state(dst: Window, src: Window) -> None:
 
 
 @dataclass
-class _LmLayout:
-    """What stays fixed over one LM solve: where each block's slots and the free variables lie
-    in the flat pose arrays, and where each Jacobian product lands in the band."""
+class _LmBlock:
+    """One block as the LM loop evaluates it: its numpy kernel (or None: the torch
+    ``block_linearise`` fallback), where its slots lie in the flat pose arrays, its data and
+    weights as numpy arrays, and where its Jacobian products land in the band."""
 
-    slots: list[Tensor]  # per block (n, m): flat pose index of each slot
-    var_slot: Tensor  # (n_vars,) flat pose index of each free variable
-    pair_pos: list[np.ndarray]  # type: ignore[type-arg]  # per block: kept entries of (n, 6m, 6m)
-    col_pos: list[np.ndarray]  # type: ignore[type-arg]  # per block: kept entries of (n, 6m)
-    pair_flat: np.ndarray  # type: ignore[type-arg]  # band index of every kept entry, blocks in order
-    col_flat: np.ndarray  # type: ignore[type-arg]
+    block: Block
+    kernel: Kernel | None
+    slots: np.ndarray  # type: ignore[type-arg]  # (n, m) flat pose index of each slot
+    data: tuple[np.ndarray, ...]  # type: ignore[type-arg]
+    scale: np.ndarray  # type: ignore[type-arg]  # (n, r)
+    scale2: np.ndarray  # type: ignore[type-arg]  # scale ** 2
+    pair_pos: np.ndarray  # type: ignore[type-arg]  # kept entries of the flat (n, 6m, 6m)
+    col_pos: np.ndarray  # type: ignore[type-arg]  # kept entries of the flat (n, 6m)
 
 
-def _flat_state(w: Window) -> tuple[Tensor, Tensor]:
+def _flat_state(w: Window) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
     """The window's poses as flat arrays R (V, 3, 3), t (V, 3), V = (1 + P) Tw: the cameras of
     the window's frames first, then each person's roots (absent entries hold finite values)."""
     P, T = w.num_people, w.num_frames
     R = torch.cat([w.cam_R[None], w.root_R], 0).reshape((1 + P) * T, 3, 3)
     t = torch.cat([w.cam_t[None], w.root_p], 0).reshape((1 + P) * T, 3)
-    return R, t
+    return R.numpy().copy(), t.numpy().copy()
 
 
-def _set_flat_state(w: Window, R: Tensor, t: Tensor) -> None:
+def _set_flat_state(w: Window, R: np.ndarray, t: np.ndarray) -> None:  # type: ignore[type-arg]
     P, T = w.num_people, w.num_frames
-    w.cam_R, w.cam_t = R[:T], t[:T]
-    w.root_R, w.root_p = R[T:].reshape(P, T, 3, 3), t[T:].reshape(P, T, 3)
+    Rt, tt = torch.from_numpy(R), torch.from_numpy(t)
+    w.cam_R, w.cam_t = Rt[:T], tt[:T]
+    w.root_R, w.root_p = Rt[T:].reshape(P, T, 3, 3), tt[T:].reshape(P, T, 3)
 
 
-def _lm_layout(w: Window, blocks: list[Block], pats: list[_Pattern], cam_id: Tensor,
-               root_id: Tensor, n_vars: int) -> _LmLayout:  # fmt: skip
+def _lm_blocks(w: Window, blocks: list[Block], band: _Band, cam_id: Tensor, root_id: Tensor,
+               n_vars: int) -> tuple[list[_LmBlock], np.ndarray]:  # type: ignore[type-arg]  # fmt: skip
+    """The blocks as the LM loop evaluates them and the flat pose index of each free variable
+    (n_vars,)."""
     T = w.num_frames
-    slots = []
-    for b in blocks:
-        cols = [b.slot_t[:, k] if cam else (b.slot_p[:, k] + 1) * T + b.slot_t[:, k]
-                for k, cam in enumerate(b.slot_cam)]  # fmt: skip
-        slots.append(torch.stack(cols, 1))
-    ids = torch.cat([cam_id[None], root_id], 0).reshape(-1)  # (V,), -1 = not a variable
-    var_slot = torch.zeros(n_vars, dtype=torch.long)
-    var_slot[ids[ids >= 0]] = torch.nonzero(ids >= 0, as_tuple=True)[0]
-    return _LmLayout(
-        slots, var_slot,
-        [np.flatnonzero(p.pair_mask) for p in pats], [np.flatnonzero(p.col_mask) for p in pats],
-        np.concatenate([p.pair_flat for p in pats]), np.concatenate([p.col_flat for p in pats]),
-    )  # fmt: skip
+    out = []
+    for k, b in enumerate(blocks):
+        cols = [b.slot_t[:, j] if cam else (b.slot_p[:, j] + 1) * T + b.slot_t[:, j]
+                for j, cam in enumerate(b.slot_cam)]  # fmt: skip
+        sc = b.scale.numpy()
+        out.append(_LmBlock(b, KERNELS.get(b.fn), torch.stack(cols, 1).numpy(),
+                            tuple(d.numpy() for d in b.data), sc, sc * sc,
+                            band.pair_pos[k], band.col_pos[k]))  # fmt: skip
+    ids = torch.cat([cam_id[None], root_id], 0).reshape(-1).numpy()  # (V,), -1 = not a variable
+    var_slot = np.zeros(n_vars, dtype=np.int64)
+    var_slot[ids[ids >= 0]] = np.flatnonzero(ids >= 0)
+    return out, var_slot
 
 
-def _flat_energy(blocks: list[Block], lay: _LmLayout, R: Tensor, t: Tensor
-                 ) -> tuple[float, dict[str, float]]:  # fmt: skip
-    """energy.window_energy on flat poses (same sums in the same order)."""
+_Lin = tuple[np.ndarray, np.ndarray]  # type: ignore[type-arg]
+_Pending = Callable[[], _Lin]
+
+
+def _evaluate(lbs: list[_LmBlock], R: np.ndarray, t: np.ndarray  # type: ignore[type-arg]
+              ) -> tuple[float, dict[str, float], list[_Pending]]:  # fmt: skip
+    """Robust energy (energy.window_energy's sums) at poses R, t, its split per term, and per
+    block a function giving its IRLS-weighted residuals and Jacobian there
+    (energy.block_linearise), computed only when called."""
     total = 0.0
     terms = dict.fromkeys(TERMS, 0.0)
-    for b, idx in zip(blocks, lay.slots, strict=True):
-        e = float(block_energy(b, R[idx], t[idx]))
+    pending: list[_Pending] = []
+    for lb in lbs:
+        b, idx = lb.block, lb.slots
+        Rs, ts = R[idx], t[idx]
+        if lb.kernel is not None:
+            raw, jac = lb.kernel(Rs, ts, *lb.data)
+        else:
+            tR, tt = torch.from_numpy(Rs), torch.from_numpy(ts)
+            raw = block_residuals(b, tR, tt).numpy()
+            jac = None
+        sq = raw * raw
+        wr = lb.scale
+        if b.robust_sigma is not None:
+            s2 = b.robust_sigma**2
+            rho = s2 / (s2 + sq)
+            sq = sq * rho
+            wr = wr * rho
+        e = float((lb.scale2 * sq).sum())
         total += e
         terms[b.term] = terms.get(b.term, 0.0) + e
-    return total, terms
+        pending.append(partial(_weighted, wr, raw, jac) if jac is not None
+                       else partial(_fallback, b, tR, tt))  # fmt: skip
+    return total, terms, pending
+
+
+def _weighted(wr: np.ndarray, raw: np.ndarray, jac: Jac) -> _Lin:  # type: ignore[type-arg]
+    return wr * raw, wr[..., None] * jac()
+
+
+def _fallback(b: Block, Rs: Tensor, ts: Tensor) -> _Lin:
+    r, J = block_linearise(b, Rs, ts)
+    return r.numpy(), J.numpy()
 
 
 def solve_lm(
@@ -162,9 +226,12 @@ def solve_lm(
 ) -> SolveStats:
     """Levenberg-Marquardt on the window's free variables; updates ``w`` in place.
 
-    The poses live in flat arrays during the solve (one gather per block, one retraction of
-    all variables per step) and the normal equations of all blocks are accumulated by one
-    bincount into the band (index patterns computed once per solve)."""
+    The poses live in flat numpy arrays during the solve (one gather per block, one retraction
+    of all variables per step); the blocks are evaluated by their numpy kernels
+    (glamr_core.optimizer.kernels: the residual, and the analytic Jacobian from its
+    intermediates only where an accepted candidate is linearised next), and the normal
+    equations of all blocks are accumulated by one bincount into the band (index patterns
+    cached by the blocks' variable ids)."""
     t0 = time.perf_counter()
     with torch.no_grad():
         blocks = build_blocks(w, weights, cfg.pen_gate_m, anchor_weight)
@@ -173,22 +240,22 @@ def solve_lm(
         if n_vars == 0:
             e0, terms = window_energy(blocks, w)
             return SolveStats("lm", 0, 0, e0, e0, 0, 0.0, terms)
-        pats, bw = _patterns(blocks, N)
-        lay = _lm_layout(w, blocks, pats, cam_id, root_id, n_vars)
+        band = _band(blocks, N)
+        bw, pair_flat, col_flat = band.bw, band.pair_flat, band.col_flat
+        lbs, vs = _lm_blocks(w, blocks, band, cam_id, root_id, n_vars)
         R, t = _flat_state(w)
-        e0, terms = _flat_energy(blocks, lay, R, t)
+        e0, terms, pending = _evaluate(lbs, R, t)
         energy, mu, it, accepted = e0, cfg.damping_init, 0, 0
         rel = 1.0
-        vs = lay.var_slot
         while it < cfg.max_iters:
             h_vals, g_vals = [], []
-            for b, idx, pp, cp in zip(blocks, lay.slots, lay.pair_pos, lay.col_pos, strict=True):
-                r, J = block_linearise(b, R[idx], t[idx])
-                Jt = J.transpose(1, 2)
-                h_vals.append(torch.bmm(Jt, J).numpy().reshape(-1)[pp])
-                g_vals.append(torch.bmm(Jt, r[:, :, None]).numpy().reshape(-1)[cp])
-            H = np.bincount(lay.pair_flat, np.concatenate(h_vals), minlength=(bw + 1) * N)
-            g = np.bincount(lay.col_flat, np.concatenate(g_vals), minlength=N)
+            for lb, lin in zip(lbs, pending, strict=True):
+                r, J = lin()
+                Jt = J.transpose(0, 2, 1)
+                h_vals.append((Jt @ J).reshape(-1)[lb.pair_pos])
+                g_vals.append((Jt @ r[:, :, None]).reshape(-1)[lb.col_pos])
+            H = np.bincount(pair_flat, np.concatenate(h_vals), minlength=(bw + 1) * N)
+            g = np.bincount(col_flat, np.concatenate(g_vals), minlength=N)
             ab = H.reshape(bw + 1, N)
             diag = ab[0].copy()
             improved = False
@@ -201,12 +268,13 @@ def solve_lm(
                 except np.linalg.LinAlgError:
                     mu *= 10.0
                     continue
-                delta = torch.from_numpy(dx).reshape(n_vars, 6)
-                cR, ct = R.clone(), t.clone()
-                cR[vs], ct[vs] = retract(R[vs], t[vs], delta)
-                e_new, t_new = _flat_energy(blocks, lay, cR, ct)
+                delta = dx.reshape(n_vars, 6)
+                cR, ct = R.copy(), t.copy()
+                cR[vs] = R[vs] @ so3_exp(delta[:, :3])
+                ct[vs] = t[vs] + delta[:, 3:]
+                e_new, t_new, p_new = _evaluate(lbs, cR, ct)
                 if np.isfinite(e_new) and e_new < energy:
-                    R, t = cR, ct
+                    R, t, pending = cR, ct, p_new
                     terms = t_new
                     rel = (energy - e_new) / max(energy, 1e-12)
                     energy, mu, improved = e_new, max(mu / 3.0, 1e-9), True
