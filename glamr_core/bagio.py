@@ -31,6 +31,7 @@ with a message that says what to do.
 
 from __future__ import annotations
 
+import os
 import struct
 import sys
 import zlib
@@ -79,8 +80,12 @@ class BagMessage(NamedTuple):
 
 
 def _msg_dirs(package: str) -> list[Path]:
-    """Where the ``.msg`` files of ``package`` lie: the installed prefix, then the repo."""
-    return [Path(sys.prefix) / "share" / package / "msg", _REPO_SCHEMAS / package / "msg"]
+    """Where the ``.msg`` files of ``package`` lie: the prefixes of ``AMENT_PREFIX_PATH`` in
+    order (an overlay with a newer build comes first, as for rclpy), the installed prefix, then
+    the repo."""
+    prefixes = [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    dirs = [p / "share" / package / "msg" for p in prefixes]
+    return [*dirs, Path(sys.prefix) / "share" / package / "msg", _REPO_SCHEMAS / package / "msg"]
 
 
 @lru_cache(maxsize=1)

@@ -121,10 +121,14 @@ class OptimizerStageConfig:
     keypoint_weights: bool = True
     """Scale each 2D keypoint's confidence by the reliability weight of its SMPL-derived point
     (glamr_core.keypoints.keypoint_weights: points approximated from joints count less)."""
-    camera_dof: Literal["free", "rotation_only"] = "free"
-    """'free' = the paper's 6-DoF camera; 'rotation_only' = the camera centre holds still (a
-    tripod, a pan-tilt head, a robot standing): every frame gets a CentreHold camera evidence
-    item (glamr_core.optimizer.evidence; its weight EnergyWeights.cam_w_fixed_centre)."""
+    camera_dof: Literal["auto", "free", "rotation_only"] = "auto"
+    """'auto' = a 6-DoF camera whose centre holds still at the frames where stage I's image
+    measurement says it did not move (CameraDelta.centre 'still': rotation-only vs general
+    two-view model selection on the background, glamr_core.perception.camera_motion); 'free' =
+    the paper's 6-DoF camera, the image verdict ignored; 'rotation_only' = the camera centre
+    holds still at every frame (a tripod, a pan-tilt head, a robot standing), whatever the
+    image says. A held frame gets a CentreHold camera evidence item
+    (glamr_core.optimizer.evidence; its weight EnergyWeights.cam_w_fixed_centre)."""
     batch_solver: SolverConfig = field(default_factory=batch_solver_config)
     """Solver of the batch reference (glamr_core.stages.run_batch; why 200 iterations:
     glamr_core.optimizer.config.batch_solver_config)."""
@@ -136,9 +140,9 @@ class OptimizerStageConfig:
     def __post_init__(self) -> None:
         if self.batch_init not in ("paper", "causal", "best"):
             raise ConfigError(f"batch_init must be paper, causal or best, got {self.batch_init!r}")
-        if self.camera_dof not in ("free", "rotation_only"):
+        if self.camera_dof not in ("auto", "free", "rotation_only"):
             raise ConfigError(
-                f"camera_dof must be 'free' or 'rotation_only', got {self.camera_dof!r}"
+                f"camera_dof must be 'auto', 'free' or 'rotation_only', got {self.camera_dof!r}"
             )
         if not 0.0 <= self.confidence_decay <= 1.0:
             raise ConfigError(f"confidence_decay must be in [0, 1], got {self.confidence_decay}")

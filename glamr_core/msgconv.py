@@ -31,6 +31,7 @@ from glamr_core.types import (
     BodyMotion,
     CameraDelta,
     CameraIntrinsics,
+    CentreMotion,
     FrameBodyMotion,
     FrameObservations,
     FrameTrajectories,
@@ -216,6 +217,11 @@ def msg_to_observations(msg: Any) -> FrameObservations:
     return FrameObservations(stamp_ns_of(msg), int(msg.frame_index), _msg_intrinsics(msg), people)
 
 
+CENTRE_CODES: dict[str, int] = {"unknown": 0, "still": 1, "moved": 2}
+"""CameraDelta.centre -> glamr_msgs/CameraMotion.centre (CENTRE_UNKNOWN / _STILL / _MOVED)."""
+CENTRE_NAMES: dict[int, CentreMotion] = {0: "unknown", 1: "still", 2: "moved"}
+
+
 def camera_motion_to_msg(
     frame: FrameObservations, frame_id: str = "camera", make: MessageFactory = ROSBAGS
 ) -> Any:
@@ -235,6 +241,8 @@ def camera_motion_to_msg(
         rotation=q.astype(np.float64),
         inliers=int(cd.inliers) if cd is not None else 0,
         rms_px=float(cd.rms_px) if cd is not None else 0.0,
+        centre=CENTRE_CODES[cd.centre] if cd is not None else 0,
+        parallax_fraction=float(cd.parallax_fraction) if cd is not None else float("nan"),
     )
 
 
@@ -253,7 +261,12 @@ def msg_to_camera_delta(msg: Any) -> CameraDelta | None:
             f"CameraMotion.rotation must be a unit quaternion (x, y, z, w), got {q}"
         )
     R = np.asarray(geo.quaternion_to_matrix(q / n), np.float64)
-    return CameraDelta(R, int(msg.prev_stamp_ns), int(msg.inliers), float(msg.rms_px))
+    code = int(getattr(msg, "centre", 0))  # absent from messages of the older definition
+    if code not in CENTRE_NAMES:
+        raise MessageConversionError(f"CameraMotion.centre must be 0, 1 or 2, got {code}")
+    return CameraDelta(R, int(msg.prev_stamp_ns), int(msg.inliers), float(msg.rms_px),
+                       CENTRE_NAMES[code],
+                       float(getattr(msg, "parallax_fraction", float("nan"))))  # fmt: skip
 
 
 def _unique_ids(ids: list[str], what: str) -> None:

@@ -113,12 +113,28 @@ def axis_angle_to_rotation(aa: FloatArray) -> FloatArray:
     return np.asarray(R, np.float64)
 
 
-def measured_rotation(delta: CameraDelta | None) -> FrameEvidence:
-    """Stage I's measured camera rotation of a frame (FrameObservations.camera_delta, or the
-    /glamr/camera_motion message) as stage IV camera evidence."""
+def measured_rotation(delta: CameraDelta | None, hold_centre: bool = True) -> FrameEvidence:
+    """Stage I's measured camera motion of a frame (FrameObservations.camera_delta, or the
+    /glamr/camera_motion message) as stage IV camera evidence: the rotation, and a held centre
+    where the image says the centre did not move (``delta.centre == "still"``; not with
+    ``hold_centre`` false, the paper's free camera: ``camera_dof: free``)."""
     if delta is None:
         return ()
-    return (RelativeRotation(np.asarray(delta.rotation, np.float64), delta.prev_stamp_ns),)
+    out: list[CameraEvidence] = [
+        RelativeRotation(np.asarray(delta.rotation, np.float64), delta.prev_stamp_ns)
+    ]
+    if hold_centre and delta.centre == "still":
+        out.append(CentreHold(prev_stamp_ns=delta.prev_stamp_ns))
+    return tuple(out)
+
+
+def _rotation_power(R: FloatArray, k: float) -> FloatArray:
+    """R^k: the same axis, k times the angle."""
+    return axis_angle_to_rotation(rotation_to_axis_angle(R) * k)
+
+
+BRIDGE_FRAMES = 8
+"""How many frames back stage IV looks for the frame a bridged measurement is relative to."""
 
 
 def _resolve(path: str, default_name: str) -> Path:
@@ -614,7 +630,15 @@ class OptimizerStage:
         self._last_stamp = -1
         self.camera_deltas = 0
         """Frames whose measured camera rotation (RelativeRotation evidence) stage IV used."""
+        self.bridged = 0
+        """Measurements across a gap (relative to a frame before the previous one), split."""
+        self.centre_holds = 0
+        """Frames whose camera centre was held (CentreHold evidence)."""
         self.gaps: list[tuple[int, int]] = []
+        self._recent: deque[tuple[int, bool]] = deque(maxlen=BRIDGE_FRAMES)
+        """(stamp, had a rotation) of the last frames seen, newest last."""
+        self.amend: list[tuple[int, FrameEvidence]] = []
+        """Set by :meth:`frame_evidence`: evidence for earlier frames (frames back, items)."""
 
     def joints_local(self, body_pose: FloatArray, betas: FloatArray) -> FloatArray:
         """Joints (24, 3) of one pose (23, 3) and shape betas (B,) in the root frame, pelvis at 0
@@ -707,18 +731,59 @@ class OptimizerStage:
         return out
 
     def frame_evidence(self, given: Sequence[CameraEvidence]) -> FrameEvidence:
-        """The camera evidence stage IV uses for the next frame: ``given`` without relative
-        rotations measured from a frame other than the last one it saw (a frame lost between
-        the stages), plus a held centre when ``camera_dof`` is 'rotation_only'."""
-        out: list[CameraEvidence] = [
-            e for e in given
-            if not (isinstance(e, RelativeRotation) and e.prev_stamp_ns is not None
-                    and e.prev_stamp_ns != self._last_stamp)
-        ]  # fmt: skip
+        """The camera evidence stage IV uses for the next frame: ``given``, where relative items
+        (RelativeRotation, CentreHold with a ``prev_stamp_ns``) count only when measured from
+        the last frame it saw, plus a held centre when ``camera_dof`` is 'rotation_only'.
+
+        A gap bridged by stage I (a rotation measured from the last frame that had one, k > 1
+        frames back, every frame since without one) is split into k equal steps (constant
+        rotation rate across the gap): this frame gets one, and :attr:`amend` lists the
+        others for the k - 1 frames of the gap (with the centre hold, if any). Relative items
+        from any other frame (a frame lost between the stages) are dropped."""
+        self.amend = []
+        out: list[CameraEvidence] = []
+        recent = list(self._recent)
+        for e in given:
+            ps = getattr(e, "prev_stamp_ns", None)
+            if ps is None or ps == self._last_stamp:
+                out.append(e)
+                continue
+            back = next((len(recent) - i for i, (st, _) in enumerate(recent) if st == ps), None)
+            if back is None or back < 2 or any(had for _, had in recent[len(recent) - back + 1:]):
+                continue  # not the frame before a gap of frames without a measurement
+            if isinstance(e, RelativeRotation):
+                step = _rotation_power(np.asarray(e.rotation, np.float64), 1.0 / back)
+                e = RelativeRotation(step, None)
+            elif isinstance(e, CentreHold):
+                e = CentreHold(e.weight, None)
+            else:
+                continue
+            out.append(e)
+            if isinstance(e, CentreHold) and self.config.camera_dof == "rotation_only":
+                continue  # every frame holds already
+            for k in range(1, back):
+                self.amend.append((k, (e,)))
         if self.config.camera_dof == "rotation_only" and not any(
                 isinstance(e, CentreHold) for e in out):  # fmt: skip
             out.append(CentreHold())
+        if self.amend and any(isinstance(e, RelativeRotation) for e in out):
+            self.bridged += 1
         return tuple(out)
+
+    def seen(self, stamp_ns: int, evidence: Sequence[CameraEvidence], amended: int = 0) -> None:
+        """Note a frame as the last one seen (the reference of the next frame's evidence);
+        ``amended``: earlier frames that got a rotation of :attr:`amend`."""
+        had = any(isinstance(e, RelativeRotation) for e in evidence)
+        self.camera_deltas += amended
+        if self.amend and had:  # the bridged gap now has its rotations
+            n = len(self._recent)
+            for k, _ in self.amend:
+                if k <= n:
+                    self._recent[n - k] = (self._recent[n - k][0], True)
+        self._recent.append((int(stamp_ns), had))
+        self._last_stamp = int(stamp_ns)
+        self.camera_deltas += int(had)
+        self.centre_holds += int(any(isinstance(e, CentreHold) for e in evidence))
 
     def step(self, frame: FrameTrajectories, camera: Sequence[CameraEvidence] = ()
              ) -> list[FrameWorldPoses]:  # fmt: skip
@@ -729,12 +794,14 @@ class OptimizerStage:
             self.gaps.append((self._last, frame.frame_index))
         self._last = frame.frame_index
         evidence = self.frame_evidence(camera)
-        self._last_stamp = frame.stamp_ns
-        if any(isinstance(e, RelativeRotation) for e in evidence):
-            self.camera_deltas += 1
         if self.optimizer is None:
             self.optimizer = CausalOptimizer(frame.intrinsics, self.config.causal,
                                              self.config.weights)  # fmt: skip
+        amended = 0
+        for back, items in self.amend:
+            ok = self.optimizer.amend_evidence(self._n - back, items)
+            amended += int(ok and any(isinstance(e, RelativeRotation) for e in items))
+        self.seen(frame.stamp_ns, evidence, amended)
         people = self.person_inputs(frame.people)
         present = {p.track_id for p in people}
         self._since = {k: v for k, v in self._since.items() if k in present}
@@ -821,7 +888,8 @@ class StreamingChain:
         t0 = time.thread_time()
         out: list[FrameWorldPoses] = []
         for t in trs:
-            ev = measured_rotation(self._deltas.pop(t.stamp_ns, None))
+            ev = measured_rotation(self._deltas.pop(t.stamp_ns, None),
+                                   self.stage4.config.camera_dof != "free")  # fmt: skip
             out.extend(self.stage4.step(self._t(t), ev))
         self.cpu_s["stage4"] += time.thread_time() - t0
         return out
@@ -876,10 +944,17 @@ def camera_evidence_series(frames: list[FrameObservations], stage4: OptimizerSta
     """Per frame, the camera evidence of the batch reference, as the streaming stage IV makes
     it (:meth:`OptimizerStage.frame_evidence`): stage I's measured rotation where it is relative
     to the previous frame, a held centre with ``camera_dof: rotation_only``."""
-    out = []
+    out: list[FrameEvidence] = []
+    hold = stage4.config.camera_dof != "free"
     for f in frames:
-        out.append(stage4.frame_evidence(measured_rotation(f.camera_delta)))
-        stage4._last_stamp = f.stamp_ns
+        ev = stage4.frame_evidence(measured_rotation(f.camera_delta, hold))
+        amended = 0
+        for back, items in stage4.amend:
+            if back <= len(out):
+                out[-back] = out[-back] + items
+                amended += int(any(isinstance(e, RelativeRotation) for e in items))
+        out.append(ev)
+        stage4.seen(f.stamp_ns, ev, amended)
     return out
 
 

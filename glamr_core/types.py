@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from enum import IntEnum
+from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -101,6 +102,10 @@ class PersonObservation:
     joints_3d: FloatArray
 
 
+CentreMotion = Literal["still", "moved", "unknown"]
+"""Whether the camera centre moved between two images (CameraDelta.centre)."""
+
+
 @dataclass(frozen=True)
 class CameraDelta:
     """Image-based camera rotation from the previous image to this one (stage I's background
@@ -114,12 +119,19 @@ class CameraDelta:
             when its previous frame has this stamp).
         inliers: background correspondences consistent with the rotation.
         rms_px: their reprojection error (root mean square, pixels).
+        centre: whether the camera centre moved between the two images, decided from the
+            background (rotation-only vs general two-view model): ``"still"``, ``"moved"`` or
+            ``"unknown"`` (not decided). Stage IV holds the centre where it is ``"still"``.
+        parallax_fraction: the share of the rigidly moving background correspondences the
+            rotation leaves unexplained (the evidence of the verdict; NaN when not decided).
     """
 
     rotation: FloatArray
     prev_stamp_ns: int
     inliers: int
     rms_px: float
+    centre: CentreMotion = "unknown"
+    parallax_fraction: float = float("nan")
 
 
 @dataclass

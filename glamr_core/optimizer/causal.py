@@ -341,6 +341,18 @@ class CausalOptimizer:
         return out
 
     # ------------------------------------------------------------------ public API
+    def amend_evidence(self, index: int, items: FrameEvidence) -> bool:
+        """Add camera evidence to frame ``index`` after its step, while it is in the window and
+        not committed (e.g. the rotation of a bridged gap, known one or more frames later).
+        Returns whether it was added (committed frames never change)."""
+        if index <= self.last_committed:
+            return False
+        for f in self.frames:
+            if f.index == index:
+                f.evidence = tuple(f.evidence) + tuple(items)
+                return True
+        return False
+
     def step(self, index: int, stamp_ns: int, people: list[PersonFrameInput],
              evidence: Sequence[CameraEvidence] = ()) -> list[CommittedFrame]:  # fmt: skip
         """Add frame ``index`` (must be newest + 1); return the frames committed by it.

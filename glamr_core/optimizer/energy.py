@@ -653,7 +653,10 @@ def _relative_rotation_term(w: Window, found: list[tuple[int, CameraEvidence]],
 @evidence_term(CentreHold)
 def _centre_hold_term(w: Window, found: list[tuple[int, CameraEvidence]], cfg: EnergyWeights,
                       add: AddBlock, free: Tensor) -> None:  # fmt: skip
-    """``lambda_cam * cam_w_fixed_centre * weight * fps^2 |c_t - c_{t-1}|^2`` (counted in E_cam)."""
+    """``lambda_cam * cam_w_fixed_centre * weight * fps^2 |c_t - c_{t-1}|^2`` (counted in E_cam);
+    in a causal window, a held committed camera keeps its centre (``vo_hold_weight``, as the
+    committed rotations under E_vo: without it each solve may shift the whole held chain, and
+    the committed stream jumps by that shift at every stride)."""
     if cfg.lambda_cam <= 0 or cfg.cam_w_fixed_centre <= 0:
         return
     tc, items = _after_first(found, free)
@@ -665,6 +668,14 @@ def _centre_hold_term(w: Window, found: list[tuple[int, CameraEvidence]], cfg: E
     zc = torch.zeros_like(tc)
     add("cam", res_cam_step, (True, True), torch.stack([zc, zc], 1), torch.stack([tc - 1, tc], 1),
         (), sc[:, None].expand(tc.numel(), 3))  # fmt: skip
+    if cfg.vo_hold_weight > 0:  # held committed cameras inside a causal window keep their centre
+        held = torch.zeros(w.num_frames, dtype=torch.bool)
+        held[tc] = True
+        th = torch.nonzero(w.anchored & free & held, as_tuple=True)[0]
+        sh9 = torch.zeros(th.numel(), 9, dtype=dt)
+        sh9[:, 6:] = math.sqrt(cfg.vo_hold_weight)
+        add("cam", res_anchor, (True,), torch.zeros_like(th)[:, None], th[:, None],
+            (w.anchor_cam_R[th], w.anchor_cam_t[th]), sh9)  # fmt: skip
 
 
 def build_blocks(

@@ -56,6 +56,10 @@ class CentreHold(CameraEvidence):
 
     weight: float = 1.0
     """Multiplier of EnergyWeights.cam_w_fixed_centre for this frame."""
+    prev_stamp_ns: int | None = None
+    """Stamp of the frame the centre is said to be unchanged from (the image verdict of
+    glamr_core.perception.camera_motion); a stage that gets it checks that this is the frame it
+    saw last, as for RelativeRotation (None: the caller vouches that it is)."""
 
 
 FrameEvidence = tuple[CameraEvidence, ...]

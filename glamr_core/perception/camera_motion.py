@@ -34,7 +34,13 @@ import numpy as np
 import numpy.typing as npt
 
 from glamr_core.errors import ConfigError, InputDataError
-from glamr_core.types import CameraDelta, CameraIntrinsics, FloatArray, FrameObservations
+from glamr_core.types import (
+    CameraDelta,
+    CameraIntrinsics,
+    CentreMotion,
+    FloatArray,
+    FrameObservations,
+)
 
 U8Array = npt.NDArray[np.uint8]
 
@@ -73,6 +79,20 @@ class CameraMotionConfig:
     """Or fewer than this fraction of the tracked points: no estimate."""
     seed: int = 0
     """RANSAC sampling seed (the estimate is deterministic for a given input)."""
+    still_max_parallax: float = 0.1
+    """Centre verdict (:func:`centre_verdict`): the camera centre is 'still' when at most this
+    share of the rigid background (inliers of the general two-view model) leaves the rotation
+    model by more than ``ransac_px`` ..."""
+    moved_min_parallax: float = 0.2
+    """... and 'moved' when at least this share does (in between: 'unknown', no claim)."""
+    min_parallax_points: int = 10
+    """'moved' also needs at least this many such points (not one small unmasked mover)."""
+    max_bridge: int = 5
+    """A frame without a measurement is bridged: the next image is matched to the last image
+    that had one (its features kept), up to this many frames back; 0 = never bridge."""
+    predict_flow: bool = True
+    """Start the Lucas-Kanade search where the last measured rotation rate predicts each corner
+    (fast pans; across a bridged gap the rate times the gap)."""
 
     def __post_init__(self) -> None:
         if self.max_corners < 8 or self.min_inliers < 3:
@@ -81,6 +101,12 @@ class CameraMotionConfig:
             raise ConfigError("CameraMotionConfig: ransac_px and fb_max_px must be > 0")
         if not 0.0 <= self.min_inlier_ratio <= 1.0:
             raise ConfigError("CameraMotionConfig.min_inlier_ratio must lie in [0, 1]")
+        if not 0.0 <= self.still_max_parallax <= self.moved_min_parallax <= 1.0:
+            raise ConfigError(
+                "CameraMotionConfig: 0 <= still_max_parallax <= moved_min_parallax <= 1 needed"
+            )
+        if self.max_bridge < 0:
+            raise ConfigError("CameraMotionConfig.max_bridge must be >= 0")
 
 
 def people_mask(shape: tuple[int, int], boxes: Sequence[FloatArray], margin: float,
@@ -172,24 +198,87 @@ def fit_rotation(uv_prev: FloatArray, uv_cur: FloatArray, K: FloatArray,
     return R, mask
 
 
-class CameraMotionEstimator:
-    """Per-stream state: the previous grey image, its stamp and its people boxes.
+def centre_verdict(uv_prev: FloatArray, uv_cur: FloatArray, K: FloatArray, R: FloatArray,
+                   cfg: CameraMotionConfig) -> tuple[CentreMotion, float]:  # fmt: skip
+    """Did the camera centre move between two images? Rotation-only vs general two-view model
+    selection on background correspondences uv_prev, uv_cur (n, 2) px, given the fitted
+    rotation R (uv_prev ~ K R K^-1 uv_cur).
 
-    ``step(image, stamp_ns, intrinsics, boxes)`` returns the camera rotation since the previous
-    call (None on the first call or when no estimate is possible)."""
+    The general model is an essential matrix (RANSAC, threshold ``ransac_px``): its inliers are
+    the correspondences consistent with *some* rigid camera motion (independently moving
+    things mostly fall out). A translating camera shows parallax: near background points leave
+    the rotation model. The verdict compares the share of the essential model's inliers the
+    rotation misses (by more than ``ransac_px``) with ``still_max_parallax`` /
+    ``moved_min_parallax``. (GRIC was tried first: its capped outlier cost prefers the rotation
+    whenever a far background dominates; on a rendered scene a 0.15 m sideways step tied.)
+    Returns the verdict and the share (NaN when undecided for lack of points)."""
+    n = len(uv_prev)
+    if n < max(cfg.min_inliers, 8):
+        return "unknown", float("nan")
+    f = float(max(K[0, 0], K[1, 1]))
+    n0 = np.column_stack([(uv_prev[:, 0] - K[0, 2]) / K[0, 0], (uv_prev[:, 1] - K[1, 2]) / K[1, 1]])
+    n1 = np.column_stack([(uv_cur[:, 0] - K[0, 2]) / K[0, 0], (uv_cur[:, 1] - K[1, 2]) / K[1, 1]])
+    cv2.setRNGSeed(cfg.seed)
+    E, em = cv2.findEssentialMat(n1, n0, 1.0, (0.0, 0.0), cv2.RANSAC, 0.999,
+                                 cfg.ransac_px / f)  # fmt: skip
+    if E is None or em is None:
+        return "unknown", float("nan")
+    rigid = em.ravel() > 0
+    if rigid.sum() < cfg.min_inliers:
+        return "unknown", float("nan")
+    off = _reproj_err(R, _bearings(uv_cur, K), uv_prev, K) > cfg.ransac_px
+    share = float((off & rigid).sum() / rigid.sum())
+    if share <= cfg.still_max_parallax:
+        return "still", share
+    if share >= cfg.moved_min_parallax and (off & rigid).sum() >= cfg.min_parallax_points:
+        return "moved", share
+    return "unknown", share
+
+
+def _power(R: FloatArray, k: float) -> FloatArray:
+    """R^k (the same axis, k times the angle)."""
+    aa, _ = cv2.Rodrigues(np.asarray(R, np.float64))
+    out, _ = cv2.Rodrigues(aa * k)
+    return np.asarray(out, np.float64)
+
+
+@dataclass
+class _Reference:
+    """The image the next one is matched to: the last one with a measurement (or the first)."""
+
+    gray: U8Array
+    boxes: list[FloatArray]
+    stamp_ns: int
+    age: int = 0
+    """Images since it (1 = the previous image)."""
+
+
+class CameraMotionEstimator:
+    """Per-stream state: the reference image (the last one with a measurement), its stamp and
+    its people boxes, and the last measured rotation rate.
+
+    ``step(image, stamp_ns, intrinsics, boxes)`` returns the camera rotation since the
+    reference image (None on the first call or when no estimate is possible). Normally the
+    reference is the previous image; after images without a measurement it stays the last
+    measured one (up to ``max_bridge`` images back), so the rotation chain does not break: the
+    result's ``prev_stamp_ns`` names it. Counters: ``frames`` (images seen), ``missing``
+    (images after the first without a measurement), ``bridged`` (measurements across a gap).
+    """
 
     def __init__(self, config: CameraMotionConfig | None = None) -> None:
         self.config = config or CameraMotionConfig()
-        self._prev: U8Array | None = None
-        self._prev_boxes: list[FloatArray] = []
-        self._prev_stamp = -1
-        self._prev_shape: tuple[int, int] | None = None
+        self._ref: _Reference | None = None
+        self._rate: FloatArray | None = None  # last measured rotation per image
         self.last_tracked = 0
         """Background points tracked (forward-backward consistent) at the last step."""
+        self.frames = 0
+        self.missing = 0
+        self.bridged = 0
 
     def reset(self) -> None:
-        """Forget the previous image (the next step returns None)."""
-        self._prev = None
+        """Forget the reference image (the next step returns None)."""
+        self._ref = None
+        self._rate = None
 
     def step(self, image: npt.NDArray[np.uint8], stamp_ns: int, intrinsics: CameraIntrinsics,
              boxes: Sequence[FloatArray] = ()) -> CameraDelta | None:  # fmt: skip
@@ -203,37 +292,67 @@ class CameraMotionEstimator:
         gray: U8Array = np.ascontiguousarray(
             cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if image.ndim == 3 else image, np.uint8
         )
-        c = self.config
-        prev, prev_boxes, prev_stamp = self._prev, self._prev_boxes, self._prev_stamp
-        same_size = self._prev_shape == gray.shape
-        self._prev, self._prev_boxes = gray, [np.asarray(b, np.float64) for b in boxes]
-        self._prev_stamp, self._prev_shape = int(stamp_ns), (gray.shape[0], gray.shape[1])
+        cur = _Reference(gray, [np.asarray(b, np.float64) for b in boxes], int(stamp_ns))
+        ref = self._ref
+        first = ref is None
+        self.frames += 1
         self.last_tracked = 0
-        if prev is None or not same_size:
-            return None
+        delta = None
+        if ref is not None and ref.gray.shape == gray.shape:
+            ref.age += 1
+            delta = self._measure(ref, cur, intrinsics)
+        if delta is not None:
+            if ref is not None and ref.age > 1:
+                self.bridged += 1
+            self._rate = _power(delta.rotation, 1.0 / max(ref.age if ref else 1, 1))
+            self._ref = cur
+        else:
+            self.missing += int(not first)
+            if ref is None or ref.gray.shape != gray.shape or ref.age >= self.config.max_bridge:
+                self._ref, self._rate = cur, None  # start again from this image
+        return delta
+
+    def _measure(self, ref: _Reference, cur: _Reference, intrinsics: CameraIntrinsics
+                 ) -> CameraDelta | None:  # fmt: skip
+        c = self.config
+        prev, gray = ref.gray, cur.gray
         shape = (gray.shape[0], gray.shape[1])
-        m_prev = people_mask(shape, prev_boxes, c.box_margin, c.box_margin_px, c.border_px)
+        m_prev = people_mask(shape, ref.boxes, c.box_margin, c.box_margin_px, c.border_px)
         p0 = cv2.goodFeaturesToTrack(prev, c.max_corners, c.quality_level, c.min_distance,
                                      mask=m_prev, blockSize=c.block_size)  # fmt: skip
         if p0 is None or len(p0) < c.min_inliers:
             return None
         p0 = p0.astype(np.float32)
+        K = intrinsics.matrix()
         win = (c.lk_window, c.lk_window)
         crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.03)
-        p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, gray, p0, None, winSize=win,  # type: ignore[call-overload]
-                                              maxLevel=c.lk_levels, criteria=crit)  # fmt: skip
+        flags, guess = 0, None
+        if c.predict_flow and self._rate is not None:
+            # the reference's pixels where the rotation rate (times the gap) puts them now:
+            # x_cur ~ K R^T K^-1 x_ref with R = R_{ref <- cur}
+            R_pred = _power(self._rate, float(ref.age))
+            d = _bearings(p0.reshape(-1, 2).astype(np.float64), K) @ R_pred  # rows R^T b
+            z = np.maximum(d[:, 2], 1e-9)
+            g = np.column_stack([K[0, 0] * d[:, 0] / z + K[0, 2], K[1, 1] * d[:, 1] / z + K[1, 2]])
+            inside = (g[:, 0] >= 0) & (g[:, 0] < shape[1]) & (g[:, 1] >= 0) & (g[:, 1] < shape[0])
+            if inside.sum() >= c.min_inliers:
+                p0 = p0[inside]
+                guess = g[inside].astype(np.float32).reshape(-1, 1, 2)
+                flags = cv2.OPTFLOW_USE_INITIAL_FLOW
+        p1, st1, _ = cv2.calcOpticalFlowPyrLK(prev, gray, p0, guess, winSize=win,  # type: ignore[call-overload, arg-type]
+                                              maxLevel=c.lk_levels, criteria=crit,
+                                              flags=flags)  # fmt: skip
         p0r, st2, _ = cv2.calcOpticalFlowPyrLK(gray, prev, p1, None, winSize=win,  # type: ignore[call-overload]
                                                maxLevel=c.lk_levels, criteria=crit)  # fmt: skip
         fb = np.linalg.norm((p0 - p0r).reshape(-1, 2), axis=1)
         ok = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < c.fb_max_px)
         uv0 = p0.reshape(-1, 2).astype(np.float64)[ok]
         uv1 = p1.reshape(-1, 2).astype(np.float64)[ok]
-        m_cur = people_mask(shape, self._prev_boxes, c.box_margin, c.box_margin_px, c.border_px)
+        m_cur = people_mask(shape, cur.boxes, c.box_margin, c.box_margin_px, c.border_px)
         ui = np.clip(np.round(uv1).astype(int), 0, [shape[1] - 1, shape[0] - 1])
         bg = m_cur[ui[:, 1], ui[:, 0]] > 0
         uv0, uv1 = uv0[bg], uv1[bg]
         self.last_tracked = len(uv0)
-        K = intrinsics.matrix()
         fit = fit_rotation(uv0, uv1, K, c)
         if fit is None:
             return None
@@ -241,7 +360,8 @@ class CameraMotionEstimator:
         if mask.sum() < c.min_inlier_ratio * len(uv0):
             return None
         rms = float(np.sqrt(np.mean(_reproj_err(R, _bearings(uv1[mask], K), uv0[mask], K) ** 2)))
-        return CameraDelta(R, prev_stamp, int(mask.sum()), rms)
+        centre, share = centre_verdict(uv0, uv1, K, R, c)
+        return CameraDelta(R, ref.stamp_ns, int(mask.sum()), rms, centre, share)
 
     def step_frame(self, image: npt.NDArray[np.uint8], frame: FrameObservations
                    ) -> CameraDelta | None:  # fmt: skip

@@ -494,10 +494,14 @@ optimizer:
     # Scale each 2D keypoint's confidence by the reliability weight of its SMPL-derived point
     # (glamr_core.keypoints.keypoint_weights: points approximated from joints count less).
     keypoint_weights: true
-    # 'free' = the paper's 6-DoF camera; 'rotation_only' = the camera centre holds still (a
-    # tripod, a pan-tilt head, a robot standing): every frame gets a CentreHold camera evidence
-    # item (glamr_core.optimizer.evidence; its weight EnergyWeights.cam_w_fixed_centre).
-    camera_dof: free
+    # 'auto' = a 6-DoF camera whose centre holds still at the frames where stage I's image
+    # measurement says it did not move (CameraDelta.centre 'still': rotation-only vs general two-
+    # view model selection on the background, glamr_core.perception.camera_motion); 'free' = the
+    # paper's 6-DoF camera, the image verdict ignored; 'rotation_only' = the camera centre holds
+    # still at every frame (a tripod, a pan-tilt head, a robot standing), whatever the image says.
+    # A held frame gets a CentreHold camera evidence item (glamr_core.optimizer.evidence; its
+    # weight EnergyWeights.cam_w_fixed_centre).
+    camera_dof: auto
     batch_solver:
       # "lm" = Levenberg-Marquardt / IRLS on the banded normal equations (default); "adam" = the
       # paper's first-order Adam (for comparison).

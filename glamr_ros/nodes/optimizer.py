@@ -143,7 +143,8 @@ class OptimizerNode(StageNode):
 
     def process(self, frame: FrameTrajectories) -> list[FrameWorldPoses]:
         delta = self._camera_delta(frame.stamp_ns) if self.use_camera_motion else None
-        return self.stage.step(frame, measured_rotation(delta))
+        hold = self.stage.config.camera_dof != "free"
+        return self.stage.step(frame, measured_rotation(delta, hold))
 
     def flush(self) -> list[FrameWorldPoses]:
         return self.stage.flush()
@@ -191,6 +192,8 @@ class OptimizerNode(StageNode):
         return {"lag": str(self.stage.lag), "window_frames": str(self.stage.state_size()),
                 "gaps": str(len(self.stage.gaps)),
                 "camera_motion_frames": str(self.stage.camera_deltas),
+                "camera_motion_bridged": str(self.stage.bridged),
+                "camera_centre_held_frames": str(self.stage.centre_holds),
                 "camera_motion_missing": str(self._cm_missing),
                 "camera_motion_rejected": str(self._cm_rejected)}  # fmt: skip
 

@@ -109,7 +109,12 @@ class TrackerHmrNode(StageNode):
 
     def status_values(self) -> dict[str, str]:
         source = "camera_info" if self.intrinsics is not None else "default"
-        return {"people_tracked": str(len(self.stage.tracker.tracks)), "intrinsics": source}
+        out = {"people_tracked": str(len(self.stage.tracker.tracks)), "intrinsics": source}
+        cm = self.camera_motion
+        if cm is not None:  # images without a camera rotation measurement, gaps bridged
+            out.update({"camera_motion_missing": str(cm.missing),
+                        "camera_motion_bridged": str(cm.bridged)})  # fmt: skip
+        return out
 
 
 main = node_main(TrackerHmrNode)

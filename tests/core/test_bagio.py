@@ -21,7 +21,10 @@ def _generated_hashes() -> dict[str, str]:
     """type name -> RIHS01 hash from the rosidl-generated .json files rclpy was built from."""
     out: dict[str, str] = {}
     for package in (*bagio.CUSTOM_PACKAGES, "sensor_msgs"):
-        for path in (Path(sys.prefix) / "share" / package / "msg").glob("*.json"):
+        # the build the typestore reads (an AMENT_PREFIX_PATH overlay first, as rclpy)
+        dirs = [d for d in bagio._msg_dirs(package) if any(d.glob("*.json"))]
+        where = dirs[0] if dirs else Path(sys.prefix) / "share" / package / "msg"
+        for path in where.glob("*.json"):
             for entry in json.loads(path.read_text())["type_hashes"]:
                 out[entry["type_name"]] = entry["hash_string"]
     return out

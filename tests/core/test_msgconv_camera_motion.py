@@ -41,3 +41,18 @@ def test_a_valid_camera_motion_needs_a_unit_quaternion() -> None:
     msg.rotation = np.array([np.nan, 0.0, 0.0, 1.0])
     with pytest.raises(C.MessageConversionError):
         C.msg_to_camera_delta(msg)
+
+
+def test_the_centre_verdict_round_trips_and_a_bad_code_is_refused() -> None:
+    for centre, share in (("still", 0.02), ("moved", 0.4), ("unknown", float("nan"))):
+        cd = CameraDelta(np.eye(3), 4, 50, 0.1, centre, share)  # type: ignore[arg-type]
+        msg = _cdr(C.camera_motion_to_msg(FrameObservations(5, 1, INTR, [], cd)))
+        assert msg.centre == C.CENTRE_CODES[centre]  # type: ignore[attr-defined]
+        back = C.msg_to_camera_delta(msg)
+        assert back is not None and back.centre == centre
+        np.testing.assert_allclose(back.parallax_fraction, share, rtol=1e-6)
+    cd0 = CameraDelta(np.eye(3), 4, 50, 0.1)
+    msg = C.camera_motion_to_msg(FrameObservations(5, 1, INTR, [], cd0))
+    msg.centre = 7
+    with pytest.raises(C.MessageConversionError, match="centre"):
+        C.msg_to_camera_delta(msg)

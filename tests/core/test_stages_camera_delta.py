@@ -92,3 +92,75 @@ def test_batch_follows_the_deltas() -> None:
     out = run_batch(frames, CFG).frames
     err = camera_rotation_errors([f.T_world_cam for f in out], _truth(30))
     assert err.max() < 0.02, err
+
+
+def _centre_travel(out: list) -> float:  # type: ignore[type-arg]
+    c = np.array([f.T_world_cam[:3, 3] for f in out])
+    return float(np.linalg.norm(c - c[0], axis=1).max())
+
+
+def test_an_image_verdict_still_holds_the_centre_by_default_and_free_ignores_it() -> None:
+    from glamr_core.optimizer.evidence import CentreHold, RelativeRotation
+    from glamr_core.stages import measured_rotation
+
+    d = CameraDelta(STEP.copy(), 7, 100, 0.2, "still", 0.01)
+    ev = measured_rotation(d)
+    assert isinstance(ev[0], RelativeRotation) and ev[1] == CentreHold(prev_stamp_ns=7)
+    assert len(measured_rotation(d, hold_centre=False)) == 1
+    assert len(measured_rotation(dataclasses.replace(d, centre="moved"))) == 1
+    assert len(measured_rotation(dataclasses.replace(d, centre="unknown"))) == 1
+    people = {"a": range(30), "b": range(5, 20)}
+    still = [dataclasses.replace(f, camera_delta=dataclasses.replace(f.camera_delta,
+                                                                     centre="still"))
+             if f.camera_delta else f for f in _with_deltas(_frames(30, people))]  # fmt: skip
+    auto = StreamingChain(CFG)
+    held = auto.run(still)
+    assert auto.stage4.centre_holds == 29
+    free_cfg = dataclasses.replace(CFG, optimizer=dataclasses.replace(CFG.optimizer,
+                                                                      camera_dof="free"))
+    free = StreamingChain(free_cfg)
+    loose = free.run(still)
+    assert free.stage4.centre_holds == 0
+    assert _centre_travel(held) < 0.05 < _centre_travel(loose), (
+        _centre_travel(held), _centre_travel(loose))
+    # a 'still' verdict relative to a frame stage IV did not see last is dropped with its rotation
+    lost = dataclasses.replace(still[6].camera_delta, prev_stamp_ns=1)
+    ev6 = OptimizerStage(CFG.optimizer)
+    ev6.seen(still[5].stamp_ns, ())
+    assert ev6.frame_evidence(measured_rotation(lost)) == ()
+
+
+def test_a_bridged_gap_is_split_over_its_frames() -> None:
+    """Frames 11 and 12 have no measurement; frame 13's is relative to frame 10 (stage I matched
+    across the gap): stage IV gives each of frames 11-13 a third of it, so the committed camera
+    follows the pan through the gap as closely as elsewhere."""
+    from glamr_core.optimizer.evidence import RelativeRotation
+
+    frames = _with_deltas(_frames(30, {"a": range(30), "b": range(5, 20)}))
+    bridged = list(frames)
+    for t in (11, 12):
+        bridged[t] = dataclasses.replace(frames[t], camera_delta=None)
+    three = STEP @ STEP @ STEP
+    bridged[13] = dataclasses.replace(frames[13], camera_delta=CameraDelta(
+        three, frames[10].stamp_ns, 100, 0.2))  # fmt: skip
+    ev = camera_evidence_series(bridged, OptimizerStage(CFG.optimizer))
+    for t in (11, 12, 13):
+        (r,) = ev[t]
+        assert isinstance(r, RelativeRotation) and r.prev_stamp_ns is None
+        np.testing.assert_allclose(r.rotation, STEP, atol=1e-12)
+    chain = StreamingChain(CFG)
+    out = chain.run(bridged)
+    assert chain.stage4.bridged == 1 and chain.stage4.camera_deltas == 29
+    err = camera_rotation_errors([f.T_world_cam for f in out], _truth(30))
+    assert err.max() < 0.02, err
+    # unbridged (frames 11-13 without any measurement) the gap leaves a lasting error
+    gap = list(bridged)
+    gap[13] = dataclasses.replace(frames[13], camera_delta=None)
+    err_gap = camera_rotation_errors([f.T_world_cam for f in StreamingChain(CFG).run(gap)],
+                                     _truth(30))  # fmt: skip
+    assert np.median(err_gap[14:]) > 0.2, err_gap
+    # a gap measurement after a frame that had its own rotation is not a bridge: dropped
+    ev2 = camera_evidence_series(
+        [bridged[t] if t != 12 else frames[12] for t in range(30)], OptimizerStage(CFG.optimizer)
+    )
+    assert ev2[13] == ()

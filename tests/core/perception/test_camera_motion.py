@@ -9,6 +9,7 @@ import pytest
 
 from glamr_core.errors import InputDataError
 from glamr_core.perception.camera_motion import (
+    CameraMotionConfig,
     CameraMotionEstimator,
     WithCameraMotion,
     fit_rotation,
@@ -16,6 +17,7 @@ from glamr_core.perception.camera_motion import (
     people_mask,
 )
 from glamr_core.types import CameraIntrinsics, FrameObservations
+from tests.core.perception import scene3d
 
 W, H = 384, 288
 K = CameraIntrinsics.default_for(W, H)
@@ -23,12 +25,7 @@ K = CameraIntrinsics.default_for(W, H)
 
 def texture(seed: int, w: int, h: int) -> np.ndarray:
     """A grey multi-scale noise texture (uint8)."""
-    rng = np.random.default_rng(seed)
-    img = np.zeros((h, w), np.float32)
-    for s in (3, 9, 27):
-        n = rng.random((h // s + 2, w // s + 2)).astype(np.float32)
-        img += cv2.resize(n, (w, h), interpolation=cv2.INTER_CUBIC)
-    return cv2.normalize(img, None, 0, 255, cv2.NORM_MINMAX).astype(np.uint8)
+    return scene3d.texture(seed, w, h, (3, 9, 27)).astype(np.uint8)
 
 
 SRC = texture(0, 2 * W, 2 * H)
@@ -162,3 +159,80 @@ def test_with_camera_motion_wraps_an_image_stage() -> None:
     assert f0.camera_delta is None and f1.camera_delta is not None
     assert f1.camera_delta.prev_stamp_ns == 10
     assert angle_deg(f1.camera_delta.rotation, R1) < 0.01
+
+
+# -- rotation-only vs general motion, decided from the image (a ray-cast 3D scene) ----------
+
+
+def _scene_verdicts(poses: list[tuple[np.ndarray, np.ndarray]]) -> list[tuple[str, float]]:
+    from tests.core.perception.scene3d import default_scene, render
+
+    scene = default_scene()
+    est = CameraMotionEstimator()
+    out = []
+    for t, (R, c) in enumerate(poses):
+        d = est.step(render(scene, K, R, c), t, K)
+        if t:
+            assert d is not None
+            out.append((d.centre, d.parallax_fraction))
+    return out
+
+
+def test_a_camera_that_only_rotates_is_still_and_one_that_translates_has_moved() -> None:
+    """A textured 3D scene (ground, far wall, boards at 4-15 m) rendered by ray casting: a
+    panning and tilting camera at a fixed centre is 'still' at every frame; a camera that also
+    steps 5-15 cm sideways or forward per frame (walking pace at 10 fps) has 'moved' at every
+    frame, though the far wall alone would fit a rotation."""
+    from tests.core.perception.scene3d import rot as rot3
+
+    still = [(rot3([0.004 * t, np.radians(0.8) * t, 0.0]), np.zeros(3)) for t in range(5)]
+    v = _scene_verdicts(still)
+    assert all(c == "still" for c, _ in v) and max(s for _, s in v) < 0.05, v
+    side = [(rot3([0.0, np.radians(0.5) * t, 0.0]), np.array([0.1 * t, 0.0, 0.0]))
+            for t in range(4)]  # fmt: skip
+    fwd = [(np.eye(3), np.array([0.0, 0.0, 0.15 * t])) for t in range(3)]
+    small = [(np.eye(3), np.array([0.05 * t, 0.0, 0.0])) for t in range(3)]
+    for path in (side, fwd, small):
+        v = _scene_verdicts(path)
+        assert all(c == "moved" for c, _ in v), v
+
+
+def test_a_frame_without_a_measurement_is_bridged_to_the_last_measured_one() -> None:
+    """Frame 2 is blank (no estimate); frame 3 is matched to frame 1 (prev_stamp_ns 1) and its
+    rotation is the two steps together; the counters say one frame missing, one bridged."""
+    Rs = [rot([0.0, np.radians(0.6) * t, 0.0]) for t in range(6)]
+    est = CameraMotionEstimator()
+    blank = np.full((H, W), 128, np.uint8)
+    out = [est.step(blank if t == 2 else view(R), t, K) for t, R in enumerate(Rs)]
+    assert out[0] is None and out[2] is None
+    d3 = out[3]
+    assert d3 is not None and d3.prev_stamp_ns == 1
+    assert angle_deg(Rs[1].T @ Rs[3], d3.rotation) < 0.01
+    assert out[4] is not None and out[4].prev_stamp_ns == 3
+    assert (est.frames, est.missing, est.bridged) == (6, 1, 1)
+    # without bridging the chain breaks: frame 3 has no reference (frame 2 was blank)
+    plain = CameraMotionEstimator(CameraMotionConfig(max_bridge=0))
+    out0 = [plain.step(blank if t == 2 else view(R), t, K) for t, R in enumerate(Rs)]
+    assert out0[3] is None and plain.missing == 2 and plain.bridged == 0
+    # a gap longer than max_bridge starts again from the newest image
+    short = CameraMotionEstimator(CameraMotionConfig(max_bridge=1))
+    seq = [view(Rs[0]), view(Rs[1]), blank, blank, view(Rs[4]), view(Rs[5])]
+    res = [short.step(img, t, K) for t, img in enumerate(seq)]
+    assert res[4] is None and res[5] is not None and res[5].prev_stamp_ns == 4
+
+
+def test_a_fast_pan_is_tracked_with_the_predicted_flow() -> None:
+    """A pan accelerating by 1.5 deg per frame up to 7 deg per frame (about 60 px at this
+    focal): Lucas-Kanade from the corners' old places loses the fast steps; started where the
+    last measured rate puts them, every step is measured, exactly."""
+    pans = np.cumsum([-12.0, 1.0, 2.5, 4.0, 5.5, 7.0])
+    Rs = [rot([0.0, np.radians(p), 0.0]) for p in pans]
+    fast = CameraMotionEstimator()
+    slow = CameraMotionEstimator(CameraMotionConfig(predict_flow=False, max_bridge=0))
+    for est in (fast, slow):
+        out = [est.step(view(R), t, K) for t, R in enumerate(Rs)]
+        if est is fast:
+            assert all(d is not None for d in out[1:])
+            errs = [angle_deg(Rs[t - 1].T @ Rs[t], d.rotation) for t, d in enumerate(out) if d]
+            assert max(errs) < 0.01, errs
+    assert fast.missing == 0 and slow.missing >= 1, (fast.missing, slow.missing)
