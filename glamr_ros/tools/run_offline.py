@@ -15,7 +15,9 @@ Writes to DIR:
 | outputs/ | MCAP bag of the graph's topics (world poses, camera pose and path, markers, TF, |
 |          | REP-155, the intermediate stage topics, /diagnostics) |
 | summary.json | frames in / out, missing frames, people, timings; the camera rotation error |
-|              | when the bag has /gt/camera_pose, metrics when it has /gt/humans |
+|              | when the bag has /gt/camera_pose, metrics when it has /gt/humans; ``world``: |
+|              | figures without ground truth (glamr_core.figures: camera centre travel, |
+|              | reprojection vs stage I, farthest person, feet vs ground plane, rotation gaps) |
 | top_down.png | people's and the camera's trajectories from above |
 | overlay.mp4 (or .avi) | the reprojected bodies on the images (black canvas for observation bags) |
 | logs/ | every node's log |
@@ -431,10 +433,14 @@ def run(args: argparse.Namespace) -> int:
             return 130
         method = "causal graph" + (" (composed)" if args.composed else "")
     summary = summarise(info, frames, timings, method)
+    from glamr_core.figures import figures_from_bags, figures_line
+
+    summary["world"] = figures_from_bags(frames, [out / "outputs", info.path])
     summary["configuration"] = config.describe_text(cfg)
     write_reports(info, out, frames, summary, not args.no_video)
     print(f"glamr run: {summary['frames_in']} frames in, {summary['frames_out']} committed out, "
           f"{len(summary['missing_frames'])} missing; {out}")  # fmt: skip
+    print(figures_line(summary["world"]))
     if "camera_rotation_error_deg" in summary:
         print(f"camera rotation error: median {summary['camera_rotation_error_deg']['median']:.2f}"
               " deg")  # fmt: skip

@@ -1,0 +1,217 @@
+"""Figures a user reads to judge a run on real footage, without ground truth (``glamr run``'s
+summary.json, ``world`` section), nothing ROS:
+
+- the camera centre's largest distance from its start (and its path length);
+- the final output reprojected into the image against stage I's own 2D keypoints (median / p90
+  pixels; keypoints with confidence >= 0.3, shoulders to ankles; people observed in the frame);
+- the farthest observed person from the camera (pelvis to camera centre);
+- a ground plane fit to the observed people's feet (the lowest foot joint of each observed
+  person-frame, robust least squares) and the p95 of those joints' distance from it;
+- frames without an image rotation measurement (stage I's /glamr/camera_motion ``valid``
+  false, the first frame not counted) and bridged measurements.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from glamr_core.keypoints import keypoint_names, smpl_to_keypoints
+from glamr_core.types import CameraDelta, FrameObservations, FrameWorldPoses, KeypointFormat
+
+FloatArray = npt.NDArray[np.float64]
+
+SHOULDERS_TO_ANKLES: tuple[str, ...] = tuple(
+    f"{s}_{j}" for j in ("shoulder", "elbow", "wrist", "hip", "knee", "ankle")
+    for s in ("left", "right")
+)  # fmt: skip
+"""The keypoints the reprojection figure compares (present in every 2D keypoint set)."""
+FOOT_JOINTS: tuple[int, ...] = (7, 8, 10, 11)
+"""SMPL-24 ankles and feet: a person-frame's lowest of them is its foot on the ground."""
+MIN_CONFIDENCE = 0.3
+
+
+def camera_centre_travel(frames: Sequence[FrameWorldPoses]) -> dict[str, float]:
+    """Largest and final distance of the camera centre from its first position, path length (m)."""
+    if not frames:
+        return {}
+    c = np.array([np.asarray(f.T_world_cam, np.float64)[:3, 3] for f in frames])
+    d = np.linalg.norm(c - c[0], axis=1)
+    return {"max_from_start_m": float(d.max()), "final_from_start_m": float(d[-1]),
+            "path_length_m": float(np.linalg.norm(np.diff(c, axis=0), axis=1).sum())}  # fmt: skip
+
+
+def reprojection_errors(frames: Sequence[FrameWorldPoses],
+                        observations: Sequence[FrameObservations],
+                        min_confidence: float = MIN_CONFIDENCE) -> FloatArray:  # fmt: skip
+    """Pixel distances between the committed world bodies projected through the committed
+    camera and stage I's 2D keypoints of the same frame and person (observed people only,
+    keypoints of :data:`SHOULDERS_TO_ANKLES` with confidence >= ``min_confidence``)."""
+    obs = {o.stamp_ns: o for o in observations}
+    out: list[FloatArray] = []
+    for f in frames:
+        o = obs.get(f.stamp_ns)
+        if o is None:
+            continue
+        seen = {p.track_id: p for p in o.people if p.visible}
+        T = np.asarray(f.T_world_cam, np.float64)
+        K = o.intrinsics
+        for h in f.humans:
+            p = seen.get(h.track_id)
+            if p is None or not h.observed:
+                continue
+            fmt = KeypointFormat(p.keypoint_format)
+            names = keypoint_names(fmt)
+            idx = [names.index(n) for n in SHOULDERS_TO_ANKLES if n in names]
+            kp = np.asarray(smpl_to_keypoints(fmt, np.asarray(h.joints, np.float64)))[idx]
+            xc = (kp - T[:3, 3]) @ T[:3, :3]  # world -> camera: R^T (X - c)
+            z = xc[:, 2]
+            det = np.asarray(p.keypoints_2d, np.float64)[idx]
+            ok = (det[:, 2] >= min_confidence) & (z > 1e-6)
+            if not ok.any():
+                continue
+            u = K.fx * xc[ok, 0] / z[ok] + K.cx
+            v = K.fy * xc[ok, 1] / z[ok] + K.cy
+            out.append(np.hypot(u - det[ok, 0], v - det[ok, 1]))
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def person_distances(frames: Sequence[FrameWorldPoses]) -> FloatArray:
+    """Distance (m) from the camera centre to each observed person's pelvis, every frame."""
+    d = [np.linalg.norm(np.asarray(h.root_position, np.float64)
+                        - np.asarray(f.T_world_cam, np.float64)[:3, 3])
+         for f in frames for h in f.humans if h.observed]  # fmt: skip
+    return np.asarray(d, np.float64)
+
+
+def lowest_feet(frames: Sequence[FrameWorldPoses]) -> FloatArray:
+    """(n, 3): per observed person-frame, its lowest ankle / foot joint (world z up)."""
+    pts = []
+    for f in frames:
+        for h in f.humans:
+            if h.observed:
+                j = np.asarray(h.joints, np.float64)[list(FOOT_JOINTS)]
+                pts.append(j[int(np.argmin(j[:, 2]))])
+    return np.asarray(pts, np.float64).reshape(-1, 3)
+
+
+def fit_ground_plane(points: FloatArray, iterations: int = 10) -> tuple[FloatArray, float]:
+    """A plane n . x = d (unit n, n_z > 0) through (n, 3) points, robustly: least squares,
+    then repeatedly refit on the points within max(3 x 1.4826 MAD, 2 cm) of it. Needs >= 3
+    points (fewer: the level plane z = median)."""
+    P = np.asarray(points, np.float64)
+    if len(P) < 3:
+        z0 = float(np.median(P[:, 2])) if len(P) else 0.0
+        return np.array([0.0, 0.0, 1.0]), z0
+    keep = np.ones(len(P), bool)
+    n, d = np.array([0.0, 0.0, 1.0]), float(np.median(P[:, 2]))
+    for _ in range(iterations):
+        Q = P[keep]
+        if len(Q) < 3:
+            break
+        m = Q.mean(0)
+        _, _, Vt = np.linalg.svd(Q - m, full_matrices=False)
+        n = Vt[2] if Vt[2, 2] >= 0 else -Vt[2]
+        d = float(n @ m)
+        r = P @ n - d
+        mad = 1.4826 * float(np.median(np.abs(r - np.median(r))))
+        new = np.abs(r) <= max(3.0 * mad, 0.02)
+        if (new == keep).all():
+            break
+        keep = new
+    return n, d
+
+
+def _pct(x: FloatArray, q: float) -> float | None:
+    return float(np.percentile(x, q)) if len(x) else None
+
+
+def camera_motion_counts(deltas: Mapping[int, CameraDelta | None]) -> dict[str, int]:
+    """From stage I's measurements by stamp: frames without one (the first frame not counted),
+    measurements across a gap (relative to an image before the previous one), verdicts."""
+    stamps = sorted(deltas)
+    missing = sum(1 for s in stamps[1:] if deltas[s] is None)
+    bridged = sum(1 for i, s in enumerate(stamps) if i > 0 and (d := deltas[s]) is not None
+                  and d.prev_stamp_ns != stamps[i - 1])  # fmt: skip
+    verdicts = [d.centre for d in deltas.values() if d is not None]
+    return {"frames": len(stamps), "frames_without_measurement": missing, "bridged": bridged,
+            "centre_still": verdicts.count("still"), "centre_moved": verdicts.count("moved"),
+            "centre_unknown": verdicts.count("unknown")}  # fmt: skip
+
+
+def world_figures(frames: Sequence[FrameWorldPoses], observations: Sequence[FrameObservations],
+                  deltas: Mapping[int, CameraDelta | None] | None = None
+                  ) -> dict[str, Any]:  # fmt: skip
+    """The figures of the module docstring as a JSON-ready dict."""
+    err = reprojection_errors(frames, observations)
+    dist = person_distances(frames)
+    feet = lowest_feet(frames)
+    n, d = fit_ground_plane(feet)
+    h = np.abs(feet @ n - d) if len(feet) else np.zeros(0)
+    out: dict[str, Any] = {
+        "camera_centre": camera_centre_travel(frames),
+        "reprojection_px": {"median": _pct(err, 50), "p90": _pct(err, 90),
+                            "keypoints": len(err),
+                            "min_confidence": MIN_CONFIDENCE,
+                            "joints": "shoulders to ankles"},
+        "person_distance_m": {"max": float(dist.max()) if len(dist) else None,
+                              "p95": _pct(dist, 95), "median": _pct(dist, 50)},
+        "ground": {"normal": [float(x) for x in n], "offset_m": d,
+                   "lowest_foot_distance_m": {"median": _pct(h, 50), "p95": _pct(h, 95),
+                                              "person_frames": len(h)}},
+    }  # fmt: skip
+    if deltas is not None:
+        out["camera_motion"] = camera_motion_counts(deltas)
+    return out
+
+
+Stage1Record = tuple[list[FrameObservations], dict[int, CameraDelta | None]]
+"""Stage I's observations and its camera measurements by stamp."""
+
+
+def stage1_from_bag(path: Any) -> Stage1Record | None:
+    """Stage I's observations and camera measurements recorded in a bag (a ``glamr run``
+    outputs bag, or an observation-level bag); None when it has no /glamr/observations."""
+    from glamr_core import bagio, msgconv
+
+    with bagio.BagReader(path) as r:
+        if "/glamr/observations" not in r.topics:
+            return None
+        obs = [msgconv.msg_to_observations(r.deserialize(m))
+               for m in r.messages(["/glamr/observations"])]  # fmt: skip
+        deltas: dict[int, CameraDelta | None] = {}
+        if "/glamr/camera_motion" in r.topics:
+            for m in r.messages(["/glamr/camera_motion"]):
+                msg = r.deserialize(m)
+                deltas[msgconv.stamp_ns_of(msg)] = msgconv.msg_to_camera_delta(msg)
+    return obs, deltas
+
+
+def figures_from_bags(frames: Sequence[FrameWorldPoses], bags: Sequence[Any]) -> dict[str, Any]:
+    """:func:`world_figures` with stage I's output from the first of ``bags`` that has it
+    (without any: the camera and ground figures only)."""
+    from pathlib import Path
+
+    for b in bags:
+        if Path(b).exists() and (got := stage1_from_bag(b)) is not None:
+            obs, deltas = got
+            return world_figures(frames, obs, deltas or None)
+    return world_figures(frames, [], None)
+
+
+def figures_line(w: Mapping[str, Any]) -> str:
+    """One line of the main figures for a terminal."""
+    def f(x: Any, fmt: str = ".2f") -> str:
+        return "-" if x is None else format(x, fmt)
+
+    cc, rp = w.get("camera_centre", {}), w["reprojection_px"]
+    s = (f"camera centre max {f(cc.get('max_from_start_m'))} m from start; reprojection vs "
+         f"stage I median {f(rp['median'], '.1f')} / p90 {f(rp['p90'], '.1f')} px; farthest "
+         f"person {f(w['person_distance_m']['max'], '.1f')} m; feet p95 "
+         f"{f(w['ground']['lowest_foot_distance_m']['p95'])} m from the ground plane")  # fmt: skip
+    if "camera_motion" in w:
+        s += f"; {w['camera_motion']['frames_without_measurement']} frames without a rotation"
+    return s

@@ -1,0 +1,90 @@
+"""glamr_core.figures: the ground-truth-free figures of glamr run's summary (camera centre
+travel, reprojection vs stage I's 2D keypoints, farthest person, feet vs a fitted ground plane,
+frames without a camera rotation measurement)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from glamr_core import figures as F
+from glamr_core.types import (
+    CameraDelta,
+    CameraIntrinsics,
+    FrameObservations,
+    FrameWorldPoses,
+    HumanPose,
+    KeypointFormat,
+    PersonObservation,
+)
+
+K = CameraIntrinsics.default_for(384, 288)
+# the camera looks along world +y (z up), from 1.5 m height, moving along x
+R_WC = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+
+
+def _scene(n: int = 10, shift_px: float = 0.0
+           ) -> tuple[list[FrameWorldPoses], list[FrameObservations]]:  # fmt: skip
+    rng = np.random.default_rng(0)
+    frames, obs = [], []
+    for t in range(n):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R_WC, [0.3 * t, 0.0, 1.5]
+        humans, people = [], []
+        for k, dist in enumerate((6.0, 12.0 + t)):
+            j = rng.normal(0, 0.3, (24, 3)) + np.array([k * 2.0 - 1.0, dist, 0.9])
+            j[[7, 8, 10, 11], 2] = 0.05 * np.array([1, 2, 0, 3])
+            j[0] = [k * 2.0 - 1.0, dist, 0.9]
+            pid = f"p{k}"
+            humans.append(HumanPose(pid, True, 1.0, np.zeros((23, 3)), np.zeros(3), j[0].copy(),
+                                    np.zeros(10), j))  # fmt: skip
+            xc = (j - T[:3, 3]) @ T[:3, :3]
+            uv = np.c_[K.fx * xc[:, 0] / xc[:, 2] + K.cx + shift_px,
+                       K.fy * xc[:, 1] / xc[:, 2] + K.cy]
+            kp = np.c_[uv, np.full(24, 0.9)]
+            kp[0, 2] = 0.1  # a low-confidence point (and not shoulders-to-ankles anyway)
+            people.append(PersonObservation(pid, True, 0.9, np.zeros(4), KeypointFormat.SMPL24,
+                                            kp, np.zeros((23, 3)), np.zeros(3), np.zeros(3),
+                                            np.zeros(10), np.zeros((24, 3))))  # fmt: skip
+        frames.append(FrameWorldPoses(1000 + t, t, True, T, humans))
+        obs.append(FrameObservations(1000 + t, t, K, people))
+    return frames, obs
+
+
+def test_camera_travel_reprojection_and_farthest_person() -> None:
+    frames, obs = _scene()
+    w = F.world_figures(frames, obs)
+    assert abs(w["camera_centre"]["max_from_start_m"] - 2.7) < 1e-9
+    assert abs(w["camera_centre"]["path_length_m"] - 2.7) < 1e-9
+    assert w["reprojection_px"]["median"] < 1e-6
+    assert w["reprojection_px"]["keypoints"] == 10 * 2 * 12
+    shifted = F.world_figures(*_scene(shift_px=7.0))
+    assert abs(shifted["reprojection_px"]["median"] - 7.0) < 1e-6
+    assert abs(shifted["reprojection_px"]["p90"] - 7.0) < 1e-6
+    far = np.linalg.norm(np.array([1.0, 21.0, 0.9]) - [2.7, 0.0, 1.5])
+    assert abs(w["person_distance_m"]["max"] - far) < 1e-9
+
+
+def test_the_ground_plane_is_fit_to_the_feet_robustly() -> None:
+    rng = np.random.default_rng(1)
+    xy = rng.uniform(-10, 10, (300, 2))
+    n_true = np.array([0.05, -0.03, 1.0]) / np.linalg.norm([0.05, -0.03, 1.0])
+    z = (0.2 - n_true[0] * xy[:, 0] - n_true[1] * xy[:, 1]) / n_true[2]
+    P = np.c_[xy, z + rng.normal(0, 0.01, 300)]
+    P[:20, 2] += 1.5  # 20 floating feet
+    n, d = F.fit_ground_plane(P)
+    assert np.degrees(np.arccos(n @ n_true)) < 0.2 and abs(d - 0.2) < 0.01
+    h = np.abs(P @ n - d)
+    assert np.percentile(h[20:], 95) < 0.03 and h[:20].min() > 1.4
+
+
+def test_camera_motion_counts() -> None:
+    R = np.eye(3)
+    deltas = {0: None, 1: CameraDelta(R, 0, 50, 0.1, "still"), 2: None,
+              3: CameraDelta(R, 1, 50, 0.1, "still"),
+              4: CameraDelta(R, 3, 50, 0.1, "moved")}  # fmt: skip
+    c = F.camera_motion_counts(deltas)
+    assert c == {"frames": 5, "frames_without_measurement": 1, "bridged": 1, "centre_still": 2,
+                 "centre_moved": 1, "centre_unknown": 0}  # fmt: skip
+    frames, obs = _scene(3)
+    line = F.figures_line(F.world_figures(frames, obs, deltas))
+    assert "1 frames without a rotation" in line and "camera centre max 0.60 m" in line
