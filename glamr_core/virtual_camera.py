@@ -26,6 +26,7 @@ Conventions (OpenCV camera frame: x right, y down, z forward; rotations act on c
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import cv2
@@ -199,6 +200,27 @@ def fit_zoom(
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if ok(mid) else (mid, hi)
     return hi * margin
+
+
+def frame_overlap(K_virt: FloatArray, size: tuple[int, int], orientations: list[FloatArray],
+                  grid: int = 9) -> float:  # fmt: skip
+    """The smallest share of a frame's view that the previous frame also sees, over the path
+    (consecutive ``R_src_virt``; a grid x grid sample of pixels): 1 = a still camera, 0 = frames
+    that do not overlap at all (nothing for an image-based estimate to match)."""
+    if len(orientations) < 2:
+        return 1.0
+    w, h = size
+    u, v = np.meshgrid(np.linspace(0, w - 1, grid), np.linspace(0, h - 1, grid))
+    x = np.stack([u.ravel(), v.ravel(), np.ones(u.size)], 0)
+    d = np.linalg.inv(K_virt) @ x  # (3, n) directions of frame k + 1
+    worst = 1.0
+    for Ra, Rb in itertools.pairwise(orientations):
+        q = K_virt @ (Ra.T @ Rb @ d)
+        ok = q[2] > 1e-9
+        px, py = q[0] / np.where(ok, q[2], 1.0), q[1] / np.where(ok, q[2], 1.0)
+        inside = ok & (px >= 0) & (px <= w - 1) & (py >= 0) & (py <= h - 1)
+        worst = min(worst, float(inside.mean()))
+    return worst
 
 
 def warp(

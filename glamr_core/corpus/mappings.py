@@ -3,13 +3,16 @@
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
 from glamr_core import geometry as geo
+from glamr_core.errors import ConfigError, InputDataError
+from glamr_core.types import SMPL_JOINT_NAMES
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -145,4 +148,156 @@ CMU_MAPPING = SkeletonMapping(
     metres_per_unit=0.056444,
 )
 
-MAPPINGS: dict[str, SkeletonMapping] = {"bandai-namco": BANDAI_MAPPING, "cmu": CMU_MAPPING}
+#: CMU Graphics Lab mocap as BVH with the original ASF bone names (the other common
+#: conversion: root / hip, lhipjoint, lfemur, ltibia, lfoot, ltoes, lowerback, upperback,
+#: thorax, lowerneck, upperneck, head, lclavicle, lhumerus, lradius, lwrist, ...): the same
+#: skeleton as :data:`CMU_MAPPING` joint for joint (lfemur = LeftUpLeg, ltibia = LeftLeg,
+#: upperback = Spine, thorax = Spine1, lowerneck = Neck, upperneck = Neck1, lclavicle =
+#: LeftShoulder, lhumerus = LeftArm, lradius = LeftForeArm, lwrist = LeftHand). Names are
+#: matched regardless of case (:func:`fit_to_joints`), so ``LowerBack`` / ``LHipJoint``
+#: spellings of the same bones fit too.
+CMU_ASF_MAPPING = SkeletonMapping(
+    name="cmu-asf",
+    joints={
+        "pelvis": "root",
+        "left_hip": "lfemur",
+        "right_hip": "rfemur",
+        "spine1": "lowerback",
+        "left_knee": "ltibia",
+        "right_knee": "rtibia",
+        "spine2": "upperback",
+        "left_ankle": "lfoot",
+        "right_ankle": "rfoot",
+        "spine3": "thorax",
+        "left_foot": "ltoes",
+        "right_foot": "rtoes",
+        "neck": "lowerneck",
+        "left_collar": "lclavicle",
+        "right_collar": "rclavicle",
+        "head": "upperneck",
+        "left_shoulder": "lhumerus",
+        "right_shoulder": "rhumerus",
+        "left_elbow": "lradius",
+        "right_elbow": "rradius",
+        "left_wrist": "lwrist",
+        "right_wrist": "rwrist",
+    },
+    metres_per_unit=0.056444,
+)
+
+MAPPINGS: dict[str, SkeletonMapping] = {
+    "bandai-namco": BANDAI_MAPPING, "cmu": CMU_MAPPING, "cmu-asf": CMU_ASF_MAPPING,
+}  # fmt: skip
+
+ROOT_ALIASES: tuple[str, ...] = ("root", "hips", "hip")
+"""Root joint names taken as one another when fitting a mapping to a file."""
+
+
+def fit_to_joints(mapping: SkeletonMapping, names: Sequence[str]) -> SkeletonMapping | None:
+    """``mapping`` with its BVH joint names spelt as in a file with joints ``names``, matching
+    regardless of case (and the root as any of :data:`ROOT_ALIASES`); None when a joint it
+    needs is missing."""
+    lower = {n.lower(): n for n in names}
+    root = next((lower[a] for a in ROOT_ALIASES if a in lower), None)
+
+    def spell(n: str) -> str | None:
+        if n.lower() in lower:
+            return lower[n.lower()]
+        return root if n.lower() in ROOT_ALIASES else None
+
+    needed = set(mapping.joints.values()) | set(mapping.rotation_sources.values())
+    needed |= {x for ab in mapping.interpolated.values() for x in ab}
+    needed |= set(mapping.reference_euler)
+    got = {n: spell(n) for n in needed}
+    if any(v is None for v in got.values()):
+        return None
+    g: dict[str, str] = {k: v for k, v in got.items() if v is not None}
+    return replace(
+        mapping,
+        joints={k: g[v] for k, v in mapping.joints.items()},
+        interpolated={k: (g[a], g[b]) for k, (a, b) in mapping.interpolated.items()},
+        rotation_sources={k: g[v] for k, v in mapping.rotation_sources.items()},
+        reference_euler={g[k]: v for k, v in mapping.reference_euler.items()},
+    )
+
+
+def load_mapping(path: str | Path) -> SkeletonMapping:
+    """A mapping from a JSON or YAML file with the fields of :class:`SkeletonMapping`:
+    ``joints`` (SMPL joint -> BVH joint, required), optional ``name``, ``interpolated`` (SMPL
+    joint -> [a, b]), ``rotation_sources``, ``metres_per_unit``, ``file_to_world`` (3x3) and
+    ``reference_euler`` (BVH joint -> 3 degrees).
+
+    Raises:
+        ConfigError: unreadable file, unknown field or SMPL joint, wrong shapes."""
+    import json
+
+    import yaml
+
+    p = Path(path)
+    try:
+        text = p.read_text()
+        raw = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
+    except (OSError, ValueError, yaml.YAMLError) as err:
+        raise ConfigError(f"cannot read skeleton mapping {p}: {err}") from err
+    if not isinstance(raw, dict) or not isinstance(raw.get("joints"), dict):
+        raise ConfigError(f"skeleton mapping {p} must be a mapping with a 'joints' mapping")
+    known = {"name", "joints", "interpolated", "rotation_sources", "metres_per_unit",
+             "file_to_world", "reference_euler"}  # fmt: skip
+    extra = set(raw) - known
+    if extra:
+        raise ConfigError(
+            f"skeleton mapping {p}: unknown fields {sorted(extra)}; known {sorted(known)}"
+        )
+    for part in ("joints", "interpolated", "rotation_sources"):
+        bad = set(raw.get(part, {}) or {}) - set(SMPL_JOINT_NAMES)
+        if bad:
+            raise ConfigError(f"skeleton mapping {p}: {part} names no SMPL joint {sorted(bad)}; "
+                              f"SMPL joints are {', '.join(SMPL_JOINT_NAMES)}")  # fmt: skip
+    try:
+        f2w = np.asarray(raw.get("file_to_world", geo.SMPL_CANONICAL_ROT), np.float64)
+        if f2w.shape != (3, 3):
+            raise ValueError(f"file_to_world must be 3x3, got {f2w.shape}")
+        interp = {k: (str(v[0]), str(v[1])) for k, v in (raw.get("interpolated") or {}).items()}
+        rot_src = raw.get("rotation_sources") or {}
+        ref = {str(k): (float(v[0]), float(v[1]), float(v[2]))
+               for k, v in (raw.get("reference_euler") or {}).items()}  # fmt: skip
+        return SkeletonMapping(
+            name=str(raw.get("name", p.stem)),
+            joints={str(k): str(v) for k, v in raw["joints"].items()},
+            interpolated=interp,
+            rotation_sources={str(k): str(v) for k, v in rot_src.items()},
+            metres_per_unit=float(raw.get("metres_per_unit", 0.01)),
+            file_to_world=f2w,
+            reference_euler=ref,
+        )
+    except (TypeError, ValueError, IndexError) as err:
+        raise ConfigError(f"skeleton mapping {p}: {err}") from err
+
+
+def choose_mapping(skeleton: str, names: Sequence[str]) -> SkeletonMapping:
+    """The mapping for a BVH file with joints ``names``: ``skeleton`` is a name of
+    :data:`MAPPINGS`, ``auto`` (the first built-in mapping that fits the file) or the path of a
+    mapping file (:func:`load_mapping`); fitted to the file's spelling (:func:`fit_to_joints`).
+
+    Raises:
+        ConfigError: unknown name; InputDataError: the mapping does not fit (the file's joints
+            and what to do are in the message)."""
+    if skeleton == "auto":
+        candidates = list(MAPPINGS.values())
+    elif skeleton in MAPPINGS:
+        candidates = [MAPPINGS[skeleton]]
+    elif Path(skeleton).suffix in (".json", ".yaml", ".yml") or Path(skeleton).is_file():
+        candidates = [load_mapping(skeleton)]
+    else:
+        raise ConfigError(f"unknown skeleton {skeleton!r}: use auto, one of {sorted(MAPPINGS)} "
+                          "or the path of a mapping file (.json / .yaml)")  # fmt: skip
+    for m in candidates:
+        fitted = fit_to_joints(m, names)
+        if fitted is not None:
+            return fitted
+    tried = ", ".join(m.name for m in candidates)
+    raise InputDataError(
+        f"no skeleton mapping fits this BVH file (tried {tried}); its joints are "
+        f"{', '.join(names)}: pass --skeleton with a mapping file (JSON or YAML: 'joints' maps "
+        "SMPL joint names to these, see glamr_core.corpus.mappings.load_mapping)"
+    )

@@ -3,10 +3,11 @@
 - ``glamr make-synth`` builds the fixed suite (glamr_core.synth.suite, version SUITE_VERSION)
   into ``<repo>/data_cache/synth/<version>/`` (``--out`` to change), building the motion corpus
   first if needed; ``--only NAME ...`` limits it to some sequences, ``--force`` regenerates.
-- ``glamr make-synth --bvh A.bvh [B.bvh ...] --skeleton bandai-namco|cmu`` builds one sequence
-  from those files (retargeted with glamr_core.corpus), with the camera path and other settings
-  from ``--spec FILE.yaml`` (any SequenceSpec fields: name, seed, duration_s, num_people,
-  camera: {kind, distance, ...}, scene: {...}, noise: {...}) and/or the flags below (flags win).
+- ``glamr make-synth --bvh A.bvh [B.bvh ...] --skeleton auto|bandai-namco|cmu|cmu-asf|FILE``
+  builds one sequence from those files (retargeted with glamr_core.corpus), with the camera
+  path and other settings from ``--spec FILE.yaml`` (any SequenceSpec fields: name, seed,
+  duration_s, num_people, camera: {kind, distance, ...}, scene: {...}, noise: {...}) and/or
+  the flags below (flags win).
   Output: ``<out>/<name>`` (default ``data_cache/synth/custom/<name>``).
 
 Example spec::
@@ -56,8 +57,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="suite mode: print the measured stage I noise statistics")  # fmt: skip
     parser.add_argument("--bvh", nargs="+", type=Path, default=None,
                         help="build one sequence from these BVH files")  # fmt: skip
-    parser.add_argument("--skeleton", default="bandai-namco",
-                        help="BVH skeleton mapping: bandai-namco or cmu")  # fmt: skip
+    parser.add_argument("--skeleton", default="auto",
+                        help="BVH skeleton mapping: auto (the built-in one that fits), "
+                             "bandai-namco, cmu, cmu-asf, or a mapping file (.json/.yaml, "
+                             "glamr_core.corpus.mappings.load_mapping)")  # fmt: skip
     parser.add_argument("--spec", type=Path, default=None, help="YAML sequence spec")
     parser.add_argument("--name", default=None)
     parser.add_argument("--seed", type=int, default=None)

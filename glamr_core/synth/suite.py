@@ -25,7 +25,6 @@ from typing import Any
 from glamr_core.bvh import read_bvh
 from glamr_core.corpus import (
     CORPUS_VERSION,
-    MAPPINGS,
     build_corpus,
     cache_dir,
     default_rest_joints,
@@ -139,14 +138,16 @@ def corpus_pool(split: str = "test", build: bool = True, min_frames: int = 30) -
 
 
 def bvh_pool(paths: Sequence[str | Path], skeleton: str) -> MotionPool:
-    """Clips retargeted from BVH files with a skeleton mapping (glamr_core.corpus.MAPPINGS)."""
+    """Clips retargeted from BVH files with a skeleton mapping: a name of
+    glamr_core.corpus.MAPPINGS, ``auto`` (the built-in one that fits each file) or a mapping
+    file (glamr_core.corpus.mappings.choose_mapping)."""
+    from glamr_core.corpus.mappings import choose_mapping
 
-    if skeleton not in MAPPINGS:
-        raise ConfigError(f"unknown skeleton {skeleton!r}; use one of {sorted(MAPPINGS)}")
     rest = default_rest_joints()
     clips = []
     for p in paths:
-        motion = retarget(read_bvh(p), MAPPINGS[skeleton], rest)
+        bvh = read_bvh(p)
+        motion = retarget(bvh, choose_mapping(skeleton, bvh.skeleton.names), rest)
         clips.append(
             CorpusClip(
                 name=Path(p).stem,

@@ -40,6 +40,7 @@ from glamr_core.virtual_camera import (
     AxisPath,
     CameraPath,
     fit_zoom,
+    frame_overlap,
     homography,
     view_inside,
     virtual_intrinsics,
@@ -103,6 +104,9 @@ class MakeBagConfig:
     path: CameraPath = field(default_factory=CameraPath)
     zoom: float | None = None
     virtual: bool = False
+    allow_degenerate: bool = False
+    """Build even when the virtual camera is degenerate (zoom above MAX_ZOOM, consecutive
+    frames overlapping less than MIN_OVERLAP)."""
     frame_id: str = "camera_optical"
     start_stamp_ns: int = DEFAULT_START_STAMP_NS
     progress: bool = True
@@ -324,6 +328,53 @@ def make_bag(cfg: MakeBagConfig) -> BagSummary:
         src.close()
 
 
+MAX_ZOOM = 4.0
+"""Above this zoom the virtual images are the source upsampled this many times: blurred."""
+MIN_OVERLAP = 0.5
+"""Below this share of a frame seen by the previous one, image-based camera motion has little
+to match (glamr_core.virtual_camera.frame_overlap)."""
+
+
+def _degenerate(K_src: CameraIntrinsics, size: tuple[int, int],
+                orientations: list[np.ndarray]) -> tuple[float, float] | None:  # fmt: skip
+    """(fitted zoom, overlap) of a source focal, or None when no zoom fits."""
+    try:
+        z = fit_zoom(K_src, size, orientations)
+    except ConfigError:
+        return None
+    return z, frame_overlap(virtual_intrinsics(K_src, size, z).matrix(), size, orientations)
+
+
+def _check_degenerate(cfg: MakeBagConfig, src: VideoSource, crop: tuple[int, int, int, int],
+                      size: tuple[int, int], orientations: list[np.ndarray], zoom: float,
+                      K_out: np.ndarray) -> None:  # fmt: skip
+    """Refuse (or, with allow_degenerate, warn loudly about) a virtual camera whose zoom blurs
+    the images or whose consecutive frames hardly overlap; the message names the source focal
+    length (--focal) at which the fitted path would be usable."""
+    overlap = frame_overlap(K_out, size, orientations)
+    if zoom <= MAX_ZOOM and overlap >= MIN_OVERLAP:
+        return
+    f0 = source_intrinsics(src.width, src.height, crop, cfg.focal_px).fx
+    lo, hi, need = f0 * 0.05, f0, None  # the largest focal (<= f0) that works, by bisection
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        r = _degenerate(source_intrinsics(src.width, src.height, crop, mid), size, orientations)
+        if r is not None and r[0] <= MAX_ZOOM and r[1] >= MIN_OVERLAP:
+            lo, need = mid, mid
+        else:
+            hi = mid
+    hint = (f"with --focal {need:.0f} (a wider lens than the assumed {f0:.0f} px; pass the "
+            "video's real focal length if you know it) the path fits at a usable zoom"
+            if need is not None else "no --focal makes it usable")  # fmt: skip
+    msg = (f"degenerate virtual camera: zoom {zoom:.2f} (the source upsampled {zoom:.1f}x, "
+           f"limit {MAX_ZOOM:g}) and consecutive frames overlapping {100 * overlap:.0f} % "
+           f"(limit {100 * MIN_OVERLAP:.0f} %): the path turns too far or too fast for the "
+           f"source's field of view; {hint}, or reduce the path's amplitudes / rates")  # fmt: skip
+    if not cfg.allow_degenerate:
+        raise ConfigError(msg + " (--allow-degenerate builds it anyway)")
+    print(f"WARNING: {msg}", file=sys.stderr)
+
+
 def _make_bag(cfg: MakeBagConfig, src: VideoSource) -> BagSummary:
     crop = _validate(cfg, src)
     fps = cfg.fps or src.fps
@@ -357,6 +408,7 @@ def _make_bag(cfg: MakeBagConfig, src: VideoSource) -> BagSummary:
                         "it automatically) or reduce the path's amplitudes"
                     )
         K_out = virtual_intrinsics(K_src, size, zoom).matrix()
+        _check_degenerate(cfg, src, crop, size, orientations, zoom, K_out)
     else:
         sx, sy = size[0] / cw, size[1] / ch
         K_out = np.array(
@@ -541,6 +593,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     v.add_argument(
         "--virtual", action="store_true", help="virtual camera + ground truth even if still"
     )
+    v.add_argument(
+        "--allow-degenerate", action="store_true",
+        help=f"build even if the zoom exceeds {MAX_ZOOM:g} or consecutive frames overlap less "
+             f"than {100 * MIN_OVERLAP:.0f} % (refused otherwise, with the --focal that fits)",
+    )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -574,6 +631,7 @@ def config_from_args(args: argparse.Namespace) -> MakeBagConfig:
         path=CameraPath(axis("pan"), axis("tilt"), axis("roll")),
         zoom=args.zoom,
         virtual=args.virtual,
+        allow_degenerate=args.allow_degenerate,
         frame_id=args.frame_id,
         start_stamp_ns=round(args.start_stamp * 1e9),
         progress=not args.quiet,

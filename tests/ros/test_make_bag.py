@@ -172,3 +172,24 @@ def test_missing_unreadable_video_and_existing_output_are_refused(
     video = write_video(tmp_path / "v.avi", n=3)
     assert cli.main(["make-bag", str(video), "--out", out, "--quiet"]) == 1
     assert "exists already" in capsys.readouterr().err
+
+
+def test_a_degenerate_virtual_camera_is_refused_with_the_focal_it_needs(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A +-20 deg pan with a 3 s period at the default focal needs a zoom of about 12 (the
+    blurred, non-overlapping bag of the issue): refused, naming a --focal that works; with that
+    focal it builds; --allow-degenerate builds it anyway, with a warning."""
+    video = write_video(tmp_path / "v.avi", n=30, fps=10.0)
+    args = ["make-bag", str(video), "--quiet", "--pan-amp", "20", "--pan-period", "3"]
+    assert cli.main([*args, "--out", str(tmp_path / "a")]) == 1
+    err = capsys.readouterr().err
+    assert "degenerate virtual camera" in err and "--focal" in err, err
+    assert not (tmp_path / "a").exists()
+    import re
+
+    need = float(re.search(r"with --focal (\d+)", err).group(1))  # type: ignore[union-attr]
+    assert cli.main([*args, "--focal", f"{need:.0f}", "--out", str(tmp_path / "b")]) == 0
+    capsys.readouterr()
+    assert cli.main([*args, "--allow-degenerate", "--out", str(tmp_path / "c")]) == 0
+    assert "WARNING: degenerate virtual camera" in capsys.readouterr().err
