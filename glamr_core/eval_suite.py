@@ -15,6 +15,11 @@ Methods: ``baseline`` (camera-frame estimates + linear interpolation, glamr_core
 ``<results-dir>/<sequence>``, e.g. from ``glamr run``; several folders are samples), or
 ``py:MODULE:FUNCTION`` for any in-process method
 ``FUNCTION(seq: glamr_core.synth.bags.SequenceBag) -> list[FrameWorldPoses]``.
+
+``--sequence BAG [BAG ...]`` scores sequence bags outside the fixed suite instead (any bag with
+/glamr/observations and /gt/humans, e.g. from ``glamr make-synth --bvh``): nothing is built,
+each is named by its folder, and its results go to ``<its folder's parent>/results/<method>/``
+(method ``bags``: ``--results-dir`` holds ``<name>``).
 """
 
 from __future__ import annotations
@@ -86,6 +91,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "several folders = samples (best-of-k PA-MPJPE inv)")  # fmt: skip
     parser.add_argument("--regenerate", action="store_true", help="rebuild the suite's bags")
     parser.add_argument("--only", nargs="+", default=None, metavar="NAME")
+    parser.add_argument("--sequence", nargs="+", type=Path, default=None, metavar="BAG",
+                        help="score these sequence bags instead of the suite's")  # fmt: skip
     parser.add_argument("--out", type=Path, default=None,
                         help="write OUT.json, OUT.md (default docs/results/synth_M)")  # fmt: skip
     parser.add_argument("--no-write", action="store_true", help="print only")
@@ -96,38 +103,49 @@ def run(args: argparse.Namespace) -> int:
     method = resolve_method(args.method)
     if method is None and args.results_dir is None:
         raise ConfigError("method 'bags' needs --results-dir with one result bag per sequence")
-    suite_dir = args.suite_dir or default_suite_dir()
-    specs = suite_specs()
-    if args.only:
-        specs = [s for s in specs if s.name in set(args.only)]
-        if not specs:
-            raise ConfigError(f"none of {args.only} is in the suite")
-    print(f"suite {SUITE_VERSION} in {suite_dir}", file=sys.stderr)
-    build_suite(suite_dir, specs, force=args.regenerate, log=lambda s: print(s, file=sys.stderr))
     safe = args.method.replace(":", "_").replace("/", "_")
-    res_dirs = list(args.results_dir or [suite_dir / "results" / safe])
+    items: list[tuple[str, Path, list[Path]]] = []  # name, sequence bag, result folders
+    if args.sequence:
+        for bag in args.sequence:
+            if not bag.is_dir():
+                raise ConfigError(f"sequence bag {bag} not found")
+            res = list(args.results_dir or [bag.resolve().parent / "results" / safe])
+            items.append((bag.resolve().name, bag, res))
+        if len({n for n, _, _ in items}) != len(items):
+            raise ConfigError("--sequence bags must have distinct folder names")
+    else:
+        suite_dir = args.suite_dir or default_suite_dir()
+        specs = suite_specs()
+        if args.only:
+            specs = [s for s in specs if s.name in set(args.only)]
+            if not specs:
+                raise ConfigError(f"none of {args.only} is in the suite")
+        print(f"suite {SUITE_VERSION} in {suite_dir}", file=sys.stderr)
+        build_suite(suite_dir, specs, force=args.regenerate,
+                    log=lambda s: print(s, file=sys.stderr))  # fmt: skip
+        res = list(args.results_dir or [suite_dir / "results" / safe])
+        items = [(s.name, suite_dir / s.name, res) for s in specs]
     vf = None if args.no_pve else vertices_fn()
     scores = []
     timings = {}
-    for spec in specs:
-        gt_bag = suite_dir / spec.name
-        res_bag = res_dirs[0] / spec.name
+    for name, gt_bag, res_dirs in items:
+        res_bag = res_dirs[0] / name
         seq = read_sequence_bag(gt_bag)
         if method is not None:
             t0 = time.perf_counter()
             frames = method(seq)
-            timings[spec.name] = 1000.0 * (time.perf_counter() - t0) / max(len(frames), 1)
+            timings[name] = 1000.0 * (time.perf_counter() - t0) / max(len(frames), 1)
             if res_bag.exists():
                 shutil.rmtree(res_bag)
             res_bag.parent.mkdir(parents=True, exist_ok=True)
             write_result_bag(frames, res_bag)
-        runs = [read_result_bag(d / spec.name) for d in res_dirs]
+        runs = [read_result_bag(d / name) for d in res_dirs]
         fps = float(seq.info.get("fps", INTERNAL_FPS))
-        sc = E.score_sequence(spec.name, runs, seq.ground_truth, fps, vf)
-        if spec.name in timings:
-            sc.total.values["ms_per_frame"] = timings[spec.name]
+        sc = E.score_sequence(name, runs, seq.ground_truth, fps, vf)
+        if name in timings:
+            sc.total.values["ms_per_frame"] = timings[name]
         scores.append(sc)
-        print(f"  scored {spec.name}", file=sys.stderr)
+        print(f"  scored {name}", file=sys.stderr)
     suite = E.aggregate_suite(scores)
     rows = [(s.name, s.total) for s in scores] + [("**all**", suite)]
     print(E.table_text(rows))
@@ -135,11 +153,14 @@ def run(args: argparse.Namespace) -> int:
         prefix = out_prefix(args.out or repo_root() / "docs" / "results" / f"synth_{safe}")
         report = E.scores_to_json(scores, suite)
         cmd = "glamr eval-suite --method " + args.method
-        if args.only:
+        if args.sequence:
+            cmd += " --sequence " + " ".join(str(b) for b in args.sequence)
+        elif args.only:
             cmd += " --only " + " ".join(args.only)
         report.update({"suite_version": SUITE_VERSION, "method": args.method,
                        "ms_per_frame": timings})  # fmt: skip
-        md = f"Suite `{SUITE_VERSION}` ({len(scores)} sequences).\n\n" + E.table_markdown(rows)
+        what = "Sequence bags" if args.sequence else f"Suite `{SUITE_VERSION}`"
+        md = f"{what} ({len(scores)} sequences).\n\n" + E.table_markdown(rows)
         title = f"Synthetic benchmark: method `{args.method}`"
         m, j = write_report(prefix, title, md, report, command=cmd, config=args)
         print(f"wrote {j} and {m}", file=sys.stderr)

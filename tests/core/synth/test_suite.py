@@ -86,3 +86,30 @@ def test_eval_suite_one_sequence(tmp_path: Path) -> None:
     assert (
         cli.main([*base, "--method", "py:glamr_core.eval_suite:baseline_last", "--no-write"]) == 0
     )
+
+
+@pytest.mark.slow
+def test_eval_suite_scores_a_sequence_bag_outside_the_suite(tmp_path: Path) -> None:
+    """--sequence: a sequence bag under any name and folder (as make-synth --bvh writes) is
+    scored with no suite built; its results go next to it; a missing bag is refused."""
+    import json
+    import shutil
+
+    from glamr_ros.tools import cli
+
+    try:
+        pool = corpus_pool(build=False)
+    except Exception as err:
+        pytest.skip(f"motion corpus not built: {err}")
+    spec = next(s for s in suite_specs() if s.name == "orbit_shaky_1p")
+    (bag,) = build_suite(tmp_path / "s", [spec], pool=pool, log=lambda _s: None)
+    mine = tmp_path / "elsewhere" / "my_clip"
+    shutil.copytree(bag, mine)
+    args = ["eval-suite", "--sequence", str(mine), "--no-pve", "--method", "baseline",
+            "--suite-dir", str(tmp_path / "nosuite"), "--out", str(tmp_path / "r")]  # fmt: skip
+    assert cli.main(args) == 0
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert list(r["sequences"]) == ["my_clip"] and r["suite"]["g_mpjpe"] > 0
+    assert (tmp_path / "elsewhere" / "results" / "baseline" / "my_clip").is_dir()
+    assert not (tmp_path / "nosuite").exists()  # nothing built
+    assert cli.main(["eval-suite", "--sequence", str(tmp_path / "nope"), "--no-write"]) == 1
