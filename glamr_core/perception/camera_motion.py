@@ -73,8 +73,10 @@ class CameraMotionConfig:
     """Inlier threshold of the rotation model (reprojection error in pixels)."""
     ransac_iters: int = 128
     """RANSAC hypotheses (2-point rotations), evaluated in one batch."""
-    min_inliers: int = 25
-    """Fewer inliers than this: no estimate (None)."""
+    min_inliers: int = 12
+    """Fewer inliers than this: no estimate (None). (25 until the fast-pan bag of
+    docs/stage1.md: zoomed onto bare pavement a view keeps 12-25 trackable corners; at 25, 60
+    of its 199 frames had no estimate, at 12, 5, per-frame error median 0.006 deg, max 0.12.)"""
     min_inlier_ratio: float = 0.3
     """Or fewer than this fraction of the tracked points: no estimate."""
     seed: int = 0
@@ -87,6 +89,9 @@ class CameraMotionConfig:
     """... and 'moved' when at least this share does (in between: 'unknown', no claim)."""
     min_parallax_points: int = 10
     """'moved' also needs at least this many such points (not one small unmasked mover)."""
+    min_verdict_points: int = 25
+    """A verdict needs at least this many correspondences consistent with the general model
+    (fewer: 'unknown', the centre is not held on thin evidence)."""
     max_bridge: int = 5
     """A frame without a measurement is bridged: the next image is matched to the last image
     that had one (its features kept), up to this many frames back; 0 = never bridge."""
@@ -213,7 +218,7 @@ def centre_verdict(uv_prev: FloatArray, uv_cur: FloatArray, K: FloatArray, R: Fl
     whenever a far background dominates; on a rendered scene a 0.15 m sideways step tied.)
     Returns the verdict and the share (NaN when undecided for lack of points)."""
     n = len(uv_prev)
-    if n < max(cfg.min_inliers, 8):
+    if n < max(cfg.min_verdict_points, 8):
         return "unknown", float("nan")
     f = float(max(K[0, 0], K[1, 1]))
     n0 = np.column_stack([(uv_prev[:, 0] - K[0, 2]) / K[0, 0], (uv_prev[:, 1] - K[1, 2]) / K[1, 1]])
@@ -224,7 +229,7 @@ def centre_verdict(uv_prev: FloatArray, uv_cur: FloatArray, K: FloatArray, R: Fl
     if E is None or em is None:
         return "unknown", float("nan")
     rigid = em.ravel() > 0
-    if rigid.sum() < cfg.min_inliers:
+    if rigid.sum() < cfg.min_verdict_points:
         return "unknown", float("nan")
     off = _reproj_err(R, _bearings(uv_cur, K), uv_prev, K) > cfg.ransac_px
     share = float((off & rigid).sum() / rigid.sum())

@@ -350,3 +350,27 @@ def test_batch_run_honours_param_and_a_typo_stops_before_anything_runs(tmp_path:
     bad = batch(tmp_path / "c", "optimizer.batch_solver.max_iter:=1")
     assert bad.returncode != 0 and "did you mean batch_solver.max_iters" in bad.stderr, bad.stderr
     assert not (tmp_path / "c").exists()
+
+
+@pytest.mark.skipif(not (DEMO_BAG / "metadata.yaml").exists(), reason="no demo bag (bags/)")
+def test_demo_bag_camera_centre_holds_and_the_summary_reports_the_world_figures(
+    demo_run: Path,
+) -> None:
+    """The demo's camera only rotates: stage I says 'still' at (nearly) every frame, stage IV
+    holds the centre with default parameters (within 1 m over the 200 frames), and summary.json
+    carries the figures without ground truth; tracker_hmr counts frames without a rotation."""
+    s = json.loads((demo_run / "summary.json").read_text())
+    w = s["world"]
+    assert w["camera_centre"]["max_from_start_m"] < 1.0, w["camera_centre"]
+    cm = w["camera_motion"]
+    assert cm["centre_still"] >= 0.95 * (cm["frames"] - 1) and cm["centre_moved"] == 0, cm
+    assert w["reprojection_px"]["median"] is not None and w["reprojection_px"]["keypoints"] > 1000
+    assert w["person_distance_m"]["max"] < 60.0, w["person_distance_m"]
+    assert w["ground"]["lowest_foot_distance_m"]["p95"] is not None
+    tracker: dict[str, str] = {}
+    with bagio.BagReader(demo_run / "outputs") as r:
+        for m in r.messages(["/diagnostics"]):
+            for st in r.deserialize(m).status:
+                if st.name.endswith("tracker_hmr"):
+                    tracker = {kv.key: kv.value for kv in st.values}
+    assert int(tracker["camera_motion_missing"]) == cm["frames_without_measurement"], tracker

@@ -236,3 +236,29 @@ def test_a_fast_pan_is_tracked_with_the_predicted_flow() -> None:
             errs = [angle_deg(Rs[t - 1].T @ Rs[t], d.rotation) for t, d in enumerate(out) if d]
             assert max(errs) < 0.01, errs
     assert fast.missing == 0 and slow.missing >= 1, (fast.missing, slow.missing)
+
+
+def test_a_view_with_few_corners_is_still_measured() -> None:
+    """Bare pavement keeps a dozen or two trackable corners (the fast-pan bag, docs/stage1.md):
+    the default min_inliers (12) measures the rotation; the former 25 gave up."""
+    R1 = rot([0.0, np.radians(0.5), 0.0])
+    keep = np.zeros((H, W), bool)
+    for x, y in [(40 + 70 * i, 50 + 90 * j) for i in range(4) for j in range(2)]:
+        keep[y : y + 12, x : x + 12] = True  # 8 small textured patches on a flat grey view
+
+    def sparse(R: np.ndarray) -> np.ndarray:
+        # patches fixed in the scene: mask warped with the view
+        img = view(R)
+        m = cv2.warpPerspective(keep.astype(np.uint8), K.matrix() @ R.T @ np.linalg.inv(K.matrix()),
+                                (W, H), flags=cv2.INTER_NEAREST)  # fmt: skip
+        return np.where(m > 0, img, 128).astype(np.uint8)
+
+    out = {}
+    for n in (12, 25):
+        est = CameraMotionEstimator(CameraMotionConfig(min_inliers=n))
+        est.step(sparse(np.eye(3)), 0, K)
+        out[n] = est.step(sparse(R1), 1, K), est.last_tracked
+    d, tracked = out[12]
+    assert 12 <= tracked < 25, tracked
+    assert d is not None and angle_deg(d.rotation, R1) < 0.02
+    assert out[25][0] is None
