@@ -222,6 +222,11 @@ CENTRE_CODES: dict[str, int] = {"unknown": 0, "still": 1, "moved": 2}
 CENTRE_NAMES: dict[int, CentreMotion] = {0: "unknown", 1: "still", 2: "moved"}
 
 
+def _share(x: float) -> float:
+    """CameraMotion.parallax_fraction -> CameraDelta's (negative = not decided -> NaN)."""
+    return x if x >= 0 else float("nan")
+
+
 def camera_motion_to_msg(
     frame: FrameObservations, frame_id: str = "camera", make: MessageFactory = ROSBAGS
 ) -> Any:
@@ -242,7 +247,8 @@ def camera_motion_to_msg(
         inliers=int(cd.inliers) if cd is not None else 0,
         rms_px=float(cd.rms_px) if cd is not None else 0.0,
         centre=CENTRE_CODES[cd.centre] if cd is not None else 0,
-        parallax_fraction=float(cd.parallax_fraction) if cd is not None else float("nan"),
+        parallax_fraction=(float(cd.parallax_fraction)
+                           if cd is not None and np.isfinite(cd.parallax_fraction) else -1.0),
     )
 
 
@@ -266,7 +272,7 @@ def msg_to_camera_delta(msg: Any) -> CameraDelta | None:
         raise MessageConversionError(f"CameraMotion.centre must be 0, 1 or 2, got {code}")
     return CameraDelta(R, int(msg.prev_stamp_ns), int(msg.inliers), float(msg.rms_px),
                        CENTRE_NAMES[code],
-                       float(getattr(msg, "parallax_fraction", float("nan"))))  # fmt: skip
+                       _share(float(getattr(msg, "parallax_fraction", -1.0))))  # fmt: skip
 
 
 def _unique_ids(ids: list[str], what: str) -> None:

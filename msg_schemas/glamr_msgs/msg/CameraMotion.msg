@@ -27,5 +27,5 @@ uint8 CENTRE_STILL=1
 uint8 CENTRE_MOVED=2
 uint8 centre
 # Share of the rigid background correspondences the rotation leaves unexplained (the verdict's
-# evidence; NaN when not decided).
+# evidence; -1 when not decided).
 float32 parallax_fraction
