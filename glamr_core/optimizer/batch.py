@@ -17,9 +17,9 @@ import torch
 
 from glamr_core.errors import InputDataError
 from glamr_core.geometry import project_to_so3
-from glamr_core.optimizer.causal import CausalOptimizer, PersonFrameInput
+from glamr_core.optimizer.causal import CausalOptimizer, CommittedFrame, PersonFrameInput
 from glamr_core.optimizer.config import CausalConfig, EnergyWeights, SolverConfig
-from glamr_core.optimizer.evidence import FrameEvidence, relative_rotation
+from glamr_core.optimizer.evidence import FrameEvidence, absolute_pose, relative_rotation
 from glamr_core.optimizer.init import (
     DEFAULT_T_WORLD_CAM,
     align_to,
@@ -49,6 +49,11 @@ class SequenceInput:
     def evidence(self, t: int) -> FrameEvidence:
         """Frame ``t``'s camera evidence (empty when there is none)."""
         return () if self.camera_evidence is None else self.camera_evidence[t]
+
+    def has_fixed_frame(self) -> bool:
+        """Whether any frame has a camera pose from TF (AbsolutePose): the world is then the
+        fixed frame (no gauge, no alignment to the first person)."""
+        return any(absolute_pose(self.evidence(t)) is not None for t in range(self.num_frames))
 
     def validate(self) -> None:
         if self.camera_evidence is not None and len(self.camera_evidence) != self.num_frames:
@@ -120,6 +125,9 @@ def initialise(seq: SequenceInput, use_camera_deltas: bool = True) -> BatchSolut
         return out
 
     def camera(t: int) -> FloatArray | None:
+        fixed = absolute_pose(seq.evidence(t))
+        if fixed is not None:
+            return fixed
         cam = initial_camera(t, visible_people(t), last)
         vo = relative_rotation(seq.evidence(t)) if use_camera_deltas and t > 0 else None
         if vo is not None and last is not None:
@@ -216,6 +224,14 @@ def initialise_causal(
         committed += opt.step(t, t, frame_inputs(seq, t), seq.evidence(t))
     committed += opt.finish()
     by_t = {f.index: f for f in committed}
+    if seq.has_fixed_frame():  # both are in the fixed frame already: no alignment
+        return BatchSolution(
+            np.stack([by_t[t].T_world_cam if t in by_t else paper.T_world_cam[t]
+                      for t in range(seq.num_frames)]),
+            [PersonSolution(p.track_id, p.start, *_committed_roots(by_t, p, paper.priors[i]))
+             for i, p in enumerate(seq.persons)],
+            None, paper.priors,
+        )  # fmt: skip
     gi = int(np.argmin([p.start for p in seq.persons]))
     g = seq.persons[gi]
     first = next((q for q in by_t[g.start].people if q.track_id == g.track_id), None)
@@ -238,6 +254,19 @@ def initialise_causal(
                 R[k], P[k] = Rz @ q.root_R, Rz @ q.root_p + shift
         persons.append(PersonSolution(p.track_id, p.start, R, P))
     return BatchSolution(np.stack(cams), persons, None, paper.priors)
+
+
+def _committed_roots(by_t: dict[int, CommittedFrame], p: PersonSeries, prior: PersonSolution
+                     ) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """A person's committed roots (R (n, 3, 3), p (n, 3)) where the smoother committed them,
+    else the prior's."""
+    R, P = prior.root_R.copy(), prior.root_p.copy()
+    for k in range(p.n):
+        f = by_t.get(p.start + k)
+        q = None if f is None else next((q for q in f.people if q.track_id == p.track_id), None)
+        if q is not None:
+            R[k], P[k] = q.root_R, q.root_p
+    return R, P
 
 
 def _z_alignment(
@@ -292,7 +321,8 @@ def _solve_from(
         w.root_p[i, sl] = torch.from_numpy(pr.root_p.copy())
         w.prior_R[i, sl] = torch.from_numpy(prior.root_R)
         w.prior_p[i, sl] = torch.from_numpy(prior.root_p)
-    w.gauge[int(np.argmin([p.start for p in seq.persons]))] = True
+    if not seq.has_fixed_frame():
+        w.gauge[int(np.argmin([p.start for p in seq.persons]))] = True
     stats = solve_window(w, weights, solver)
     T_wc = pose(w.cam_R.numpy(), w.cam_t.numpy())
     persons = [

@@ -39,6 +39,7 @@ from glamr_core.optimizer.config import CausalConfig, EnergyWeights
 from glamr_core.optimizer.evidence import (
     CameraEvidence,
     FrameEvidence,
+    absolute_pose,
     holds_centre,
     relative_rotation,
 )
@@ -167,6 +168,7 @@ class CausalOptimizer:
         last_cam = pose(prev.cam_R, prev.cam_t) if prev is not None else None
         fr = _Frame(index, stamp_ns, np.eye(3), np.zeros(3), evidence=evidence)
         vo = relative_rotation(evidence)
+        fixed = absolute_pose(evidence)  # a TF camera pose: the world is the fixed frame
         cont, new = [], []
         ext: list[tuple[PersonFrameInput, _PersonFrame]] = []
         for inp in people:
@@ -189,7 +191,9 @@ class CausalOptimizer:
         cam: FloatArray | None
         anyone = any(inp.visible for inp in people)
         vo_rot = vo if vo is not None and self.weights.lambda_vo > 0 else None
-        if not anyone and prev is not None and self.world_frame0 >= 0:
+        if fixed is not None:
+            cam = fixed.copy()
+        elif not anyone and prev is not None and self.world_frame0 >= 0:
             cam = last_cam  # nobody visible: hold (paper), turned by a measured rotation
             if vo_rot is not None and cam is not None and prev is not None:
                 cam = pose(project_to_so3(prev.cam_R @ vo_rot), prev.cam_t.copy())
@@ -204,7 +208,10 @@ class CausalOptimizer:
         done = list(cont)
         for inp in new:
             R0, p0 = own_frame_trajectory(inp.ego[None])
-            recompute = len(self.frames) < 2
+            recompute = len(self.frames) < 2 and fixed is None
+            if fixed is not None and not self.world_defined:  # the fixed frame is the world
+                self.world_defined = True
+                self.world_frame0 = index
             if cam is None or not self.world_defined:
                 R, p = R0[0], p0[0]
                 self.world_defined = True

@@ -119,6 +119,11 @@ class EnergyWeights:
     optimizer's ``camera_dof: rotation_only`` adds it to every frame): energy lambda_cam *
     cam_w_fixed_centre *
     fps^2 |c_t - c_{t-1}|^2 per frame (camera centre steps, metres)."""
+    lambda_abs: float = 1e6
+    """Weight of E_abs, the camera pose from a robot's TF (glamr_core.optimizer.evidence.
+    AbsolutePose): ``lambda_abs * e^T Sigma^-1 e`` per frame with that evidence (e: the pose
+    error, whitened by the evidence's covariance, so a one-sigma error costs lambda_abs). Only
+    frames with TF have the term. 0 ignores the poses' energy (they still place the world)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -141,6 +146,7 @@ class EnergyWeights:
             "lambda_vo",
             "vo_hold_weight",
             "cam_w_fixed_centre",
+            "lambda_abs",
         ):
             if getattr(self, name) < 0:
                 raise ConfigError(f"EnergyWeights.{name} must be >= 0, got {getattr(self, name)}")

@@ -32,7 +32,8 @@ in one batched call (see :func:`block_linearise`). Terms (the window: problem.Wi
   R_{cam t-1 <- cam t}, ``|6D(R_world_cam(t-1)^T R_world_cam(t)) - 6D(D_t)|^2``, Geman-McClure
   with scale ``vo_sigma`` (in a causal window with measurements, committed cameras keep their
   committed rotation, ``vo_hold_weight``); a held camera centre, ``fps^2 |c_t - c_{t-1}|^2``
-  (counted in E_cam).
+  (counted in E_cam); a camera pose from TF (AbsolutePose), E_abs ``lambda_abs e^T Sigma^-1 e``
+  (:func:`res_abs_pose`).
 """
 
 from __future__ import annotations
@@ -55,12 +56,17 @@ from glamr_core.geometry import (
     rotation_z,
 )
 from glamr_core.optimizer.config import EnergyWeights
-from glamr_core.optimizer.evidence import CameraEvidence, CentreHold, RelativeRotation
+from glamr_core.optimizer.evidence import (
+    AbsolutePose,
+    CameraEvidence,
+    CentreHold,
+    RelativeRotation,
+)
 from glamr_core.optimizer.problem import Window
 
 ResidualFn = Callable[..., Tensor]
 
-TERMS: tuple[str, ...] = ("2d", "traj", "reg", "cam", "pen", "gauge", "anchor", "vo")
+TERMS: tuple[str, ...] = ("2d", "traj", "reg", "cam", "pen", "gauge", "anchor", "vo", "abs")
 
 
 # --------------------------------------------------------------------------------------------
@@ -665,6 +671,70 @@ def _centre_hold_term(w: Window, found: list[tuple[int, CameraEvidence]], cfg: E
     zc = torch.zeros_like(tc)
     add("cam", res_cam_step, (True, True), torch.stack([zc, zc], 1), torch.stack([tc - 1, tc], 1),
         (), sc[:, None].expand(tc.numel(), 3))  # fmt: skip
+
+
+def _log_so3(R: Tensor) -> tuple[Tensor, Tensor]:
+    """Rotation vector phi (..., 3) of R (..., 3, 3) (angle < pi) and its angle (...)."""
+    c = ((R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1) / 2).clamp(-1.0, 1.0)
+    th = torch.acos(c)
+    v = torch.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                     R[..., 1, 0] - R[..., 0, 1]], -1)  # fmt: skip
+    small = th < 1e-6
+    ths = torch.where(small, torch.ones_like(th), th)
+    k = torch.where(small, 0.5 + th * th / 12, ths / (2 * torch.sin(ths)))
+    return k[..., None] * v, th
+
+
+def res_abs_pose(Rs: Tensor, ts: Tensor, A: Tensor, a: Tensor, L: Tensor) -> Tensor:
+    """(..., 6): ``L e`` with ``e = (c - a, log(R A^T))`` (E_abs; A (..., 3, 3), a (..., 3) the
+    TF camera pose, L (..., 6, 6) the square-root information of AbsolutePose). Slot: camera."""
+    phi, _ = _log_so3(Rs[..., 0, :, :] @ _T(A))
+    e = torch.cat([ts[..., 0, :] - a, phi], -1)
+    return _mv(L, e)
+
+
+def jac_abs_pose(Rs: Tensor, ts: Tensor, A: Tensor, a: Tensor, L: Tensor
+                 ) -> tuple[Tensor, Tensor]:  # fmt: skip
+    """Analytic residual (n, 6) and Jacobian (n, 6, 6) of :func:`res_abs_pose`. With X = R A^T,
+    R exp([d]x) A^T = X exp([A d]x), so d log(X) / d d = Jr^-1(phi) A (Jr: the right Jacobian
+    of SO(3)); the translation part is the identity."""
+    phi, th = _log_so3(Rs[:, 0] @ _T(A))
+    e = torch.cat([ts[:, 0] - a, phi], -1)
+    K = _skew(phi)
+    small = th < 1e-4
+    ts_ = torch.where(small, torch.ones_like(th), th)
+    b = torch.where(small, 1.0 / 12 + th * th / 720,
+                    1 / ts_**2 - (1 + torch.cos(ts_)) / (2 * ts_ * torch.sin(ts_)))  # fmt: skip
+    eye = torch.eye(3, dtype=Rs.dtype)
+    Jr_inv = eye + 0.5 * K + b[:, None, None] * (K @ K)
+    Je = torch.zeros(Rs.shape[0], 6, 6, dtype=Rs.dtype)
+    Je[:, 0:3, 3:6] = eye
+    Je[:, 3:6, 0:3] = Jr_inv @ A
+    return _mv(L, e), L @ Je
+
+
+ANALYTIC[res_abs_pose] = jac_abs_pose
+
+
+@evidence_term(AbsolutePose)
+def _absolute_pose_term(w: Window, found: list[tuple[int, CameraEvidence]], cfg: EnergyWeights,
+                        add: AddBlock, free: Tensor) -> None:  # fmt: skip
+    """E_abs: ``lambda_abs e^T Sigma^-1 e`` at each free frame with a TF camera pose."""
+    if cfg.lambda_abs <= 0:
+        return
+    keep = [(t, e) for t, e in found if bool(free[t])]
+    if not keep:
+        return
+    dt = w.cam_R.dtype
+    tt = torch.tensor([t for t, _ in keep], dtype=torch.long)
+    T = np.stack([np.asarray(e.T_fixed_camera, np.float64)  # type: ignore[attr-defined]
+                  for _, e in keep])  # fmt: skip
+    L = np.stack([e.sqrt_information() for _, e in keep])  # type: ignore[attr-defined]
+    A = torch.from_numpy(T[:, :3, :3].copy()).to(dt)
+    a = torch.from_numpy(T[:, :3, 3].copy()).to(dt)
+    add("abs", res_abs_pose, (True,), torch.zeros_like(tt)[:, None], tt[:, None],
+        (A, a, torch.from_numpy(L).to(dt)),
+        torch.full((tt.numel(), 6), math.sqrt(cfg.lambda_abs), dtype=dt))  # fmt: skip
 
 
 def build_blocks(

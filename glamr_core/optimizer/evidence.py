@@ -7,6 +7,8 @@ frozen dataclass; its energy term is registered for its class in glamr_core.opti
 odometry, a gravity direction from an IMU) is one class here plus one term there; the
 smoother, the batch solver and the stage objects pass the items through unchanged.
 
+:class:`AbsolutePose` (a camera pose from TF) makes the fixed frame stage IV's world.
+
 Items that relate a frame to the previous one (:class:`RelativeRotation`, :class:`CentreHold`)
 are ignored at the first frame of a window or sequence (there is no previous frame to tie to).
 """
@@ -58,6 +60,45 @@ class CentreHold(CameraEvidence):
     """Multiplier of EnergyWeights.cam_w_fixed_centre for this frame."""
 
 
+@dataclass(frozen=True)
+class AbsolutePose(CameraEvidence):
+    """The camera's pose in a fixed frame (a robot's TF: odometry, joint states), with a stated
+    trust. Stage IV's world is then that frame (z up, REP-105 ``odom`` / ``map``): the camera
+    starts at this pose, people are placed through it, and no gauge is needed. Energy (E_abs,
+    ``EnergyWeights.lambda_abs``): ``lambda_abs * e^T Sigma^-1 e`` with ``e = (c - c_meas,
+    log(R R_meas^T))``, the rotation error as a rotation vector about the *fixed* frame's axes
+    (so a yaw sigma is about gravity), the order of geometry_msgs/PoseWithCovariance (x, y, z,
+    rotation about x, y, z)."""
+
+    T_fixed_camera: FloatArray
+    """(4, 4) camera pose in the fixed frame (OpenCV camera axes, as stage IV's cameras)."""
+    covariance: FloatArray
+    """(6, 6) symmetric positive definite covariance of e (m^2, rad^2)."""
+
+    def __post_init__(self) -> None:
+        T = np.asarray(self.T_fixed_camera, np.float64)
+        C = np.asarray(self.covariance, np.float64)
+        if T.shape != (4, 4) or not np.isfinite(T).all():
+            raise InputDataError(f"AbsolutePose needs a finite (4, 4) pose, got {T.shape}")
+        if C.shape != (6, 6) or not np.isfinite(C).all() or not np.allclose(C, C.T):
+            raise InputDataError("AbsolutePose needs a finite symmetric (6, 6) covariance")
+        if np.linalg.eigvalsh(C).min() <= 0:
+            raise InputDataError("AbsolutePose covariance must be positive definite")
+
+    @staticmethod
+    def from_sigmas(T_fixed_camera: FloatArray, translation_m: float, roll_pitch_rad: float,
+                    yaw_rad: float) -> AbsolutePose:  # fmt: skip
+        """Independent errors: ``translation_m`` per axis, ``roll_pitch_rad`` about the fixed
+        x and y axes (an IMU-backed tilt), ``yaw_rad`` about the fixed z (odometry heading)."""
+        s = [translation_m] * 3 + [roll_pitch_rad, roll_pitch_rad, yaw_rad]
+        return AbsolutePose(np.asarray(T_fixed_camera, np.float64), np.diag(np.square(s)))
+
+    def sqrt_information(self) -> FloatArray:
+        """(6, 6) upper-triangular L with L^T L = Sigma^-1 (residual L e)."""
+        info = np.linalg.inv(np.asarray(self.covariance, np.float64))
+        return np.asarray(np.linalg.cholesky(0.5 * (info + info.T)).T)
+
+
 FrameEvidence = tuple[CameraEvidence, ...]
 """One frame's camera evidence."""
 
@@ -71,6 +112,12 @@ def relative_rotation(items: Sequence[CameraEvidence]) -> FloatArray | None:
     """The measured rotation R_{cam t-1 <- cam t} of a frame, or None."""
     e = find(items, RelativeRotation)
     return None if e is None else np.asarray(e.rotation, np.float64)  # type: ignore[attr-defined]
+
+
+def absolute_pose(items: Sequence[CameraEvidence]) -> FloatArray | None:
+    """The camera pose (4, 4) a frame's evidence gives in the fixed frame, or None."""
+    e = find(items, AbsolutePose)
+    return None if e is None else np.asarray(e.T_fixed_camera, np.float64)  # type: ignore[attr-defined]
 
 
 def holds_centre(items: Sequence[CameraEvidence]) -> bool:

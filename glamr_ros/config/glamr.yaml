@@ -360,14 +360,14 @@ optimizer:
       # before the window are frozen and couple to it.
       window: 45
       # Weight of the prior pulling a committed frame that is still inside the window towards its
-      # committed camera / root (6D rotation and metres, squared). 0 by default: measured on the
-      # synthetic scene, any stiffness re-introduces the drift of freezing (docs/optimizer.md),
-      # and it does not reduce the frame-to-frame jumps of the committed stream.
+      # committed camera / root (6D rotation and metres, squared). 0 by default: any stiffness re-
+      # introduces the drift of freezing, and it does not reduce the frame-to-frame jumps of the
+      # committed stream (docs/optimizer.md, "Why the defaults").
       anchor_weight: 0.0
       # Replaces EnergyWeights.reg_hidden_factor in the causal windows. 1 (the paper's uniform
       # E_reg): the window commits frames of a gap before the gap's end is observed, so a cheap
       # path there only lets the last ``lag`` frames of the gap kink when the person reappears
-      # (validation draws of suite v2: mean causal G-MPJPE 835 mm with 1, 900 mm with 0.03).
+      # (docs/optimizer.md, "Why the defaults").
       reg_hidden_factor: 1.0
       solver:
         # "lm" = Levenberg-Marquardt / IRLS on the banded normal equations (default); "adam" = the
@@ -387,9 +387,9 @@ optimizer:
         # the start of a solve.
         pen_gate_m: 1.5
         # Threads the BLAS library (OpenBLAS under numpy / scipy) may use during a solve; None
-        # leaves the library's setting. 1 by default: measured on the shared 2-core machine, the
-        # threaded banded Cholesky of a 4-person window (1350 unknowns) took 0.5-2.7 s per call
-        # under load against 1-2 ms on one thread. (-1: none)
+        # leaves the library's setting. 1 by default: threaded BLAS on these small banded systems
+        # is orders of magnitude slower under load (docs/optimizer.md, "Why the defaults"). (-1:
+        # none)
         blas_threads: 1
     weights:
       # Weight of the robust 2D reprojection term E_2D (pixels^2 after the kernel).
@@ -407,8 +407,8 @@ optimizer:
       # E_traj translation weight w_t (paper: 0, camera-frame depth from HMR is too noisy).
       traj_w_trans: 0.0
       # Geman-McClure scale on each E_traj residual component (6D units); None = plain least
-      # squares (the paper). 0.5 (about 30 deg) downweights stage I's front/back orientation
-      # flips: measured on orbit_1p (15 s, oracle stage III) G-MPJPE 517 -> 169 mm. (-1: none)
+      # squares (the paper). 0.5 (about 30 deg) downweights stage I's front/back orientation flips
+      # (docs/optimizer.md, "Why the defaults"). (-1: none)
       traj_sigma: 0.5
       # E_reg weights for (dx, dy, z, dphi, eta); the residuals are scaled by ``fps_scale``.
       w_psi: [3.0, 10.0, 10000.0, 5.0, 10000.0]
@@ -417,14 +417,13 @@ optimizer:
       # low weight lets the observations at both ends of the gap bend it (1 = the paper). The
       # causal smoother uses its own value (CausalConfig.reg_hidden_factor): it commits a gap's
       # frames before the gap's end is seen. Chosen on validation draws of suite v2
-      # (docs/optimizer.md "Session 4").
+      # (docs/optimizer.md, "Why the defaults").
       reg_hidden_factor: 0.03
       # Frames over which the hidden-frame E_reg weight falls from 1 to ``reg_hidden_factor`` with
       # the distance d to the person's nearest visible frame in the window: ``f + (1 - f) exp(-d /
       # ramp)`` (the invented motion is surer near the observations). 0 = a step: every hidden
-      # frame weighs ``reg_hidden_factor`` (the default: on the validation draws, batch G-MPJPE
-      # seed 7 / 8 was 782 / 751 mm with the step, 908 / 652 with a 10-frame ramp, 967 / 702 with
-      # 30).
+      # frame weighs ``reg_hidden_factor`` (the default; ramps were worse on the validation draws:
+      # docs/optimizer.md, "Why the defaults").
       reg_hidden_ramp: 0.0
       # Egocentric residuals are multiplied by this (per-frame steps -> per-second), as in the
       # reference code.
@@ -445,16 +444,14 @@ optimizer:
       cam_w_trans_vel: 0.0
       # Multiplier of the camera acceleration weights at frames where nobody is visible (< 1 lets
       # the camera re-lock with a bend inside an unobserved stretch instead of dragging the
-      # people). 1 since session 4: with the learned stage III, whose path through a long gap
-      # reads invented motion, a camera that stays smooth through the gap is the better guess
-      # (validation draws of suite v2, docs/optimizer.md "Session 4"). With the oracle stage III,
-      # 1e-4 was better (causal G-MPJPE orbit_1p 473 -> 177, pan_2p 679 -> 244 mm, 20 s).
+      # people). 1: with the learned stage III, whose path through a long gap reads invented
+      # motion, a camera that stays smooth through the gap is the better guess (docs/optimizer.md,
+      # "Why the defaults").
       cam_gap_factor: 1.0
       # First-difference penalty (times fps) on the camera at frames where nobody is visible: the
       # paper's "hold the last value when nobody is visible" as a prior, so that a gap without
-      # observations does not extrapolate the camera at constant velocity. 0 by default: measured
-      # on pan_2p (a 4 s stretch with nobody visible while the camera pans) weight 1 raised the
-      # batch G-MPJPE from 250 to 870 mm; the true camera keeps moving.
+      # observations does not extrapolate the camera at constant velocity. 0 by default: a real
+      # camera keeps moving while nobody is visible (docs/optimizer.md, "Why the defaults").
       cam_w_hold: 0.0
       # Geman-McClure scale in pixels for E_2D (reference code: 100).
       kp_sigma: 100.0
@@ -470,11 +467,10 @@ optimizer:
       # motion): ``|6D(R_world_cam(t-1)^T R_world_cam(t)) - 6D(D_t)|^2`` per frame with a measured
       # background rotation D_t (glamr_core.types.CameraDelta, stage I's
       # glamr_core.perception.camera_motion). On whenever frames carry measurements (image input);
-      # observation-level input has none, so the term is absent there. 0 disables it. Measured on
-      # the demo bag (causal, in process, with ``vo_hold_weight`` equal): 1e9 -> 1.9 deg median
-      # camera rotation error, 1e10 -> 0.24, 1e11 -> 0.03 (58 deg without the term): the people's
-      # 2D / trajectory terms pull the camera with forces that only a stiff term resists; the
-      # measurement itself is good to about 0.002 deg per frame there (docs/optimizer.md).
+      # observation-level input has none, so the term is absent there. 0 disables it. Stiff,
+      # because the people's 2D / trajectory terms pull the camera with forces that only a stiff
+      # term resists, and the measurement is far better than they are (docs/optimizer.md, "Why the
+      # defaults").
       lambda_vo: 10000000000.0
       # Geman-McClure scale on each E_vo residual component (6D units, about 2 deg): a wrong
       # measurement (a cut, a moving background) is downweighted; None = plain least squares. (-1:
@@ -489,6 +485,11 @@ optimizer:
       # optimizer's ``camera_dof: rotation_only`` adds it to every frame): energy lambda_cam *
       # cam_w_fixed_centre * fps^2 |c_t - c_{t-1}|^2 per frame (camera centre steps, metres).
       cam_w_fixed_centre: 1.0
+      # Weight of E_abs, the camera pose from a robot's TF (glamr_core.optimizer.evidence.
+      # AbsolutePose): ``lambda_abs * e^T Sigma^-1 e`` per frame with that evidence (e: the pose
+      # error, whitened by the evidence's covariance, so a one-sigma error costs lambda_abs). Only
+      # frames with TF have the term. 0 ignores the poses' energy (they still place the world).
+      lambda_abs: 1000000.0
     # Per-frame factor of an infilled person's confidence since their last observation.
     confidence_decay: 0.95
     # Scale each 2D keypoint's confidence by the reliability weight of its SMPL-derived point
@@ -516,9 +517,8 @@ optimizer:
       # start of a solve.
       pen_gate_m: 1.5
       # Threads the BLAS library (OpenBLAS under numpy / scipy) may use during a solve; None
-      # leaves the library's setting. 1 by default: measured on the shared 2-core machine, the
-      # threaded banded Cholesky of a 4-person window (1350 unknowns) took 0.5-2.7 s per call
-      # under load against 1-2 ms on one thread. (-1: none)
+      # leaves the library's setting. 1 by default: threaded BLAS on these small banded systems is
+      # orders of magnitude slower under load (docs/optimizer.md, "Why the defaults"). (-1: none)
       blas_threads: 1
     # Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper' (the
     # paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM from both,

@@ -1,0 +1,89 @@
+"""A robot's TF tree for test data: a true camera path as ``odom -> base_link`` (wheel odometry
+with a drift model) and a static ``base_link -> camera`` (``glamr make-bag --tf``, ``glamr
+make-synth --tf``).
+
+Drift model (dead reckoning with a scale error and a heading bias): the base's true motion is
+integrated step by step, each step's translation scaled by ``1 + scale_error`` and turned by the
+heading error accumulated so far, which grows at ``yaw_drift_deg_per_min``; the orientation
+carries the same heading error about the odom z axis. Roll and pitch stay exact (an IMU-backed
+tilt). The odom frame coincides with the true world at the first frame, so the TF camera can be
+compared with the truth directly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from glamr_core.errors import ConfigError
+
+FloatArray = npt.NDArray[np.float64]
+
+ODOM_FRAME = "odom"
+BASE_FRAME = "base_link"
+
+R_BASE_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+"""Rotation of an optical frame (z forward, x right, y down) in a body frame (x forward, y left,
+z up), REP-103."""
+
+
+@dataclass(frozen=True)
+class OdometryDrift:
+    """How the simulated odometry drifts."""
+
+    scale_error: float = 0.01
+    """Relative error of every translation step (0.01: the odometry reports 1 % more distance)."""
+    yaw_drift_deg_per_min: float = 3.0
+    """Heading error growth, degrees per minute (about the odom z axis)."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.scale_error) and self.scale_error > -1):
+            raise ConfigError(f"odometry scale_error must be > -1, got {self.scale_error}")
+        if not math.isfinite(self.yaw_drift_deg_per_min):
+            raise ConfigError("odometry yaw_drift_deg_per_min must be finite")
+
+
+def base_to_camera(height_m: float = 1.2) -> FloatArray:
+    """Static (4, 4) T_base_camera: an optical frame ``height_m`` above base_link, looking along
+    base x (REP-103)."""
+    T = np.eye(4)
+    T[:3, :3] = R_BASE_OPTICAL
+    T[2, 3] = height_m
+    return T
+
+
+def _rz(a: FloatArray) -> FloatArray:
+    c, s = np.cos(a), np.sin(a)
+    out = np.zeros((*a.shape, 3, 3))
+    out[..., 0, 0], out[..., 0, 1], out[..., 1, 0], out[..., 1, 1] = c, -s, s, c
+    out[..., 2, 2] = 1.0
+    return out
+
+
+def drifted_odometry(T_world_base: FloatArray, stamps_ns: FloatArray, drift: OdometryDrift
+                     ) -> FloatArray:  # fmt: skip
+    """(T, 4, 4) T_odom_base of the drift model (module docstring) for the true (T, 4, 4)
+    T_world_base at ``stamps_ns`` (T,)."""
+    T_wb = np.asarray(T_world_base, np.float64)
+    t_s = (np.asarray(stamps_ns, np.int64) - int(stamps_ns[0])) / 1e9
+    yaw = np.deg2rad(drift.yaw_drift_deg_per_min) * t_s / 60.0
+    steps = np.diff(T_wb[:, :3, 3], axis=0) * (1.0 + drift.scale_error)
+    turned = np.einsum("tij,tj->ti", _rz(yaw[:-1]), steps)
+    out = np.zeros_like(T_wb)
+    out[:, 3, 3] = 1.0
+    out[:, :3, :3] = _rz(yaw) @ T_wb[:, :3, :3]
+    out[:, :3, 3] = T_wb[0, :3, 3] + np.concatenate([np.zeros((1, 3)), np.cumsum(turned, 0)])
+    return out
+
+
+def robot_tf(T_world_cam: FloatArray, stamps_ns: FloatArray, drift: OdometryDrift,
+             T_base_cam: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """(T_odom_base (T, 4, 4), T_base_cam (4, 4)) of a true camera path T_world_cam (T, 4, 4):
+    the base is the camera moved back by the static mount (``base_to_camera()`` by default)."""
+    T_bc = base_to_camera() if T_base_cam is None else np.asarray(T_base_cam, np.float64)
+    T_cb = np.linalg.inv(T_bc)
+    T_wb = np.asarray(T_world_cam, np.float64) @ T_cb
+    return drifted_odometry(T_wb, stamps_ns, drift), T_bc
