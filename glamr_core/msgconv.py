@@ -25,6 +25,7 @@ import numpy.typing as npt
 from glamr_core import geometry as geo
 from glamr_core.errors import InputDataError
 from glamr_core.keypoints import OPENPOSE18_NAMES, keypoint_names
+from glamr_core.tf_buffer import TfBuffer
 from glamr_core.types import (
     NUM_BETAS,
     SMPL_PARENTS,
@@ -543,6 +544,30 @@ def transform_stamped_msg(
     )  # fmt: skip
 
 
+def feed_tf(buffer: TfBuffer, msg: Any, static: bool = False,
+            skip_children: frozenset[str] | set[str] = frozenset()) -> int:  # fmt: skip
+    """Add every transform of a tf2_msgs/TFMessage (rclpy or rosbags) to a
+    glamr_core.tf_buffer.TfBuffer, except those whose child frame is in ``skip_children`` (a
+    node's own outputs). Returns how many were added; raises MessageConversionError naming the
+    first malformed one (the others are still added)."""
+    n, bad = 0, None
+    for ts in msg.transforms:
+        child = str(ts.child_frame_id)
+        if child in skip_children:
+            continue
+        tr, q = ts.transform.translation, ts.transform.rotation
+        try:
+            buffer.set_transform(str(ts.header.frame_id), child, stamp_ns_of(ts),
+                                 np.array([tr.x, tr.y, tr.z]), np.array([q.x, q.y, q.z, q.w]),
+                                 static)  # fmt: skip
+            n += 1
+        except InputDataError as err:
+            bad = bad or err
+    if bad is not None:
+        raise MessageConversionError(f"TFMessage: {bad}") from bad
+    return n
+
+
 def rep155_id(track_id: str) -> str:
     """The id under which a person appears in REP-155 topics (/humans/bodies/<id>/...): the
     track id if it is a valid ROS name token, else with invalid characters replaced by '_' and
@@ -572,12 +597,14 @@ def body_frame_pose(h: HumanPose) -> FloatArray:
 
 
 def tf_message(
-    frame: FrameWorldPoses, world_frame: str = "world", camera_frame: str = "camera",
+    frame: FrameWorldPoses, world_frame: str = "world", camera_frame: str | None = "camera",
     make: MessageFactory = ROSBAGS,
 ) -> Any:  # fmt: skip
-    """tf2_msgs/TFMessage with world -> camera (T_world_cam) and world -> body_<id> per person."""
-    tfs = [transform_stamped_msg(frame.T_world_cam, frame.stamp_ns, world_frame, camera_frame,
-                                 make)]  # fmt: skip
+    """tf2_msgs/TFMessage with world -> camera (T_world_cam; not when ``camera_frame`` is None:
+    a robot's camera already has a parent, REP-105) and world -> body_<id> per person."""
+    tfs = [] if camera_frame is None else [
+        transform_stamped_msg(frame.T_world_cam, frame.stamp_ns, world_frame, camera_frame, make)
+    ]  # fmt: skip
     for h in frame.humans:
         tfs.append(transform_stamped_msg(body_frame_pose(h), frame.stamp_ns, world_frame,
                                          body_frame_id(h.track_id), make))  # fmt: skip

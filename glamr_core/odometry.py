@@ -13,7 +13,9 @@ compared with the truth directly.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -21,6 +23,7 @@ import numpy.typing as npt
 from glamr_core.errors import ConfigError
 
 FloatArray = npt.NDArray[np.float64]
+Stamps = Sequence[int] | npt.NDArray[np.int64]
 
 ODOM_FRAME = "odom"
 BASE_FRAME = "base_link"
@@ -63,7 +66,7 @@ def _rz(a: FloatArray) -> FloatArray:
     return out
 
 
-def drifted_odometry(T_world_base: FloatArray, stamps_ns: FloatArray, drift: OdometryDrift
+def drifted_odometry(T_world_base: FloatArray, stamps_ns: Stamps, drift: OdometryDrift
                      ) -> FloatArray:  # fmt: skip
     """(T, 4, 4) T_odom_base of the drift model (module docstring) for the true (T, 4, 4)
     T_world_base at ``stamps_ns`` (T,)."""
@@ -79,7 +82,7 @@ def drifted_odometry(T_world_base: FloatArray, stamps_ns: FloatArray, drift: Odo
     return out
 
 
-def robot_tf(T_world_cam: FloatArray, stamps_ns: FloatArray, drift: OdometryDrift,
+def robot_tf(T_world_cam: FloatArray, stamps_ns: Stamps, drift: OdometryDrift,
              T_base_cam: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:  # fmt: skip
     """(T_odom_base (T, 4, 4), T_base_cam (4, 4)) of a true camera path T_world_cam (T, 4, 4):
     the base is the camera moved back by the static mount (``base_to_camera()`` by default)."""
@@ -87,3 +90,73 @@ def robot_tf(T_world_cam: FloatArray, stamps_ns: FloatArray, drift: OdometryDrif
     T_cb = np.linalg.inv(T_bc)
     T_wb = np.asarray(T_world_cam, np.float64) @ T_cb
     return drifted_odometry(T_wb, stamps_ns, drift), T_bc
+
+
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
+T_TF = "tf2_msgs/msg/TFMessage"
+
+
+class RobotTfWriter:
+    """Writes a robot's TF for a true camera path into a bag being written
+    (glamr_core.bagio.BagWriter): ``/tf_static`` base_link -> ``camera_frame`` once, before the
+    first frame, and ``/tf`` odom -> base_link (:func:`robot_tf`, drifting) per frame; call
+    :meth:`write` for frame k before the frame's own messages."""
+
+    def __init__(self, bag: Any, T_world_cam: FloatArray, stamps_ns: Stamps,
+                 drift: OdometryDrift, camera_frame: str,
+                 T_base_cam: FloatArray | None = None) -> None:  # fmt: skip
+        from glamr_core import msgconv
+
+        self._mc = msgconv
+        self.bag = bag
+        self.stamps = [int(s) for s in stamps_ns]
+        self.T_odom_base, self.T_base_cam = robot_tf(T_world_cam, self.stamps, drift, T_base_cam)
+        self.camera_frame = camera_frame
+        bag.add_topic(TF_STATIC_TOPIC, T_TF)
+        bag.add_topic(TF_TOPIC, T_TF)
+
+    def _msg(self, T: FloatArray, stamp: int, parent: str, child: str) -> Any:
+        ts = self._mc.transform_stamped_msg(T, stamp, parent, child)
+        return self._mc.ROSBAGS(T_TF, transforms=[ts])
+
+    def write(self, k: int) -> None:
+        s = self.stamps[k]
+        if k == 0:
+            mount = self._msg(self.T_base_cam, s, BASE_FRAME, self.camera_frame)
+            self.bag.write_msg(TF_STATIC_TOPIC, s, mount)
+        self.bag.write_msg(TF_TOPIC, s, self._msg(self.T_odom_base[k], s, ODOM_FRAME, BASE_FRAME))
+
+
+def tf_buffer_from_bag(bag: Any) -> Any:
+    """A glamr_core.tf_buffer.TfBuffer (no pruning) of every /tf and /tf_static message of an
+    open glamr_core.bagio.BagReader (empty when the bag has neither)."""
+    from glamr_core import msgconv
+    from glamr_core.tf_buffer import TfBuffer
+
+    buf = TfBuffer(cache_s=1e9)
+    topics = [t for t in (TF_STATIC_TOPIC, TF_TOPIC) if t in bag.topics]
+    for m in bag.messages(topics) if topics else []:
+        msgconv.feed_tf(buf, bag.deserialize(m), static=m.topic == TF_STATIC_TOPIC)
+    return buf
+
+
+def tf_camera_evidence(bag: Any, stamps_ns: Sequence[int], camera_frame: str,
+                       fixed_frame: str = ODOM_FRAME, sigmas: tuple[float, float, float] = (
+                           0.1, math.radians(1.0), math.radians(2.0))
+                       ) -> dict[int, tuple[Any, ...]]:  # fmt: skip
+    """Per stamp, the camera pose from a bag's TF as stage IV evidence (AbsolutePose with
+    ``sigmas`` = translation m, roll / pitch rad, yaw rad), what the optimizer node builds from
+    /tf live; stamps TF does not cover are left out (empty when the bag has no TF)."""
+    from glamr_core.optimizer.evidence import AbsolutePose
+    from glamr_core.tf_buffer import TfLookupError
+
+    buf = tf_buffer_from_bag(bag)
+    out: dict[int, tuple[Any, ...]] = {}
+    for s in stamps_ns:
+        try:
+            T = buf.lookup(fixed_frame, camera_frame, int(s))
+        except TfLookupError:
+            continue
+        out[int(s)] = (AbsolutePose.from_sigmas(T, *sigmas),)
+    return out

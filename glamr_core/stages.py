@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -769,11 +769,15 @@ class StreamingChain:
     ``trajectory_source``: stage III from this source instead of ``traj_pred.method`` (an
     oracle, for measuring stage IV alone). ``cpu_s``: CPU seconds spent in each stage (this
     thread's CPU time, so waiting for a core is not counted; torch runs on one thread here).
+    ``camera_evidence``: more stage IV camera evidence per frame stamp (e.g. the camera from a
+    robot's TF, glamr_core.odometry.tf_camera_evidence), as the optimizer node adds from /tf.
     """
 
     def __init__(self, config: GlamrConfig | None = None, message_precision: bool = False,
                  trajectory_source: TrajectorySource | None = None,
-                 body_model: BodyModel | None = None) -> None:  # fmt: skip
+                 body_model: BodyModel | None = None,
+                 camera_evidence: Mapping[int, Sequence[CameraEvidence]] | None = None,
+                 ) -> None:  # fmt: skip
         self.config = config or GlamrConfig()
         self.message_precision = message_precision
         bm = body_model or BodyModel.default(dtype=_f64())
@@ -782,6 +786,7 @@ class StreamingChain:
         self.stage4 = OptimizerStage(self.config.optimizer, bm)
         self.cpu_s = {"stage2": 0.0, "stage3": 0.0, "stage4": 0.0}
         self._deltas: dict[int, CameraDelta] = {}  # stage I's measured rotations by stamp
+        self._extra = camera_evidence or {}
 
     def _m(self, f: FrameBodyMotion) -> FrameBodyMotion:
         if not self.message_precision:
@@ -822,6 +827,7 @@ class StreamingChain:
         out: list[FrameWorldPoses] = []
         for t in trs:
             ev = measured_rotation(self._deltas.pop(t.stamp_ns, None))
+            ev += tuple(self._extra.get(t.stamp_ns, ()))
             out.extend(self.stage4.step(self._t(t), ev))
         self.cpu_s["stage4"] += time.thread_time() - t0
         return out
@@ -871,14 +877,18 @@ class StreamingChain:
 # --------------------------------------------------------------------------------------------
 
 
-def camera_evidence_series(frames: list[FrameObservations], stage4: OptimizerStage
+def camera_evidence_series(frames: list[FrameObservations], stage4: OptimizerStage,
+                           extra: Mapping[int, Sequence[CameraEvidence]] | None = None,
                            ) -> list[FrameEvidence]:  # fmt: skip
     """Per frame, the camera evidence of the batch reference, as the streaming stage IV makes
     it (:meth:`OptimizerStage.frame_evidence`): stage I's measured rotation where it is relative
-    to the previous frame, a held centre with ``camera_dof: rotation_only``."""
+    to the previous frame, a held centre with ``camera_dof: rotation_only``, plus ``extra``'s
+    items of the frame's stamp (StreamingChain's ``camera_evidence``)."""
     out = []
+    extra = extra or {}
     for f in frames:
-        out.append(stage4.frame_evidence(measured_rotation(f.camera_delta)))
+        given = measured_rotation(f.camera_delta) + tuple(extra.get(f.stamp_ns, ()))
+        out.append(stage4.frame_evidence(given))
         stage4._last_stamp = f.stamp_ns
     return out
 
@@ -923,14 +933,16 @@ class BatchResult:
 
 def run_batch(frames: list[FrameObservations], config: GlamrConfig | None = None,
               trajectory_source: TrajectorySource | None = None,
-              body_model: BodyModel | None = None) -> BatchResult:  # fmt: skip
+              body_model: BodyModel | None = None,
+              camera_evidence: Mapping[int, Sequence[CameraEvidence]] | None = None,
+              ) -> BatchResult:  # fmt: skip
     """The non-causal reference over a whole observation stream, with the same stage objects
     and configuration as the streaming chain: each person's track (:func:`batch_tracks`) is
     infilled at once (:meth:`InfillerStage.infill_track`), its trajectory predicted at once
     (:meth:`TrajectoryStage.predict_track`: the bidirectional net), then stage IV solves the
     whole sequence (glamr_core.optimizer.batch.solve_batch with ``optimizer.batch_solver`` /
     ``batch_init``). Outputs are made as the streaming stage IV makes them
-    (:meth:`OptimizerStage.human`)."""
+    (:meth:`OptimizerStage.human`). ``camera_evidence``: as :class:`StreamingChain`'s."""
     from glamr_core.optimizer.batch import SequenceInput, solve_batch
     from glamr_core.optimizer.problem import PersonSeries
 
@@ -960,7 +972,7 @@ def run_batch(frames: list[FrameObservations], config: GlamrConfig | None = None
         ))  # fmt: skip
         payloads.append(inputs)
     seq = SequenceInput(frames[0].intrinsics, len(frames), persons,
-                        camera_evidence_series(frames, stage4))  # fmt: skip
+                        camera_evidence_series(frames, stage4, camera_evidence))  # fmt: skip
     oc = cfg.optimizer
     sol = solve_batch(seq, oc.weights, oc.batch_solver, init=oc.batch_init, causal=oc.causal)
     out = [FrameWorldPoses(f.stamp_ns, f.frame_index, True, sol.T_world_cam[t].copy(), [])

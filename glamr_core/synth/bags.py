@@ -27,6 +27,7 @@ import numpy as np
 from glamr_core import msgconv
 from glamr_core.bagio import BagReader, BagWriter
 from glamr_core.errors import BagError
+from glamr_core.odometry import OdometryDrift, RobotTfWriter
 from glamr_core.synth.scene import STAMP_BASE_NS, SynthSequence
 from glamr_core.types import CameraIntrinsics, FrameObservations, FrameWorldPoses
 
@@ -62,8 +63,12 @@ def sequence_info(seq: SynthSequence) -> dict[str, Any]:
     }
 
 
-def write_sequence_bag(seq: SynthSequence, path: str | Path) -> Path:
-    """Write ``seq`` as a bag directory at ``path`` (must not exist). Returns the path."""
+def write_sequence_bag(seq: SynthSequence, path: str | Path, tf: OdometryDrift | None = None
+                       ) -> Path:  # fmt: skip
+    """Write ``seq`` as a bag directory at ``path`` (must not exist). Returns the path.
+
+    ``tf``: also a robot's TF of the true camera (glamr_core.odometry.RobotTfWriter: /tf odom
+    -> base_link with this drift, /tf_static base_link -> ``camera``)."""
     path = Path(path)
     gt = seq.ground_truth_frames()
     cam_msgs = msgconv.pose_stamped_msgs(seq.T_world_cam, [int(s) for s in seq.stamps_ns],
@@ -74,13 +79,21 @@ def write_sequence_bag(seq: SynthSequence, path: str | Path) -> Path:
         bag.add_topic(TOPIC_OBSERVATIONS, msgconv.T_OBSERVATIONS)
         bag.add_topic(TOPIC_GT_HUMANS, msgconv.T_HUMANS)
         bag.add_topic(TOPIC_GT_CAMERA, msgconv.T_POSE_STAMPED)
-        info = json.dumps(sequence_info(seq), sort_keys=True)
+        robot = None if tf is None else RobotTfWriter(
+            bag, seq.T_world_cam, seq.stamps_ns, tf, CAMERA_FRAME)  # fmt: skip
+        meta = sequence_info(seq)
+        if tf is not None:
+            meta["robot_tf"] = {"scale_error": tf.scale_error,
+                                "yaw_drift_deg_per_min": tf.yaw_drift_deg_per_min}  # fmt: skip
+        info = json.dumps(meta, sort_keys=True)
         bag.write_msg(
             TOPIC_GT_INFO, STAMP_BASE_NS, msgconv.ROSBAGS("std_msgs/msg/String", data=info)
         )
         for t in range(seq.num_frames):
             obs = seq.observations[t]
             stamp = int(obs.stamp_ns)
+            if robot is not None:
+                robot.write(t)
             bag.write_msg(TOPIC_CAMERA_INFO, stamp,
                           msgconv.camera_info_msg(seq.intrinsics, stamp, CAMERA_FRAME))  # fmt: skip
             bag.write_msg(TOPIC_OBSERVATIONS, stamp,

@@ -34,6 +34,7 @@ from glamr_core.corpus import (
 )
 from glamr_core.corpus import MotionClip as CorpusClip
 from glamr_core.errors import ConfigError, InputDataError
+from glamr_core.odometry import OdometryDrift
 from glamr_core.synth.bags import write_sequence_bag
 from glamr_core.synth.bodyfns import joints_fn
 from glamr_core.synth.camera import CameraPathConfig
@@ -179,10 +180,13 @@ def build_suite(
     force: bool = False,
     log: Callable[[str], None] = print,
     version: str = SUITE_VERSION,
+    tf: OdometryDrift | None = None,
 ) -> list[Path]:
     """Generate the suite's bags into ``out_dir`` (one bag folder per sequence) plus
     ``suite.json`` (version, seed, sequences, statistics). Existing bags are kept unless
-    ``force`` (their ``suite.json`` must name the same version). Returns the bag paths."""
+    ``force`` (their ``suite.json`` must name the same version). ``tf``: the bags also hold a
+    robot's TF with this odometry drift (glamr_core.synth.bags.write_sequence_bag). Returns the
+    bag paths."""
     _check_version(version)
     specs = list(suite_specs(version=version) if specs is None else specs)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -206,14 +210,18 @@ def build_suite(
                 shutil.rmtree(bag)
             t0 = time.perf_counter()
             seq = generate(spec, pool, version)
-            write_sequence_bag(seq, bag)
+            write_sequence_bag(seq, bag, tf)
             vis = [float(p.detected.mean()) for p in seq.people]
             rates = ", ".join(f"{v:.0%}" for v in vis)
             log(f"  {spec.name}: {seq.num_frames} frames, {len(seq.people)} people, "
                 f"detected {rates} ({time.perf_counter() - t0:.1f} s)")  # fmt: skip
         paths.append(bag)
         entries.append({"name": spec.name, "spec": spec.to_dict()})
-    index = {"suite_version": version, "pool": pool.source, "sequences": entries}
+    index: dict[str, Any] = {"suite_version": version, "pool": pool.source,
+                             "sequences": entries}  # fmt: skip
+    if tf is not None:
+        index["robot_tf"] = {"scale_error": tf.scale_error,
+                             "yaw_drift_deg_per_min": tf.yaw_drift_deg_per_min}  # fmt: skip
     index_path.write_text(json.dumps(index, indent=1, sort_keys=True))
     return paths
 

@@ -350,6 +350,23 @@ optimizer:
     publish_markers: true
     # Publish /humans/bodies/tracked, /humans/bodies/<id>/roi and /skeleton2d (REP-155).
     publish_rep155: true
+    # Use the robot's /tf and /tf_static as camera evidence (AbsolutePose, E_abs): when they
+    # connect ``fixed_frame`` to the images' frame_id at the first frame, every output is in
+    # ``fixed_frame`` and the camera's own TF is not republished (REP-105); otherwise the outputs
+    # are in ``world_frame`` as without TF.
+    use_tf: true
+    # The robot's fixed frame (REP-105: odom, or map with localisation; z up, the floor at z = 0)
+    # that TF connects to the camera.
+    fixed_frame: odom
+    # Trust in the TF camera position: standard deviation per axis, metres.
+    tf_sigma_translation: 0.1
+    # Trust in the TF camera tilt (an IMU-backed roll / pitch): standard deviation, degrees.
+    tf_sigma_roll_pitch_deg: 1.0
+    # Trust in the TF camera heading (odometry yaw drifts): standard deviation, degrees.
+    tf_sigma_yaw_deg: 2.0
+    # Seconds stage IV waits for TF covering a frame's stamp when another node publishes /tf
+    # (offline; live waits at most 0.1 s).
+    tf_wait: 2.0
     # --- optimizer (GlamrConfig.optimizer)
     causal:
       # L: a frame is committed once frames up to t + L have been seen.

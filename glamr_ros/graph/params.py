@@ -113,6 +113,30 @@ class OptimizerNodeConfig:
     """Publish /glamr/markers (skeleton MarkerArray)."""
     publish_rep155: bool = True
     """Publish /humans/bodies/tracked, /humans/bodies/<id>/roi and /skeleton2d (REP-155)."""
+    use_tf: bool = True
+    """Use the robot's /tf and /tf_static as camera evidence (AbsolutePose, E_abs): when they
+    connect ``fixed_frame`` to the images' frame_id at the first frame, every output is in
+    ``fixed_frame`` and the camera's own TF is not republished (REP-105); otherwise the outputs
+    are in ``world_frame`` as without TF."""
+    fixed_frame: str = "odom"
+    """The robot's fixed frame (REP-105: odom, or map with localisation; z up, the floor at
+    z = 0) that TF connects to the camera."""
+    tf_sigma_translation: float = 0.1
+    """Trust in the TF camera position: standard deviation per axis, metres."""
+    tf_sigma_roll_pitch_deg: float = 1.0
+    """Trust in the TF camera tilt (an IMU-backed roll / pitch): standard deviation, degrees."""
+    tf_sigma_yaw_deg: float = 2.0
+    """Trust in the TF camera heading (odometry yaw drifts): standard deviation, degrees."""
+    tf_wait: float = 2.0
+    """Seconds stage IV waits for TF covering a frame's stamp when another node publishes /tf
+    (offline; live waits at most 0.1 s)."""
+
+    def __post_init__(self) -> None:
+        for name in ("tf_sigma_translation", "tf_sigma_roll_pitch_deg", "tf_sigma_yaw_deg"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"optimizer.{name} must be > 0, got {getattr(self, name)}")
+        if self.tf_wait < 0:
+            raise ConfigError(f"optimizer.tf_wait must be >= 0, got {self.tf_wait}")
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,14 @@ before the frame has passed stages II and III; offline, when the
 topic has a publisher and a frame's message is missing, the worker waits up to
 ``camera_motion_wait`` s for it (then the frame goes without). Observation-level runs have no
 publisher: no wait, no E_vo.
+
+/tf and /tf_static (``use_tf``, default on) fill a glamr_core.tf_buffer.TfBuffer. When it
+connects ``fixed_frame`` (default ``odom``) to the images' frame_id at the first frame, each
+frame's T_fixed_camera at the image stamp enters stage IV as AbsolutePose evidence (E_abs, the
+trust ``tf_sigma_*``), and every output (/humans/global_poses, body_<id> TF, markers, camera
+pose and path) is in ``fixed_frame``; the camera's own TF is then not republished (the robot
+owns that frame, REP-105). Frames whose TF is missing later go without (counted, ``tf_missing``
+on /diagnostics). Without TF the outputs are in ``world_frame`` as before.
 """
 
 from __future__ import annotations
@@ -43,7 +51,9 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from glamr_core import msgconv
+from glamr_core.optimizer.evidence import AbsolutePose, CameraEvidence
 from glamr_core.stages import OptimizerStage, measured_rotation
+from glamr_core.tf_buffer import TfBuffer, TfLookupError
 from glamr_core.types import (
     CameraDelta,
     CameraIntrinsics,
@@ -62,6 +72,8 @@ PATH_TOPIC = "/glamr/camera_path"
 MARKERS_TOPIC = "/glamr/markers"
 TRACKED_TOPIC = "/humans/bodies/tracked"
 CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
+TF_TOPIC = "/tf"
+TF_STATIC_TOPIC = "/tf_static"
 
 
 class OptimizerNode(StageNode):
@@ -102,11 +114,89 @@ class OptimizerNode(StageNode):
                                      lockstep.data_qos(self.common.qos_depth))  # fmt: skip
             if self._ready is not None:
                 self._ready.declare()  # the start-up handshake covers the new subscription
+        self._init_tf(v)
         self.get_logger().info(
             f"stage IV: window {self.stage.config.causal.window}, stride "
             f"{self.stage.config.causal.stride}, lag {self.stage.config.causal.lag}"
         )
         self.start()
+
+    # ------------------------------------------------------------------ TF as camera evidence
+    def _init_tf(self, v: Any) -> None:
+        self.use_tf = bool(v.use_tf)
+        self.fixed_frame = v.fixed_frame
+        self._tf_sigmas = (v.tf_sigma_translation, np.deg2rad(v.tf_sigma_roll_pitch_deg),
+                           np.deg2rad(v.tf_sigma_yaw_deg))  # fmt: skip
+        self._tf_wait = v.tf_wait if self.common.offline else min(v.tf_wait, 0.1)
+        self._tf_buf = TfBuffer(cache_s=60.0)
+        self._tf_cond = threading.Condition()
+        self.tf_mode: bool | None = None  # decided at the first frame
+        self._tf_frames = self._tf_missing = self._tf_rejected = 0
+        self._own_children: set[str] = {self.camera_frame}  # our outputs, never evidence
+        if not self.use_tf:
+            self.tf_mode = False
+            return
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        if self.common.offline:  # the bag player: reliable, volatile
+            dyn = stat = lockstep.data_qos(max(self.common.qos_depth, 100))
+        else:  # a robot: best effort matches any /tf publisher
+            dyn = stat = lockstep.data_qos(100, "best_effort")
+            latched = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)  # fmt: skip
+            self.create_subscription(TFMessage, TF_STATIC_TOPIC,
+                                     lambda m: self._on_tf(m, True), latched)  # fmt: skip
+        self.create_subscription(TFMessage, TF_TOPIC, lambda m: self._on_tf(m, False), dyn)
+        self.create_subscription(TFMessage, TF_STATIC_TOPIC, lambda m: self._on_tf(m, True), stat)
+        if self._ready is not None:
+            self._ready.declare()
+
+    def _on_tf(self, msg: Any, static: bool) -> None:
+        with self._tf_cond:
+            try:
+                msgconv.feed_tf(self._tf_buf, msg, static, self._own_children)
+            except msgconv.MessageConversionError as err:
+                self._tf_rejected += 1
+                self.get_logger().error(f"rejected a transform on {TF_TOPIC}: {err}")
+            self._tf_cond.notify_all()
+
+    def _others_publish_tf(self) -> bool:
+        me = self.get_name()
+        return any(i.node_name != me for t in (TF_TOPIC, TF_STATIC_TOPIC)
+                   for i in self.get_publishers_info_by_topic(t))  # fmt: skip
+
+    def _tf_camera(self, stamp_ns: int, camera_frame: str) -> AbsolutePose | None:
+        """The frame's camera pose from TF as evidence (waiting for it up to ``tf_wait``), and
+        at the first frame, the decision whether the outputs are in the fixed frame."""
+        if self.tf_mode is False:
+            return None
+        with self._tf_cond:
+            end = time.monotonic() + self._tf_wait
+            while (not self._tf_buf.can_lookup(self.fixed_frame, camera_frame, stamp_ns)
+                   and (left := end - time.monotonic()) > 0 and self._others_publish_tf()):
+                self._tf_cond.wait(min(left, 0.05))  # fmt: skip
+            try:
+                T = self._tf_buf.lookup(self.fixed_frame, camera_frame, stamp_ns)
+            except TfLookupError as err:
+                if self.tf_mode is None:
+                    self.tf_mode = False
+                    self.get_logger().info(
+                        f"no TF camera ({err}): outputs in {self.world_frame!r}, stage IV's world"
+                    )
+                else:
+                    self._tf_missing += 1
+                    self.get_logger().warning(f"frame at {stamp_ns} ns without TF: {err}",
+                                              throttle_duration_sec=5.0)  # fmt: skip
+                return None
+        if self.tf_mode is None:
+            self.tf_mode = True
+            self.world_frame = self.fixed_frame
+            self.get_logger().info(
+                f"TF connects {self.fixed_frame!r} to {camera_frame!r}: the camera from TF is "
+                f"evidence, outputs in {self.fixed_frame!r}"
+            )
+        self._tf_frames += 1
+        return AbsolutePose.from_sigmas(T, *self._tf_sigmas)
 
     def convert(self, topic: str, msg: Any) -> FrameTrajectories:
         f = msgconv.msg_to_trajectories(msg)
@@ -143,7 +233,12 @@ class OptimizerNode(StageNode):
 
     def process(self, frame: FrameTrajectories) -> list[FrameWorldPoses]:
         delta = self._camera_delta(frame.stamp_ns) if self.use_camera_motion else None
-        return self.stage.step(frame, measured_rotation(delta))
+        evidence: list[CameraEvidence] = list(measured_rotation(delta))
+        cam_frame = self._obs.get(frame.frame_index, ("camera",))[0]
+        tf = self._tf_camera(frame.stamp_ns, cam_frame)
+        if tf is not None:
+            evidence.append(tf)
+        return self.stage.step(frame, evidence)
 
     def flush(self) -> list[FrameWorldPoses]:
         return self.stage.flush()
@@ -169,7 +264,9 @@ class OptimizerNode(StageNode):
             self._path.append((s, f.T_world_cam))
             self._send(self._path_pub, msgconv.path_msg(list(self._path), wf, mk))
             if self.publish_tf:
-                self._send(self._tf, msgconv.tf_message(f, wf, self.camera_frame, mk))
+                cam = None if self.tf_mode else self.camera_frame  # REP-105: not a 2nd parent
+                self._send(self._tf, msgconv.tf_message(f, wf, cam, mk))
+                self._own_children.update(msgconv.body_frame_id(h.track_id) for h in f.humans)
             if self.publish_markers:
                 self._send(self._markers, msgconv.skeleton_markers_msg(f, wf, make=mk))
             cam_frame, intr, obs = self._obs.pop(f.frame_index, ("camera", None, []))
@@ -192,7 +289,11 @@ class OptimizerNode(StageNode):
                 "gaps": str(len(self.stage.gaps)),
                 "camera_motion_frames": str(self.stage.camera_deltas),
                 "camera_motion_missing": str(self._cm_missing),
-                "camera_motion_rejected": str(self._cm_rejected)}  # fmt: skip
+                "camera_motion_rejected": str(self._cm_rejected),
+                "tf": (f"camera from TF in {self.fixed_frame}" if self.tf_mode else
+                       "off" if self.tf_mode is False else "waiting for the first frame"),
+                "tf_frames": str(self._tf_frames), "tf_missing": str(self._tf_missing),
+                "tf_rejected": str(self._tf_rejected)}  # fmt: skip
 
 
 main = node_main(OptimizerNode)
