@@ -16,7 +16,7 @@ Conversion errors (wrong array sizes, NaN) raise :class:`MessageConversionError`
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Container
 from typing import Any
 
 import numpy as np
@@ -545,19 +545,19 @@ def transform_stamped_msg(
 
 
 def feed_tf(buffer: TfBuffer, msg: Any, static: bool = False,
-            skip_children: frozenset[str] | set[str] = frozenset()) -> int:  # fmt: skip
+            skip: Container[tuple[str, str]] = frozenset()) -> int:  # fmt: skip
     """Add every transform of a tf2_msgs/TFMessage (rclpy or rosbags) to a
-    glamr_core.tf_buffer.TfBuffer, except those whose child frame is in ``skip_children`` (a
-    node's own outputs). Returns how many were added; raises MessageConversionError naming the
-    first malformed one (the others are still added)."""
+    glamr_core.tf_buffer.TfBuffer, except the (parent, child) pairs in ``skip`` (a node's own
+    outputs). Returns how many were added; raises MessageConversionError naming the first
+    malformed one (the others are still added)."""
     n, bad = 0, None
     for ts in msg.transforms:
-        child = str(ts.child_frame_id)
-        if child in skip_children:
+        parent, child = str(ts.header.frame_id), str(ts.child_frame_id)
+        if (parent, child) in skip:
             continue
         tr, q = ts.transform.translation, ts.transform.rotation
         try:
-            buffer.set_transform(str(ts.header.frame_id), child, stamp_ns_of(ts),
+            buffer.set_transform(parent, child, stamp_ns_of(ts),
                                  np.array([tr.x, tr.y, tr.z]), np.array([q.x, q.y, q.z, q.w]),
                                  static)  # fmt: skip
             n += 1

@@ -132,7 +132,7 @@ class OptimizerNode(StageNode):
         self._tf_cond = threading.Condition()
         self.tf_mode: bool | None = None  # decided at the first frame
         self._tf_frames = self._tf_missing = self._tf_rejected = 0
-        self._own_children: set[str] = {self.camera_frame}  # our outputs, never evidence
+        self._own: set[tuple[str, str]] = {(self.world_frame, self.camera_frame)}  # our outputs
         if not self.use_tf:
             self.tf_mode = False
             return
@@ -154,7 +154,7 @@ class OptimizerNode(StageNode):
     def _on_tf(self, msg: Any, static: bool) -> None:
         with self._tf_cond:
             try:
-                msgconv.feed_tf(self._tf_buf, msg, static, self._own_children)
+                msgconv.feed_tf(self._tf_buf, msg, static, self._own)
             except msgconv.MessageConversionError as err:
                 self._tf_rejected += 1
                 self.get_logger().error(f"rejected a transform on {TF_TOPIC}: {err}")
@@ -266,7 +266,7 @@ class OptimizerNode(StageNode):
             if self.publish_tf:
                 cam = None if self.tf_mode else self.camera_frame  # REP-105: not a 2nd parent
                 self._send(self._tf, msgconv.tf_message(f, wf, cam, mk))
-                self._own_children.update(msgconv.body_frame_id(h.track_id) for h in f.humans)
+                self._own.update((wf, msgconv.body_frame_id(h.track_id)) for h in f.humans)
             if self.publish_markers:
                 self._send(self._markers, msgconv.skeleton_markers_msg(f, wf, make=mk))
             cam_frame, intr, obs = self._obs.pop(f.frame_index, ("camera", None, []))
