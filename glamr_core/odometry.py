@@ -12,6 +12,7 @@ compared with the truth directly.
 
 from __future__ import annotations
 
+import argparse
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -160,3 +161,20 @@ def tf_camera_evidence(bag: Any, stamps_ns: Sequence[int], camera_frame: str,
             continue
         out[int(s)] = (AbsolutePose.from_sigmas(T, *sigmas),)
     return out
+
+
+def add_tf_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--tf``, ``--tf-scale-error``, ``--tf-yaw-drift`` of glamr make-synth and make-bag."""
+    g = parser.add_argument_group("robot TF (odom -> base_link with odometry drift, "
+                                  "base_link -> camera static)")  # fmt: skip
+    g.add_argument("--tf", action="store_true",
+                   help="also write the true camera as a robot's /tf and /tf_static")  # fmt: skip
+    g.add_argument("--tf-scale-error", type=float, default=0.01,
+                   help="odometry distance error, fraction (0.01 = 1 %%)")  # fmt: skip
+    g.add_argument("--tf-yaw-drift", type=float, default=3.0,
+                   help="odometry heading drift, deg per minute")  # fmt: skip
+
+
+def tf_drift(args: argparse.Namespace) -> OdometryDrift | None:
+    """The drift model the --tf flags ask for (None without --tf)."""
+    return OdometryDrift(args.tf_scale_error, args.tf_yaw_drift) if args.tf else None

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from glamr_core.errors import ConfigError
-from glamr_core.odometry import OdometryDrift
+from glamr_core.odometry import add_tf_arguments, tf_drift
 from glamr_core.synth.bags import read_sequence_bag, write_sequence_bag
 from glamr_core.synth.camera import CAMERA_KINDS
 from glamr_core.synth.scene import SequenceSpec
@@ -66,23 +66,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--people", type=int, default=None)
     parser.add_argument("--camera", choices=CAMERA_KINDS, default=None, help="camera path kind")
     add_tf_arguments(parser)
-
-
-def add_tf_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--tf``, ``--tf-scale-error``, ``--tf-yaw-drift`` (also glamr make-bag's)."""
-    g = parser.add_argument_group("robot TF (odom -> base_link with odometry drift, "
-                                  "base_link -> camera static)")  # fmt: skip
-    g.add_argument("--tf", action="store_true",
-                   help="also write the true camera as a robot's /tf and /tf_static")  # fmt: skip
-    g.add_argument("--tf-scale-error", type=float, default=0.01,
-                   help="odometry distance error, fraction (0.01 = 1 %%)")  # fmt: skip
-    g.add_argument("--tf-yaw-drift", type=float, default=3.0,
-                   help="odometry heading drift, deg per minute")  # fmt: skip
-
-
-def tf_drift(args: argparse.Namespace) -> OdometryDrift | None:
-    """The drift model the --tf flags ask for (None without --tf)."""
-    return OdometryDrift(args.tf_scale_error, args.tf_yaw_drift) if args.tf else None
 
 
 def _load_yaml(path: Path) -> dict[str, Any]:

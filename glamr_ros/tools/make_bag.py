@@ -10,6 +10,8 @@ evenly spaced stamps ``start_stamp + k / fps`` (log time = header stamp, so the 
 - /camera/camera_info (sensor_msgs/CameraInfo): K of the output images (K_v if virtual);
 - /gt/camera_pose (geometry_msgs/PoseStamped), virtual camera only: ``R_t`` as a quaternion,
   zero position, frame_id ``camera_initial``;
+- with ``--tf``: /tf (odom -> base_link, odometry with drift) and /tf_static (base_link ->
+  the images' frame), the camera as a robot's TF (glamr_core.odometry);
 - /gt/info (std_msgs/String), once at the first stamp: JSON of the source, K, K_v, the path and
   the conventions.
 
@@ -35,6 +37,13 @@ import numpy.typing as npt
 from glamr_core import bagio, imageconv
 from glamr_core.errors import ConfigError, InputDataError
 from glamr_core.geometry import matrix_to_quaternion
+from glamr_core.odometry import (
+    OdometryDrift,
+    RobotTfWriter,
+    add_tf_arguments,
+    base_to_camera,
+    tf_drift,
+)
 from glamr_core.types import CameraIntrinsics, FloatArray
 from glamr_core.virtual_camera import (
     AxisPath,
@@ -85,6 +94,11 @@ class MakeBagConfig:
         frame_id: frame_id of the images and CameraInfo.
         start_stamp_ns: stamp of the first frame.
         progress: show a progress bar.
+        tf: also write the camera as a robot's TF with this odometry drift
+            (glamr_core.odometry.RobotTfWriter: /tf odom -> base_link, /tf_static base_link ->
+            ``frame_id``); the camera starts level, ``tf_height_m`` above odom's origin, looking
+            along odom x, and turns by the virtual path (still without one).
+        tf_height_m: camera height above base_link (and the floor).
     """
 
     video: Path
@@ -106,6 +120,8 @@ class MakeBagConfig:
     frame_id: str = "camera_optical"
     start_stamp_ns: int = DEFAULT_START_STAMP_NS
     progress: bool = True
+    tf: OdometryDrift | None = None
+    tf_height_m: float = 1.2
 
     @property
     def uses_virtual_camera(self) -> bool:
@@ -411,6 +427,18 @@ def _make_bag(cfg: MakeBagConfig, src: VideoSource) -> BagSummary:
         bag.add_topic(GT_INFO_TOPIC, "std_msgs/msg/String")
         if virtual:
             bag.add_topic(GT_POSE_TOPIC, "geometry_msgs/msg/PoseStamped")
+        robot = None
+        if cfg.tf is not None:
+            stamps = [cfg.start_stamp_ns + round(k * 1e9 / fps) for k, _ in wanted]
+            mount = base_to_camera(cfg.tf_height_m)
+            T_wc = np.tile(mount, (len(wanted), 1, 1))
+            if virtual:
+                T_wc[:, :3, :3] = mount[:3, :3] @ np.stack(
+                    [cfg.path.relative_rotation(k / fps) for k, _ in wanted])  # fmt: skip
+            robot = RobotTfWriter(bag, T_wc, stamps, cfg.tf, cfg.frame_id, mount)
+            info["robot_tf"] = {"scale_error": cfg.tf.scale_error,
+                                "yaw_drift_deg_per_min": cfg.tf.yaw_drift_deg_per_min,
+                                "camera_height_m": cfg.tf_height_m}  # fmt: skip
         String = store.types["std_msgs/msg/String"]
         bag.write_msg(GT_INFO_TOPIC, cfg.start_stamp_ns, String(data=json.dumps(info, indent=1)))
         for index, frame in src.frames():
@@ -429,6 +457,8 @@ def _make_bag(cfg: MakeBagConfig, src: VideoSource) -> BagSummary:
             else:
                 out = np.ascontiguousarray(cropped)
             header = _header(store, stamp, cfg.frame_id)
+            if robot is not None:
+                robot.write(k)
             bag.write_msg(
                 image_topic,
                 stamp,
@@ -541,6 +571,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     v.add_argument(
         "--virtual", action="store_true", help="virtual camera + ground truth even if still"
     )
+    add_tf_arguments(parser)
+    parser.add_argument("--tf-height", type=float, default=1.2,
+                        help="with --tf: camera height above base_link, m")  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -577,6 +610,8 @@ def config_from_args(args: argparse.Namespace) -> MakeBagConfig:
         frame_id=args.frame_id,
         start_stamp_ns=round(args.start_stamp * 1e9),
         progress=not args.quiet,
+        tf=tf_drift(args),
+        tf_height_m=args.tf_height,
     )
 
 

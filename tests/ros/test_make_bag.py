@@ -172,3 +172,30 @@ def test_missing_unreadable_video_and_existing_output_are_refused(
     video = write_video(tmp_path / "v.avi", n=3)
     assert cli.main(["make-bag", str(video), "--out", out, "--quiet"]) == 1
     assert "exists already" in capsys.readouterr().err
+
+
+def test_tf_option_writes_the_camera_as_a_robots_tf(tmp_path: Path) -> None:
+    import math
+
+    from glamr_core.odometry import OdometryDrift, base_to_camera, tf_camera_evidence
+
+    video = write_video(tmp_path / "v.avi")
+    path = CameraPath(pan=AxisPath(amplitude_deg=4, period_s=2), tilt=AxisPath(rate_deg_s=2.0))
+    stamps = [DEFAULT_START_STAMP_NS + round(k * 1e9 / 20.0) for k in range(40)]
+    for name, drift in (("exact", OdometryDrift(0.0, 0.0)), ("drift", OdometryDrift(0.01, 60.0))):
+        cfg = MakeBagConfig(video=video, out=tmp_path / name, size=(160, 120), path=path,
+                            image_format="png", progress=False, tf=drift)  # fmt: skip
+        make_bag(cfg)
+        with bagio.BagReader(cfg.out) as bag:
+            assert bag.topics["/tf"].msgcount == 40 and bag.topics["/tf_static"].msgcount == 1
+            ev = tf_camera_evidence(bag, stamps, cfg.frame_id)
+        R0 = base_to_camera()[:3, :3]
+        R = [R0.T @ ev[s][0].T_fixed_camera[:3, :3] for s in stamps]
+        if name == "exact":  # the TF camera is the virtual camera, level at the start
+            for k, s in enumerate(stamps):
+                np.testing.assert_allclose(R[k], path.relative_rotation(k / 20.0), atol=1e-9)
+                np.testing.assert_allclose(ev[s][0].T_fixed_camera[:3, 3], [0, 0, 1.2], atol=0.05)
+        else:  # 60 deg/min of yaw drift: 39/20 s later the heading is 1.95 deg off
+            Rt = path.relative_rotation(39 / 20.0)
+            d = R0 @ R[-1] @ Rt.T @ R0.T  # the drift, about odom z
+            assert math.degrees(math.atan2(d[1, 0], d[0, 0])) == pytest.approx(1.95, abs=1e-6)
