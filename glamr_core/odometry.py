@@ -29,6 +29,21 @@ Stamps = Sequence[int] | npt.NDArray[np.int64]
 ODOM_FRAME = "odom"
 BASE_FRAME = "base_link"
 
+TF_SIGMA_TRANSLATION_M = 0.1
+"""Default trust in a TF camera position (the optimizer node's ``tf_sigma_translation``)."""
+TF_SIGMA_ROLL_PITCH_DEG = 1.0
+"""Default trust in a TF camera tilt (``tf_sigma_roll_pitch_deg``)."""
+TF_SIGMA_YAW_DEG = 2.0
+"""Default trust in a TF camera heading (``tf_sigma_yaw_deg``)."""
+
+
+def tf_sigmas(translation_m: float = TF_SIGMA_TRANSLATION_M,
+              roll_pitch_deg: float = TF_SIGMA_ROLL_PITCH_DEG,
+              yaw_deg: float = TF_SIGMA_YAW_DEG) -> tuple[float, float, float]:  # fmt: skip
+    """(m, rad, rad): the arguments of AbsolutePose.from_sigmas after the camera pose."""
+    return translation_m, math.radians(roll_pitch_deg), math.radians(yaw_deg)
+
+
 R_BASE_OPTICAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 """Rotation of an optical frame (z forward, x right, y down) in a body frame (x forward, y left,
 z up), REP-103."""
@@ -143,8 +158,8 @@ def tf_buffer_from_bag(bag: Any) -> Any:
 
 
 def tf_camera_evidence(bag: Any, stamps_ns: Sequence[int], camera_frame: str,
-                       fixed_frame: str = ODOM_FRAME, sigmas: tuple[float, float, float] = (
-                           0.1, math.radians(1.0), math.radians(2.0))
+                       fixed_frame: str = ODOM_FRAME,
+                       sigmas: tuple[float, float, float] | None = None,
                        ) -> dict[int, tuple[Any, ...]]:  # fmt: skip
     """Per stamp, the camera pose from a bag's TF as stage IV evidence (AbsolutePose with
     ``sigmas`` = translation m, roll / pitch rad, yaw rad), what the optimizer node builds from
@@ -152,6 +167,7 @@ def tf_camera_evidence(bag: Any, stamps_ns: Sequence[int], camera_frame: str,
     from glamr_core.optimizer.evidence import AbsolutePose
     from glamr_core.tf_buffer import TfLookupError
 
+    sigmas = sigmas or tf_sigmas()
     buf = tf_buffer_from_bag(bag)
     out: dict[int, tuple[Any, ...]] = {}
     for s in stamps_ns:

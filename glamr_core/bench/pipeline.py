@@ -17,6 +17,13 @@ Accuracy (one row per method, the suite's sequences pooled as ``glamr eval-suite
 - with ``--oracle``, the last three again with the ground-truth egocentric trajectory as stage
   III (in each person's own frame: no world information; an upper bound on stage III).
 
+With ``--tf`` (a robot's TF, glamr_core.odometry: the true camera as odom -> base_link with
+the drift of ``--tf-scale-error`` / ``--tf-yaw-drift``, what ``glamr make-synth --tf`` writes,
+made here from each sequence's ground-truth camera): ``batch + TF`` / ``causal + TF`` and the
+same with an exact TF (no drift); the camera from TF is AbsolutePose evidence (the optimizer
+node's default trust), the outputs are in odom (the true world at frame 0), and the committed
+camera's centre / rotation errors against the truth (no alignment) are reported too.
+
 Speed (``--speed``): the streaming chain, node configuration, one torch thread, CPU time per
 stage per frame (thread CPU time, so waiting for a core is not counted), on every sequence of
 the suite (its first ``--speed-frames`` frames) and, with ``--obs-bag``, on a recorded
@@ -47,6 +54,14 @@ from glamr_core.bench.report import write_report
 from glamr_core.config import GlamrConfig
 from glamr_core.eval_suite import baseline_last, baseline_linear
 from glamr_core.geometry import axis_angle_to_matrix, global_to_ego
+from glamr_core.odometry import (
+    OdometryDrift,
+    add_tf_arguments,
+    robot_tf,
+    tf_drift,
+    tf_sigmas,
+)
+from glamr_core.optimizer.evidence import AbsolutePose
 from glamr_core.paths import repo_root
 from glamr_core.stages import StreamingChain, TrajectoryTrackStream, run_batch
 from glamr_core.synth.bags import SequenceBag, read_sequence_bag
@@ -136,6 +151,45 @@ def _stream(cfg: GlamrConfig, oracle: bool = False) -> Method:
     )
 
 
+def tf_evidence(s: SequenceBag, drift: OdometryDrift) -> dict[int, tuple[Any, ...]]:
+    """Per stamp, the camera from a robot's TF of the sequence's true camera (``drift``) as
+    stage IV evidence, with the optimizer node's default trust."""
+    stamps = [f.stamp_ns for f in s.ground_truth]
+    T_ob, T_bc = robot_tf(np.stack([f.T_world_cam for f in s.ground_truth]), stamps, drift)
+    sig = tf_sigmas()
+    return {st: (AbsolutePose.from_sigmas(T @ T_bc, *sig),)
+            for st, T in zip(stamps, T_ob, strict=True)}  # fmt: skip
+
+
+def tf_methods(cfg: GlamrConfig, drift: OdometryDrift) -> list[tuple[str, Method]]:
+    """``--tf`` rows: batch / causal with the drifting TF, and with an exact one."""
+    exact = OdometryDrift(0.0, 0.0)
+    label = f"{drift.scale_error:.0%} scale, {drift.yaw_drift_deg_per_min:g} deg/min"
+    out: list[tuple[str, Method]] = []
+
+    def batch(dr: OdometryDrift) -> Method:
+        return lambda s: run_batch(s.observations, cfg, camera_evidence=tf_evidence(s, dr)).frames
+
+    def causal(dr: OdometryDrift) -> Method:
+        return lambda s: StreamingChain(cfg, camera_evidence=tf_evidence(s, dr)).run(
+            s.observations)  # fmt: skip
+
+    for name, dr in ((f"TF {label}", drift), ("exact camera TF", exact)):
+        out += [(f"batch + {name}", batch(dr)), (f"causal + {name}", causal(dr))]
+    return out
+
+
+def camera_vs_truth(frames: list[FrameWorldPoses], gt: list[FrameWorldPoses]
+                    ) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """Per frame, the committed camera's centre error (m) and rotation error (deg) against the
+    truth, in the same frame (no alignment)."""
+    by = {f.stamp_ns: f.T_world_cam for f in gt}
+    c = [float(np.linalg.norm(f.T_world_cam[:3, 3] - by[f.stamp_ns][:3, 3])) for f in frames]
+    R = np.stack([f.T_world_cam[:3, :3].T @ by[f.stamp_ns][:3, :3] for f in frames])
+    cos = np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    return np.asarray(c), np.degrees(np.arccos(cos))
+
+
 def methods(cfg: GlamrConfig, oracle: bool) -> list[tuple[str, Method]]:
     """The benchmark's rows, every one derived from ``cfg`` (module docstring)."""
     glob = replace(cfg, optimizer=replace(cfg.optimizer, weights=replace(
@@ -175,21 +229,40 @@ def _sequences(args: argparse.Namespace, names: list[str], frames: int
 def accuracy(args: argparse.Namespace, cfg: GlamrConfig) -> dict[str, Any]:
     seqs = _sequences(args, list(args.only), args.frames)
     rows = []
-    for label, fn in methods(cfg, args.oracle):
+    todo = methods(cfg, args.oracle)
+    drift = tf_drift(args)
+    if drift is not None:
+        todo = [m for m in todo if m[0].startswith(("batch (learned", "causal L="))]
+        todo += tf_methods(cfg, drift)
+    for label, fn in todo:
         scores, ms, nfr = [], 0.0, 0
+        cam_c: list[FloatArray] = []
+        cam_r: list[FloatArray] = []
         for name, seq in seqs:
             t0 = time.perf_counter()
             frames = fn(seq)
             ms += (time.perf_counter() - t0) * 1e3
             nfr += len(seq.observations)
             scores.append(E.score_sequence(name, [frames], seq.ground_truth, 30.0, None))
+            if drift is not None and "TF" in label:
+                c, r = camera_vs_truth(frames, seq.ground_truth)
+                cam_c.append(c)
+                cam_r.append(r)
         suite = E.aggregate_suite(scores)
-        row = {
+        row: dict[str, Any] = {
             "method": label,
             **suite.to_dict(),
             "ms_per_frame": ms / max(nfr, 1),
             "per_sequence": {s.name: s.total.to_dict() for s in scores},
         }
+        if cam_c:
+            row["camera_vs_truth"] = {
+                "centre_m_median": float(np.median(np.concatenate(cam_c))),
+                "centre_m_p95": float(np.percentile(np.concatenate(cam_c), 95)),
+                "rotation_deg_median": float(np.median(np.concatenate(cam_r))),
+                "rotation_deg_p95": float(np.percentile(np.concatenate(cam_r), 95)),
+            }
+            print(f"  {label}: camera vs truth {row['camera_vs_truth']}", file=sys.stderr)
         rows.append(row)
         print(f"  {label}: G-MPJPE {row.get('g_mpjpe')} ms/frame {row['ms_per_frame']:.1f}",
               file=sys.stderr)  # fmt: skip
@@ -309,6 +382,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--graph", type=Path, nargs="*", default=[], metavar="BAG",
                         help="speed: also `glamr run` of these observation bags (real-time "
                         "factor of the node graph)")  # fmt: skip
+    add_tf_arguments(parser)
     parser.add_argument("--out", type=Path,
                         default=repo_root() / "docs" / "results" / "bench_pipeline")
 
@@ -335,6 +409,15 @@ def run(args: argparse.Namespace) -> int:
         acc = accuracy(args, cfg)
         report["accuracy"] = acc
         t = table(acc)
+        tf_rows = [r for r in acc["rows"] if "camera_vs_truth" in r]
+        if tf_rows:
+            t += ("\n\nCommitted camera vs truth (odom = the true world at frame 0, no "
+                  "alignment):\n\n| method | centre median m | centre p95 m | rotation median "
+                  "deg | rotation p95 deg |\n|---|---|---|---|---|\n")  # fmt: skip
+            t += "\n".join(
+                f"| {r['method']} | {v['centre_m_median']:.3f} | {v['centre_m_p95']:.3f} | "
+                f"{v['rotation_deg_median']:.2f} | {v['rotation_deg_p95']:.2f} |"
+                for r in tf_rows if (v := r["camera_vs_truth"]))  # fmt: skip
         print(t)
         md += [f"Suite `{args.suite}`, sequences {', '.join(acc['sequences'])} "
                f"({acc['frames']} frames), mm unless noted; load average at start "

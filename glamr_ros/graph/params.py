@@ -28,6 +28,7 @@ from typing import Any, Literal
 import yaml
 
 from glamr_core import config as cfgmod
+from glamr_core import odometry
 from glamr_core.config import GlamrConfig, ParamSpec
 from glamr_core.errors import ConfigError
 
@@ -121,11 +122,11 @@ class OptimizerNodeConfig:
     fixed_frame: str = "odom"
     """The robot's fixed frame (REP-105: odom, or map with localisation; z up, the floor at
     z = 0) that TF connects to the camera."""
-    tf_sigma_translation: float = 0.1
+    tf_sigma_translation: float = odometry.TF_SIGMA_TRANSLATION_M
     """Trust in the TF camera position: standard deviation per axis, metres."""
-    tf_sigma_roll_pitch_deg: float = 1.0
+    tf_sigma_roll_pitch_deg: float = odometry.TF_SIGMA_ROLL_PITCH_DEG
     """Trust in the TF camera tilt (an IMU-backed roll / pitch): standard deviation, degrees."""
-    tf_sigma_yaw_deg: float = 2.0
+    tf_sigma_yaw_deg: float = odometry.TF_SIGMA_YAW_DEG
     """Trust in the TF camera heading (odometry yaw drifts): standard deviation, degrees."""
     tf_wait: float = 2.0
     """Seconds stage IV waits for TF covering a frame's stamp when another node publishes /tf

@@ -51,6 +51,7 @@ from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
 from glamr_core import msgconv
+from glamr_core.odometry import tf_sigmas
 from glamr_core.optimizer.evidence import AbsolutePose, CameraEvidence
 from glamr_core.stages import OptimizerStage, measured_rotation
 from glamr_core.tf_buffer import TfBuffer, TfLookupError
@@ -125,8 +126,8 @@ class OptimizerNode(StageNode):
     def _init_tf(self, v: Any) -> None:
         self.use_tf = bool(v.use_tf)
         self.fixed_frame = v.fixed_frame
-        self._tf_sigmas = (v.tf_sigma_translation, np.deg2rad(v.tf_sigma_roll_pitch_deg),
-                           np.deg2rad(v.tf_sigma_yaw_deg))  # fmt: skip
+        self._tf_sigmas = tf_sigmas(v.tf_sigma_translation, v.tf_sigma_roll_pitch_deg,
+                                    v.tf_sigma_yaw_deg)  # fmt: skip
         self._tf_wait = v.tf_wait if self.common.offline else min(v.tf_wait, 0.1)
         self._tf_buf = TfBuffer(cache_s=60.0)
         self._tf_cond = threading.Condition()
