@@ -120,6 +120,7 @@ class LaunchSpec:
         shutdown_timeout: seconds between SIGINT and SIGTERM when stopping.
         kill_timeout: seconds between SIGTERM and SIGKILL.
         source: the file it came from (None when built in code).
+        domain: the ROS domain when ``glamr launch`` gets no ``--domain`` (auto | inherit | N).
     """
 
     nodes: tuple[NodeSpec, ...]
@@ -127,6 +128,7 @@ class LaunchSpec:
     shutdown_timeout: float = 10.0
     kill_timeout: float = 5.0
     source: Path | None = None
+    domain: str = "auto"
 
     def composed(self, container: str = "container") -> LaunchSpec:
         """This launch with every ``node``-kind node put into one container process."""
@@ -201,7 +203,7 @@ _NODE_KEYS = {
 }  # fmt: skip
 _TOP_KEYS = {
     "version", "arguments", "mode", "executor", "shutdown_timeout", "kill_timeout",
-    "parameters", "nodes",
+    "parameters", "nodes", "domain",
 }  # fmt: skip
 
 
@@ -344,6 +346,7 @@ def parse_launch(
         shutdown_timeout=float(data.get("shutdown_timeout", 10.0)),
         kill_timeout=float(data.get("kill_timeout", 5.0)),
         source=source,
+        domain=str(subst(data.get("domain", "auto"))),
     )
     return spec.composed() if mode == "composed" else spec
 
@@ -716,9 +719,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--domain",
-        default="auto",
-        help="ROS_DOMAIN_ID: 'auto' (default) leases a free one so this graph is isolated, "
-        "'inherit' uses $ROS_DOMAIN_ID (0 if unset), or a number",
+        default=None,
+        help="ROS_DOMAIN_ID: 'auto' leases a free one so this graph is isolated, 'inherit' uses "
+        "$ROS_DOMAIN_ID (0 if unset), or a number (default: the file's 'domain', else auto)",
     )
     parser.add_argument(
         "--discovery",
@@ -750,7 +753,7 @@ def run(args: argparse.Namespace) -> int:
     spec = load_launch_file(args.file, parse_overrides(args.arguments))
     if args.composed:
         spec = spec.composed()
-    lease = choose_domain(args.domain)
+    lease = choose_domain(args.domain or spec.domain)
     env = RosEnv(lease.domain_id, discovery_range=args.discovery)
     launch = Launch(spec, env, log_dir=args.log_dir, echo=None if args.quiet else sys.stdout)
     requested: list[str] = []

@@ -120,7 +120,8 @@ class StageNode(Node):
                 self._types[topic] = cls
                 self.input_topics.append(sub.topic_name)
             else:
-                self.create_subscription(cls, topic, self.on_side_input, lockstep.data_qos(10))
+                side = lockstep.data_qos(10, "reliable" if c.offline else "best_effort")
+                self.create_subscription(cls, topic, self.on_side_input, side)  # live: sensor QoS
         # statistics
         self.frames_in = 0
         self.frames_out = 0
