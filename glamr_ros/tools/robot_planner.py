@@ -12,7 +12,6 @@ stage node the last frames_in / frames_out / drops of /diagnostics.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from glamr_core import msgconv
+from glamr_ros.tools.robot_sim import emit
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -86,18 +86,11 @@ def run(args: argparse.Namespace) -> int:
         "body_tf_parents": sorted(set(parents.values())),
         "diagnostics": diag,
     }  # fmt: skip
-    text = json.dumps(stats, indent=1)
-    print(text)
-    if args.out:
-        args.out.write_text(text)
+    emit(stats, args.out)
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+if __name__ == "__main__":
     p = argparse.ArgumentParser(prog="glamr robot-planner")
     add_arguments(p)
-    return run(p.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run(p.parse_args()))

@@ -198,18 +198,19 @@ def run(args: argparse.Namespace) -> int:
              "duration_s": published / fps if fps else None,
              "tf": "from /gt/camera_pose" if gt else ("bag" if TF_TOPIC in topics else "none"),
              "late_ms_max": 1e3 * max(latencies, default=0.0)}  # fmt: skip
-    text = json.dumps(stats, indent=1)
-    print(text)
-    if args.out:
-        args.out.write_text(text)
+    emit(stats, args.out)
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="glamr robot-sim")
-    add_arguments(p)
-    return run(p.parse_args(argv))
+def emit(stats: dict[str, Any], out: Path | None) -> None:
+    """Print the stats as JSON and write them to ``out`` (when given)."""
+    text = json.dumps(stats, indent=1)
+    print(text)
+    if out:
+        out.write_text(text)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    p = argparse.ArgumentParser(prog="glamr robot-sim")
+    add_arguments(p)
+    sys.exit(run(p.parse_args()))
