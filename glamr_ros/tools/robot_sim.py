@@ -87,6 +87,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("bag", type=Path, help="an image bag (glamr make-bag; bags/demo)")
     parser.add_argument("--fps", type=float, default=None, help="frame rate (default: the bag's)")
     parser.add_argument("--max-frames", type=int, default=None)
+    parser.add_argument("--loop", type=int, default=1,
+                        help="play the bag this many times, stamps going on")  # fmt: skip
     parser.add_argument("--start-delay", type=float, default=2.0,
                         help="seconds from start-up to the first frame")  # fmt: skip
     parser.add_argument("--tf-from-gt", action="store_true",
@@ -161,17 +163,19 @@ def run(args: argparse.Namespace) -> int:
     published = 0
     latencies = []
     try:
-        for topic, s, data in msgs:
+        loop_ns = frames[-1] - frames[0] + round(1e9 / fps)
+        for k, (topic, s, data) in ((k, m) for k in range(args.loop) for m in msgs):
             if topic in (image_topic, INFO_TOPIC) and s not in keep:
                 continue
-            stamp = t0_ros + (s - s0)
-            wait = t0_wall + (s - s0) / 1e9 - time.monotonic()
+            off = s - s0 + k * loop_ns  # since the first frame (the bag repeated)
+            stamp = t0_ros + off
+            wait = t0_wall + off / 1e9 - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
             msg = deserialize_message(data, classes[topic])
             if topic in (TF_TOPIC, TF_STATIC_TOPIC):
                 for ts in msg.transforms:
-                    _set_stamp(ts, t0_ros + (msgconv.stamp_ns_of(ts) - s0))
+                    _set_stamp(ts, t0_ros + (msgconv.stamp_ns_of(ts) - s0) + k * loop_ns)
             else:
                 _set_stamp(msg, stamp)
             if topic == image_topic:
@@ -185,7 +189,7 @@ def run(args: argparse.Namespace) -> int:
                         msgconv.transform_stamped_msg(odom[s], stamp, ODOM_FRAME, BASE_FRAME,
                                                       make)]))  # fmt: skip
                 published += 1
-                latencies.append(time.monotonic() - (t0_wall + (s - s0) / 1e9))
+                latencies.append(time.monotonic() - (t0_wall + off / 1e9))
             pubs[topic].publish(msg)
         time.sleep(args.linger)
     except KeyboardInterrupt:
@@ -195,7 +199,7 @@ def run(args: argparse.Namespace) -> int:
         try_shutdown()
     stats = {"bag": str(args.bag), "image_topic": image_topic, "frame_id": frame_id,
              "fps": fps, "frames_published": published,
-             "duration_s": published / fps if fps else None,
+             "duration_s": published / fps if fps else None, "loops": args.loop,
              "tf": "from /gt/camera_pose" if gt else ("bag" if TF_TOPIC in topics else "none"),
              "late_ms_max": 1e3 * max(latencies, default=0.0)}  # fmt: skip
     emit(stats, args.out)

@@ -43,8 +43,10 @@ def test_a_launch_file_may_name_its_domain() -> None:
 
 @pytest.mark.slow
 def test_live_graph_on_the_demo_bag_as_a_robot(tmp_path: Path) -> None:
-    """The demo bag at 10 Hz in real time with TF from its virtual camera: the planner gets
-    poses in odom, body TF under odom."""
+    """The demo bag (three times) at 10 Hz in real time with TF from its virtual camera: the
+    planner gets poses in odom, body TF under odom (live mode has no end of stream: the last
+    frames in the fixed lag are never committed, so one 20 s pass on a slow machine may commit
+    nothing)."""
     bag = ROOT / "bags" / "demo"
     if not (bag / "metadata.yaml").is_file():
         pytest.skip("no demo bag")
@@ -58,7 +60,8 @@ def test_live_graph_on_the_demo_bag_as_a_robot(tmp_path: Path) -> None:
             planner = subprocess.Popen([*glamr, "robot-planner", "--duration", "500", "--idle",
                                         "30", "--out", str(tmp_path / "planner.json")],
                                        env=env, cwd=ROOT, stdout=subprocess.DEVNULL)  # fmt: skip
-            subprocess.run([*glamr, "robot-sim", str(bag), "--fps", "10", "--tf-from-gt",
+            subprocess.run([*glamr, "robot-sim", str(bag), "--fps", "10", "--loop", "3",
+                            "--tf-from-gt",
                             "--wait-for", "/tracker_hmr", "--out", str(tmp_path / "robot.json")],
                            env=env, cwd=ROOT, check=True, timeout=700,
                            stdout=subprocess.DEVNULL)  # fmt: skip
@@ -68,7 +71,7 @@ def test_live_graph_on_the_demo_bag_as_a_robot(tmp_path: Path) -> None:
             launch.wait(timeout=60)
     robot = json.loads((tmp_path / "robot.json").read_text())
     got = json.loads((tmp_path / "planner.json").read_text())
-    assert robot["frames_published"] == 200
+    assert robot["frames_published"] == 600
     assert got["received"] > 0, got
     assert got["frame_ids"] == ["odom"]
     assert got["body_tf_parents"] in ([], ["odom"])
