@@ -598,16 +598,20 @@ def body_frame_pose(h: HumanPose) -> FloatArray:
 
 def tf_message(
     frame: FrameWorldPoses, world_frame: str = "world", camera_frame: str | None = "camera",
-    make: MessageFactory = ROSBAGS,
+    make: MessageFactory = ROSBAGS, sensor_frame: str | None = None,
 ) -> Any:  # fmt: skip
     """tf2_msgs/TFMessage with world -> camera (T_world_cam; not when ``camera_frame`` is None:
-    a robot's camera already has a parent, REP-105) and world -> body_<id> per person."""
+    a robot's camera already has a parent, REP-105) and world -> body_<id> per person, or with
+    ``sensor_frame`` (the images' frame) sensor -> body_<id> (REP-155's parent)."""
     tfs = [] if camera_frame is None else [
         transform_stamped_msg(frame.T_world_cam, frame.stamp_ns, world_frame, camera_frame, make)
     ]  # fmt: skip
+    parent, T_parent_world = world_frame, np.eye(4)
+    if sensor_frame is not None:
+        parent, T_parent_world = sensor_frame, geo.invert_transform(frame.T_world_cam)
     for h in frame.humans:
-        tfs.append(transform_stamped_msg(body_frame_pose(h), frame.stamp_ns, world_frame,
-                                         body_frame_id(h.track_id), make))  # fmt: skip
+        tfs.append(transform_stamped_msg(T_parent_world @ body_frame_pose(h), frame.stamp_ns,
+                                         parent, body_frame_id(h.track_id), make))  # fmt: skip
     return make("tf2_msgs/msg/TFMessage", transforms=tfs)
 
 

@@ -364,6 +364,9 @@ optimizer:
     tf_sigma_roll_pitch_deg: 1.0
     # Trust in the TF camera heading (odometry yaw drifts): standard deviation, degrees.
     tf_sigma_yaw_deg: 2.0
+    # Parent of the body_<id> TF frames: 'world' (the output frame: fixed_frame with TF, else
+    # world_frame) or 'sensor' (the images' frame, as REP-155 asks).
+    body_tf_parent: world
     # Seconds stage IV waits for TF covering a frame's stamp when another node publishes /tf
     # (offline; live waits at most 0.1 s).
     tf_wait: 2.0

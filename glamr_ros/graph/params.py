@@ -128,6 +128,9 @@ class OptimizerNodeConfig:
     """Trust in the TF camera tilt (an IMU-backed roll / pitch): standard deviation, degrees."""
     tf_sigma_yaw_deg: float = odometry.TF_SIGMA_YAW_DEG
     """Trust in the TF camera heading (odometry yaw drifts): standard deviation, degrees."""
+    body_tf_parent: Literal["world", "sensor"] = "world"
+    """Parent of the body_<id> TF frames: 'world' (the output frame: fixed_frame with TF, else
+    world_frame) or 'sensor' (the images' frame, as REP-155 asks)."""
     tf_wait: float = 2.0
     """Seconds stage IV waits for TF covering a frame's stamp when another node publishes /tf
     (offline; live waits at most 0.1 s)."""
@@ -136,6 +139,9 @@ class OptimizerNodeConfig:
         for name in ("tf_sigma_translation", "tf_sigma_roll_pitch_deg", "tf_sigma_yaw_deg"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"optimizer.{name} must be > 0, got {getattr(self, name)}")
+        if self.body_tf_parent not in ("world", "sensor"):
+            raise ConfigError(f"optimizer.body_tf_parent must be world or sensor, got "
+                              f"{self.body_tf_parent!r}")  # fmt: skip
         if self.tf_wait < 0:
             raise ConfigError(f"optimizer.tf_wait must be >= 0, got {self.tf_wait}")
 

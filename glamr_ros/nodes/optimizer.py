@@ -88,6 +88,7 @@ class OptimizerNode(StageNode):
         self.world_frame = v.world_frame
         self.camera_frame = v.camera_frame
         self.publish_tf = v.publish_tf
+        self.body_tf_parent = v.body_tf_parent
         self.publish_markers = v.publish_markers
         self.publish_rep155 = v.publish_rep155
         n = v.path_length
@@ -266,8 +267,11 @@ class OptimizerNode(StageNode):
             self._send(self._path_pub, msgconv.path_msg(list(self._path), wf, mk))
             if self.publish_tf:
                 cam = None if self.tf_mode else self.camera_frame  # REP-105: not a 2nd parent
-                self._send(self._tf, msgconv.tf_message(f, wf, cam, mk))
-                self._own.update((wf, msgconv.body_frame_id(h.track_id)) for h in f.humans)
+                sensor = (self._obs.get(f.frame_index, ("camera",))[0]
+                          if self.body_tf_parent == "sensor" else None)  # fmt: skip
+                parent = sensor or wf
+                self._send(self._tf, msgconv.tf_message(f, wf, cam, mk, sensor))
+                self._own.update((parent, msgconv.body_frame_id(h.track_id)) for h in f.humans)
             if self.publish_markers:
                 self._send(self._markers, msgconv.skeleton_markers_msg(f, wf, make=mk))
             cam_frame, intr, obs = self._obs.pop(f.frame_index, ("camera", None, []))

@@ -68,11 +68,23 @@ def test_glamr_run_uses_the_bags_tf_by_default(tmp_path: Path) -> None:
     assert tf_frames and tf_frames[-1] == len(seq.observations)
 
 
-def test_use_tf_false_ignores_it(tmp_path: Path) -> None:
+def _short_run(tmp_path: Path, param: str) -> tuple[set[str], set[str], set[tuple[str, str]]]:
+    """glamr run on a 1 s TF bag with one --param: the output frame ids and TF pairs."""
     bag = _tf_bag(tmp_path / "seq", seconds=1.0)
     out = tmp_path / "run"
-    args = _run_args(bag, out, no_video=True, param=["optimizer.use_tf:=false"])
-    assert run_offline.run(args) == 0
-    humans_ids, cam_ids, tf_pairs = _frames_and_tf(out)
+    assert run_offline.run(_run_args(bag, out, no_video=True, param=[param])) == 0
+    return _frames_and_tf(out)
+
+
+def test_use_tf_false_ignores_it(tmp_path: Path) -> None:
+    humans_ids, cam_ids, tf_pairs = _short_run(tmp_path, "optimizer.use_tf:=false")
     assert humans_ids == cam_ids == {"world"}
     assert ("world", "camera") in tf_pairs
+
+
+def test_body_tf_under_the_sensor_frame(tmp_path: Path) -> None:
+    """REP-155's parent: body_<id> under the images' frame, no body under odom."""
+    humans_ids, _, tf_pairs = _short_run(tmp_path, "optimizer.body_tf_parent:=sensor")
+    assert humans_ids == {"odom"}
+    bodies = {p for p in tf_pairs if p[1].startswith("body_")}
+    assert bodies and {parent for parent, _ in bodies} == {"camera"}
