@@ -65,3 +65,26 @@ def test_robot_tf_in_a_bag_gives_the_camera_as_evidence(tmp_path: Path) -> None:
         assert np.allclose(ev[s][0].T_fixed_camera, T_wc[k], atol=1e-9)
     with BagReader(tmp_path / "bag") as bag:
         assert tf_camera_evidence(bag, stamps, "other_frame") == {}
+
+
+def test_make_synth_tf_writes_the_robot_tf_into_suite_bags(tmp_path: Path) -> None:
+    import json
+
+    from glamr_core.synth.suite import MotionPool, build_suite, suite_specs, with_overrides
+    from tests.core.synth.helpers import pool
+
+    spec = with_overrides(next(s for s in suite_specs() if s.name == "walk_1p"), duration_s=1.0)
+    clips = pool()
+    mp = MotionPool(clips, [c.name.startswith("walk") for c in clips], "test")
+    (bag,) = build_suite(tmp_path / "s", [spec], pool=mp, log=lambda _s: None,
+                         tf=OdometryDrift(0.01, 3.0))  # fmt: skip
+    index = json.loads((tmp_path / "s" / "suite.json").read_text())
+    assert index["robot_tf"] == {"scale_error": 0.01, "yaw_drift_deg_per_min": 3.0}
+    with BagReader(bag) as r:
+        assert r.topics["/tf"].msgcount == r.topics["/glamr/observations"].msgcount
+        stamps = [m.stamp_ns for m in r.messages(["/glamr/observations"])]
+        ev = tf_camera_evidence(r, stamps, "camera")
+        gt = [r.deserialize(m) for m in r.messages(["/gt/camera_pose"])]
+    assert sorted(ev) == stamps
+    p = gt[0].pose.position  # frame 0: odom = the true world
+    assert np.allclose(ev[stamps[0]][0].T_fixed_camera[:3, 3], [p.x, p.y, p.z], atol=1e-9)
