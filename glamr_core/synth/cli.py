@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 from glamr_core.errors import ConfigError
+from glamr_core.odometry import add_tf_arguments, tf_drift
 from glamr_core.synth.bags import read_sequence_bag, write_sequence_bag
 from glamr_core.synth.camera import CAMERA_KINDS
 from glamr_core.synth.scene import SequenceSpec
@@ -67,6 +68,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", type=float, default=None, help="seconds")
     parser.add_argument("--people", type=int, default=None)
     parser.add_argument("--camera", choices=CAMERA_KINDS, default=None, help="camera path kind")
+    add_tf_arguments(parser)
 
 
 def _load_yaml(path: Path) -> dict[str, Any]:
@@ -123,7 +125,7 @@ def run(args: argparse.Namespace) -> int:
                 raise ConfigError(f"{bag} exists; pass --force to overwrite or pick another --name")
             shutil.rmtree(bag)
         seq = generate(spec, pool)
-        write_sequence_bag(seq, bag)
+        write_sequence_bag(seq, bag, tf_drift(args))
         for p in seq.people:
             clips = ", ".join(p.clips[:6]) + (" ..." if len(p.clips) > 6 else "")
             print(f"{p.track_id}: clips {clips}; visible {p.visible.mean():.0%}, "
@@ -138,8 +140,10 @@ def run(args: argparse.Namespace) -> int:
             raise ConfigError(f"unknown sequences {unknown}; the suite has {sorted(names)}")
         specs = [s for s in specs if s.name in set(args.only)]
     out = args.out or default_suite_dir(args.suite)
+    if args.tf and args.out is None:
+        out = out.with_name(out.name + "-tf")
     print(f"building suite {args.suite} into {out}")
-    paths = build_suite(out, specs, force=args.force, version=args.suite)
+    paths = build_suite(out, specs, force=args.force, version=args.suite, tf=tf_drift(args))
     print(f"{len(paths)} sequence bags in {out}")
     if args.stats:
         stats = observation_stats([read_sequence_bag(p) for p in paths])

@@ -362,6 +362,26 @@ optimizer:
     publish_markers: true
     # Publish /humans/bodies/tracked, /humans/bodies/<id>/roi and /skeleton2d (REP-155).
     publish_rep155: true
+    # Use the robot's /tf and /tf_static as camera evidence (AbsolutePose, E_abs): when they
+    # connect ``fixed_frame`` to the images' frame_id at the first frame, every output is in
+    # ``fixed_frame`` and the camera's own TF is not republished (REP-105); otherwise the outputs
+    # are in ``world_frame`` as without TF.
+    use_tf: true
+    # The robot's fixed frame (REP-105: odom, or map with localisation; z up, the floor at z = 0)
+    # that TF connects to the camera.
+    fixed_frame: odom
+    # Trust in the TF camera position: standard deviation per axis, metres.
+    tf_sigma_translation: 0.1
+    # Trust in the TF camera tilt (an IMU-backed roll / pitch): standard deviation, degrees.
+    tf_sigma_roll_pitch_deg: 1.0
+    # Trust in the TF camera heading (odometry yaw drifts): standard deviation, degrees.
+    tf_sigma_yaw_deg: 2.0
+    # Parent of the body_<id> TF frames: 'world' (the output frame: fixed_frame with TF, else
+    # world_frame) or 'sensor' (the images' frame, as REP-155 asks).
+    body_tf_parent: world
+    # Seconds stage IV waits for TF covering a frame's stamp when another node publishes /tf
+    # (offline; live waits at most 0.1 s).
+    tf_wait: 2.0
     # --- optimizer (GlamrConfig.optimizer)
     causal:
       # L: a frame is committed once frames up to t + L have been seen.
@@ -497,6 +517,11 @@ optimizer:
       # optimizer's ``camera_dof: rotation_only`` adds it to every frame): energy lambda_cam *
       # cam_w_fixed_centre * fps^2 |c_t - c_{t-1}|^2 per frame (camera centre steps, metres).
       cam_w_fixed_centre: 1.0
+      # Weight of E_abs, the camera pose from a robot's TF (glamr_core.optimizer.evidence.
+      # AbsolutePose): ``lambda_abs * e^T Sigma^-1 e`` per frame with that evidence (e: the pose
+      # error, whitened by the evidence's covariance, so a one-sigma error costs lambda_abs). Only
+      # frames with TF have the term. 0 ignores the poses' energy (they still place the world).
+      lambda_abs: 1000000.0
     # Per-frame factor of an infilled person's confidence since their last observation.
     confidence_decay: 0.95
     # Scale each 2D keypoint's confidence by the reliability weight of its SMPL-derived point
