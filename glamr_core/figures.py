@@ -174,19 +174,29 @@ Stage1Record = tuple[list[FrameObservations], dict[int, CameraDelta | None]]
 
 def stage1_from_bag(path: Any) -> Stage1Record | None:
     """Stage I's observations and camera measurements recorded in a bag (a ``glamr run``
-    outputs bag, or an observation-level bag); None when it has no /glamr/observations."""
+    outputs bag, or an observation-level bag); None when it has no /glamr/observations.
+    Messages that do not decode (a corrupt input, which the stages rejected and counted) are
+    left out: these figures describe what was usable."""
     from glamr_core import bagio, msgconv
+    from glamr_core.errors import GlamrError
 
     with bagio.BagReader(path) as r:
         if "/glamr/observations" not in r.topics:
             return None
-        obs = [msgconv.msg_to_observations(r.deserialize(m))
-               for m in r.messages(["/glamr/observations"])]  # fmt: skip
+        obs = []
+        for m in r.messages(["/glamr/observations"]):
+            try:
+                obs.append(msgconv.msg_to_observations(r.deserialize(m)))
+            except GlamrError:
+                continue
         deltas: dict[int, CameraDelta | None] = {}
         if "/glamr/camera_motion" in r.topics:
             for m in r.messages(["/glamr/camera_motion"]):
-                msg = r.deserialize(m)
-                deltas[msgconv.stamp_ns_of(msg)] = msgconv.msg_to_camera_delta(msg)
+                try:
+                    msg = r.deserialize(m)
+                    deltas[msgconv.stamp_ns_of(msg)] = msgconv.msg_to_camera_delta(msg)
+                except GlamrError:
+                    continue
     return obs, deltas
 
 

@@ -67,9 +67,12 @@ same = frames_in == frames_out
 print(f"{len(frames_in)} frames in, {len(frames_out)} frames out ({topic}; "
       f"{'every frame in order, same stamp and bytes' if same else 'FRAMES DIFFER'})")
 n_in, n_out = counts(sys.argv[1]), counts(sys.argv[2])
-whole = n_in == n_out
-print(f"all topics: {sum(n_in.values())} messages in, {sum(n_out.values())} out "
-      f"({'every topic complete' if whole else f'TOPICS DIFFER: in {n_in}, out {n_out}'})")
+whole = all(n_out.get(t) == n for t, n in n_in.items())
+extra = {t: n for t, n in n_out.items() if t not in n_in}  # the graph's own (e.g. /diagnostics)
+print(f"all topics: {sum(n_in.values())} messages in, "
+      f"{sum(n_out.get(t, 0) for t in n_in)} out "
+      f"({'every topic complete' if whole else f'TOPICS DIFFER: in {n_in}, out {n_out}'})"
+      + (f"; also recorded: {extra}" if extra else ""))
 sys.exit(0 if same and whole else 1)
 PY
 echo "demo: recorded bag $RUN/recorded (also $OUT/latest)"

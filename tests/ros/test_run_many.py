@@ -160,10 +160,12 @@ def test_run_many_runs_each_bag_like_glamr_run_and_reports_the_failing_one(
     ref = StreamingChain(message_precision=True).run(seq.observations)
     _assert_same_poses(read_result_bag(run / "outputs"), ref)
     info = run_offline.BagInfo(local_fleet["good"])
-    expected = run_offline.summarise(info, ref, {}, "causal graph")
-    assert _figures(json.loads((run / "summary.json").read_text())) == _figures(
-        json.loads(json.dumps(expected))
-    )
+    expected = _figures(json.loads(json.dumps(run_offline.summarise(info, ref, {},
+                                                                    "causal graph"))))  # fmt: skip
+    got = _figures(json.loads((run / "summary.json").read_text()))
+    assert {k: got.get(k) for k in expected} == expected
+    # what glamr run adds after summarise: the configuration it ran and the world figures
+    assert got["configuration"] == "node defaults" and "camera_centre" in got["world"]
     assert fleet["good"]["frames_out"] == 30 and fleet["good"]["people"] == 1
     # and the run exports like any glamr run folder
     assert main(["export", str(run), "--format", "csv"]) == 0
