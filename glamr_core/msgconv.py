@@ -16,6 +16,7 @@ Conversion errors (wrong array sizes, NaN) raise :class:`MessageConversionError`
 from __future__ import annotations
 
 import importlib
+import threading
 from collections.abc import Callable, Container
 from typing import Any
 
@@ -74,9 +75,13 @@ ROSBAGS: MessageFactory = _rosbags_make
 def rclpy_factory() -> MessageFactory:
     """Factory for rclpy's generated message classes (imported on first use)."""
 
+    classes: dict[str, Any] = {}
+
     def make(msgtype: str, **fields: Any) -> Any:
-        pkg, _, name = msgtype.split("/")
-        cls = getattr(importlib.import_module(f"{pkg}.msg"), name)
+        cls = classes.get(msgtype)
+        if cls is None:
+            pkg, _, name = msgtype.split("/")
+            cls = classes[msgtype] = getattr(importlib.import_module(f"{pkg}.msg"), name)
         return cls(**fields)
 
     return make
@@ -406,6 +411,27 @@ def camera_info_to_intrinsics(msg: Any) -> CameraIntrinsics:
                             int(msg.width), int(msg.height))  # fmt: skip
 
 
+_QUAT_CACHE: dict[bytes, tuple[float, float, float, float]] = {}
+_QUAT_CACHE_SIZE = 64
+_QUAT_LOCK = threading.Lock()
+
+
+def _quaternion(R: FloatArray) -> tuple[float, float, float, float]:
+    """geo.matrix_to_quaternion of one (3, 3) float64 rotation, remembered for the last
+    :data:`_QUAT_CACHE_SIZE` matrices: a frame's camera pose goes out as a PoseStamped, on /tf
+    and in the path, and each conversion is about 0.3 ms of torch dispatch."""
+    key = np.ascontiguousarray(R, dtype=np.float64).tobytes()
+    q = _QUAT_CACHE.get(key)
+    if q is None:
+        v = geo.matrix_to_quaternion(np.asarray(R, dtype=np.float64))
+        q = (float(v[0]), float(v[1]), float(v[2]), float(v[3]))
+        with _QUAT_LOCK:  # composed mode: several nodes' threads
+            if len(_QUAT_CACHE) >= _QUAT_CACHE_SIZE:
+                _QUAT_CACHE.pop(next(iter(_QUAT_CACHE)))  # the oldest
+            _QUAT_CACHE[key] = q
+    return q
+
+
 # -- world poses -----------------------------------------------------------------------------
 
 
@@ -418,7 +444,7 @@ def pose_stamped_msg(
         raise MessageConversionError(
             f"camera pose must be a finite (4, 4) matrix (no NaN / inf), got shape {T.shape}"
         )
-    q = geo.matrix_to_quaternion(T[:3, :3])
+    q = _quaternion(T[:3, :3])
     pose = make(
         "geometry_msgs/msg/Pose",
         position=make("geometry_msgs/msg/Point", x=float(T[0, 3]), y=float(T[1, 3]),
@@ -538,7 +564,7 @@ def _pose_fields(make: MessageFactory, T: FloatArray) -> tuple[Any, Any]:
     T = np.asarray(T, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
         raise MessageConversionError(f"a pose must be a finite (4, 4) matrix, got {T.shape}")
-    q = geo.matrix_to_quaternion(T[:3, :3])
+    q = _quaternion(T[:3, :3])
     quat = make("geometry_msgs/msg/Quaternion", x=float(q[0]), y=float(q[1]), z=float(q[2]),
                 w=float(q[3]))  # fmt: skip
     return T[:3, 3], quat
@@ -641,6 +667,74 @@ def path_msg(
     stamped = [pose_stamped_msg(T, s, frame_id, make) for s, T in poses]
     last = poses[-1][0] if poses else 0
     return make("nav_msgs/msg/Path", header=_header(make, last, frame_id), poses=stamped)
+
+
+# -- nav_msgs/Path as CDR, built incrementally ----------------------------------------------
+# A camera path holds the last N (default 1000) poses and goes out once per frame: building and
+# serialising N PoseStamped objects per frame costs O(N) Python work (26 ms for 1000 poses on
+# this machine), so the optimizer node keeps each pose's CDR bytes and joins them. Plain CDR
+# (XCDR1, little endian, as rmw_fastrtps): primitives aligned to their size relative to the
+# payload after the 4-byte encapsulation header, so a pose's bytes depend only on the offset
+# at which it starts modulo 8 (kept for both possible 4-aligned offsets).
+
+_CDR_LE = b"\x00\x01\x00\x00"
+
+
+def _cdr_header(stamp_ns: int, frame_id: str, offset: int) -> bytes:
+    """std_msgs/Header at payload ``offset`` (4-aligned): stamp, frame_id string."""
+    import struct
+
+    name = frame_id.encode() + b"\x00"
+    sec, nsec = divmod(int(stamp_ns), 1_000_000_000)
+    return struct.pack("<iII", sec, nsec, len(name)) + name
+
+
+def _pad(offset: int, align: int) -> bytes:
+    return b"\x00" * (-offset % align)
+
+
+class PathCdr:
+    """The serialised nav_msgs/Path of the last ``maxlen`` poses (None: all), bytes equal to
+    ``rclpy.serialization.serialize_message(path_msg(...))`` of the same poses.
+
+    ``append(pose_msg)`` takes a geometry_msgs/PoseStamped (either flavour; its own header
+    stamp and frame_id), ``cdr(frame_id)`` gives the Path with the last pose's stamp, ready for
+    ``Publisher.publish(bytes)``.
+    """
+
+    def __init__(self, maxlen: int | None = None) -> None:
+        from collections import deque
+
+        self._parts: deque[tuple[bytes, bytes]] = deque(maxlen=maxlen)
+        self._last_stamp = 0
+
+    def __len__(self) -> int:
+        return len(self._parts)
+
+    def append(self, pose_msg: Any) -> None:
+        import struct
+
+        st, p, o = pose_msg.header.stamp, pose_msg.pose.position, pose_msg.pose.orientation
+        stamp = int(st.sec) * 1_000_000_000 + int(st.nanosec)
+        values = struct.pack("<7d", p.x, p.y, p.z, o.x, o.y, o.z, o.w)
+        parts = []
+        for start in (0, 4):  # the pose's offset modulo 8
+            head = _cdr_header(stamp, pose_msg.header.frame_id, start)
+            parts.append(head + _pad(start + len(head), 8) + values)
+        self._parts.append((parts[0], parts[1]))
+        self._last_stamp = stamp
+
+    def cdr(self, frame_id: str) -> bytes:
+        import struct
+
+        head = _cdr_header(self._last_stamp, frame_id, 0)
+        out = [_CDR_LE, head, _pad(len(head), 4), struct.pack("<I", len(self._parts))]
+        offset = len(head) + len(out[2]) + 4
+        for even, odd in self._parts:
+            part = even if offset % 8 == 0 else odd
+            out.append(part)
+            offset += len(part)
+        return b"".join(out)
 
 
 #: Bones drawn for a skeleton marker: (child, parent) pairs of the SMPL tree.

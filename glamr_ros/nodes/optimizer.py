@@ -39,10 +39,8 @@ from __future__ import annotations
 
 import threading
 import time
-from collections import deque
 from typing import Any
 
-import numpy as np
 from geometry_msgs.msg import PoseStamped
 from glamr_msgs.msg import CameraMotion, HumanPoseArray, TrajectoryArray
 from hri_msgs.msg import IdsList, NormalizedRegionOfInterest2D, Skeleton2D
@@ -95,7 +93,7 @@ class OptimizerNode(StageNode):
         self.publish_markers = v.publish_markers
         self.publish_rep155 = v.publish_rep155
         n = v.path_length
-        self._path: deque[tuple[int, np.ndarray]] = deque(maxlen=n if n > 0 else None)
+        self._path = msgconv.PathCdr(n if n > 0 else None)  # serialised once per pose
         self._make = msgconv.rclpy_factory()
         q = self.out_qos
         self._humans = self.create_publisher(HumanPoseArray, HUMANS_TOPIC, q)
@@ -262,38 +260,36 @@ class OptimizerNode(StageNode):
             )
         return self._body_pubs[pid]
 
-    def _send(self, pub: Any, msg: Any) -> None:
-        pub.publish(msg)
-        self.count_out(pub.topic_name)
 
     def publish(self, outputs: list[FrameWorldPoses]) -> None:
         mk, wf = self._make, self.world_frame
         for f in outputs:
             s = f.stamp_ns
-            self._send(self._camera, msgconv.pose_stamped_msg(f.T_world_cam, s, wf, mk))
-            self._path.append((s, f.T_world_cam))
-            self._send(self._path_pub, msgconv.path_msg(list(self._path), wf, mk))
+            pose = msgconv.pose_stamped_msg(f.T_world_cam, s, wf, mk)
+            self.send(self._camera, pose)
+            self._path.append(pose)
+            self.send(self._path_pub, self._path.cdr(wf))
             if self.publish_tf:
                 cam = None if self.tf_mode else self.camera_frame  # REP-105: not a 2nd parent
                 sensor = (self._obs.get(f.frame_index, ("camera",))[0]
                           if self.body_tf_parent == "sensor" else None)  # fmt: skip
                 parent = sensor or wf
-                self._send(self._tf, msgconv.tf_message(f, wf, cam, mk, sensor))
+                self.send(self._tf, msgconv.tf_message(f, wf, cam, mk, sensor))
                 self._own.update((parent, msgconv.body_frame_id(h.track_id)) for h in f.humans)
             if self.publish_markers:
-                self._send(self._markers, msgconv.skeleton_markers_msg(f, wf, make=mk))
+                self.send(self._markers, msgconv.skeleton_markers_msg(f, wf, make=mk))
             cam_frame, intr, obs = self._obs.pop(f.frame_index, ("camera", None, []))
             if self.publish_rep155 and intr is not None:
-                self._send(
+                self.send(
                     self._tracked, msgconv.ids_list_msg([o.track_id for o in obs], s, cam_frame, mk)
                 )
                 for o in obs:
                     if not o.visible:
                         continue
                     roi, skel = self._body(o.track_id)
-                    self._send(roi, msgconv.roi_msg(o, intr, s, cam_frame, mk))
-                    self._send(skel, msgconv.skeleton2d_msg(o, intr, s, cam_frame, mk))
-            self._send(self._humans, msgconv.humans_to_msg(f, wf, mk))
+                    self.send(roi, msgconv.roi_msg(o, intr, s, cam_frame, mk))
+                    self.send(skel, msgconv.skeleton2d_msg(o, intr, s, cam_frame, mk))
+            self.send(self._humans, msgconv.humans_to_msg(f, wf, mk))
         for k in [k for k in self._obs if outputs and k < outputs[-1].frame_index]:
             del self._obs[k]  # frames that never came out (a gap): do not keep them
 

@@ -68,3 +68,30 @@ def test_camera_motion_cdr_interop() -> None:
     np.testing.assert_allclose(back.rotation, R, atol=1e-15)
     raw = bagio.typestore().serialize_cdr(obj, msgconv.T_CAMERA_MOTION)
     assert deserialize_message(bytes(raw), CameraMotion) == made
+
+
+def test_path_cdr_deserialises_to_the_path_message_of_the_same_poses() -> None:
+    """msgconv.PathCdr (the optimizer's /glamr/camera_path, joined per-pose CDR) gives the
+    message path_msg builds, for frame ids of every length modulo 8 and a bounded history."""
+    from nav_msgs.msg import Path
+
+    from glamr_core import geometry as geo
+    from glamr_core import msgconv
+
+    make = msgconv.rclpy_factory()
+    rng = np.random.default_rng(3)
+    for frame_id in ("w", "od", "map", "odom", "world", "camera", "world_ab", "a_long_frame"):
+        for maxlen in (None, 3):
+            cdr, poses = msgconv.PathCdr(maxlen), []
+            for i in range(7):
+                T = np.eye(4)
+                T[:3, :3] = geo.axis_angle_to_matrix(rng.normal(size=3))
+                T[:3, 3] = rng.normal(size=3)
+                stamp = 1_700_000_000_123_456_789 + i * 33_333_333
+                poses = [*poses, (stamp, T)][-(maxlen or 100):]
+                cdr.append(msgconv.pose_stamped_msg(T, stamp, frame_id, make))
+                ref = msgconv.path_msg(poses, frame_id, make)
+                data = cdr.cdr(frame_id)
+                assert len(data) == len(serialize_message(ref))
+                assert deserialize_message(data, Path) == ref
+                assert len(cdr) == len(poses)
