@@ -46,8 +46,7 @@ class InfillerNode(StageNode):
 
     def publish(self, outputs: list[FrameBodyMotion]) -> None:
         for f in outputs:
-            self._pub.publish(msgconv.body_motion_to_msg(f, self._frame_id, self._make))
-            self.count_out(self._pub.topic_name)
+            self.send(self._pub, msgconv.body_motion_to_msg(f, self._frame_id, self._make))
 
     def status_values(self) -> dict[str, str]:
         return {"method": self.stage.method, "lag": str(self.stage.lag),

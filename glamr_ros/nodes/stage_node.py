@@ -65,6 +65,9 @@ UPSTREAM_GONE_S = 20.0
 which a stage ends its stream although no end was announced (also when no frame ever came)."""
 _NOT_OUTPUTS = ("/rosout", "/parameter_events", "/diagnostics", STREAM_END_TOPIC,
                 lockstep.ACK_TOPIC, lockstep.READY_TOPIC)  # fmt: skip
+CPU_PARTS = ("total", "convert", "process", "publish", "ack")
+"""Parts of a frame's handling whose worker-thread CPU time a stage node accounts (/diagnostics
+``cpu_s_<part>``): deserialise + convert, the stage's step, publish, the lockstep ack."""
 MAX_ACK_SEC = 2**31 - 1
 """builtin_interfaces/Time.sec of the rejoin ack (acks every frame)."""
 
@@ -162,6 +165,10 @@ class StageNode(Node):
         self._last_raw_index = -2
         self._last_index = -1  # frame index (renumbered) of the last frame taken in
         self._stats_lock = threading.Lock()
+        self.cpu_s: dict[str, float] = {k: 0.0 for k in CPU_PARTS}
+        """Thread CPU seconds of the worker per part of a frame's handling (CPU_PARTS), and
+        ``publish:<topic>`` per output topic where the node publishes through :meth:`send`."""
+        self._cpu0 = time.process_time()
 
         # Offline, every stage node declares its subscriptions on /glamr/lockstep/ready (the
         # player's start-up handshake: it plays once all declared readers are matched); only
@@ -249,6 +256,16 @@ class StageNode(Node):
         """Extra key/values for /diagnostics."""
         return {}
 
+    def send(self, pub: Any, msg: Any) -> None:
+        """Publish ``msg`` (a message or its CDR bytes) on ``pub``, count it and account its
+        thread CPU time to ``publish:<topic>``."""
+        t0 = time.thread_time()
+        pub.publish(msg)
+        key = "publish:" + pub.topic_name
+        with self._stats_lock:
+            self.out_counts[pub.topic_name] = self.out_counts.get(pub.topic_name, 0) + 1
+            self.cpu_s[key] = self.cpu_s.get(key, 0.0) + time.thread_time() - t0
+
     def count_out(self, topic: str, n: int = 1) -> None:
         """Record ``n`` messages published on ``topic`` (for the end-of-stream counts)."""
         with self._stats_lock:
@@ -322,6 +339,15 @@ class StageNode(Node):
                 return
 
     def _handle(self, topic: str, data: bytes, t_recv: float) -> None:
+        cpu = self.cpu_s
+        t0 = time.thread_time()
+        try:
+            self._handle_timed(topic, data, t_recv, t0)
+        finally:
+            cpu["total"] += time.thread_time() - t0
+
+    def _handle_timed(self, topic: str, data: bytes, t_recv: float, t0: float) -> None:
+        cpu = self.cpu_s
         stamp: int | None = None
         try:
             try:
@@ -340,6 +366,7 @@ class StageNode(Node):
                     f"({self._last_stamp / 1e9:.9f} s): dropped"
                 )
             frame = self.convert(topic, msg)
+            cpu["convert"] += time.thread_time() - t0
         except (GlamrError, ValueError, TypeError, AttributeError, IndexError) as err:
             self._reject(f"{topic}: {err}")
             self._ack(stamp)
@@ -357,6 +384,7 @@ class StageNode(Node):
             self.frames_in += 1
             self._window_in += 1
             self._last_in_index = getattr(frame, "frame_index", self._last_in_index)
+        t1 = time.thread_time()
         try:
             outs = self.process(frame)
         except GlamrError as err:
@@ -366,6 +394,8 @@ class StageNode(Node):
         if stamp is not None:
             self._last_stamp = stamp  # taken in: later frames must come after it
         self._last_index = getattr(frame, "frame_index", self._last_index)
+        t2 = time.thread_time()
+        cpu["process"] += t2 - t1
         if outs:
             self.publish(outs)
             with self._stats_lock:
@@ -373,7 +403,10 @@ class StageNode(Node):
                 self._last_out_index = getattr(outs[-1], "frame_index", self._last_out_index)
         with self._stats_lock:
             self._proc_times.append(time.perf_counter() - t_recv)
+        t3 = time.thread_time()
+        cpu["publish"] += t3 - t2
         self._ack(stamp)
+        cpu["ack"] += time.thread_time() - t3
 
     def _ack(self, stamp: int | None) -> None:
         if self.acker is not None and stamp is not None:
@@ -467,8 +500,18 @@ class StageNode(Node):
     def summary(self) -> str:
         return (
             f"{self.get_name()}: {self.frames_in} frames in, {self.frames_out} out, "
-            f"{self.rejected} rejected, {self.dropped} dropped"
+            f"{self.rejected} rejected, {self.dropped} dropped; CPU s "
+            + ", ".join(f"{k} {v:.2f}" for k, v in self.cpu_values().items())
         )
+
+    def cpu_values(self) -> dict[str, float]:
+        """CPU seconds: the worker's parts (:attr:`cpu_s`), ``process_cpu`` (this process since
+        the node was made, every thread) and ``other_threads`` (process_cpu less the worker's
+        total: the executor's callbacks and waits, DDS threads)."""
+        with self._stats_lock:
+            vals = dict(self.cpu_s)
+        proc = time.process_time() - self._cpu0
+        return vals | {"process_cpu": proc, "other_threads": proc - vals["total"]}
 
     # -- restart detection ---------------------------------------------------------------------
     def _mark_start(self) -> bool:
@@ -503,6 +546,7 @@ class StageNode(Node):
                 "discontinuities": str(self.discontinuities),
                 "mode": self.common.mode,
             }
+        vals.update({f"cpu_s_{k}": f"{v:.3f}" for k, v in self.cpu_values().items()})
         vals.update(self.status_values())
         level = DiagnosticStatus.OK
         message = "ok"

@@ -101,10 +101,8 @@ class TrackerHmrNode(StageNode):
     def publish(self, outputs: list[FrameObservations]) -> None:
         for f in outputs:
             if self._cm_pub is not None:  # before the observations: stage IV looks it up
-                self._cm_pub.publish(msgconv.camera_motion_to_msg(f, self._frame_id, self._make))
-                self.count_out(self._cm_pub.topic_name)
-            self._pub.publish(msgconv.observations_to_msg(f, self._frame_id, self._make))
-            self.count_out(self._pub.topic_name)
+                self.send(self._cm_pub, msgconv.camera_motion_to_msg(f, self._frame_id, self._make))
+            self.send(self._pub, msgconv.observations_to_msg(f, self._frame_id, self._make))
 
     def status_values(self) -> dict[str, str]:
         source = "camera_info" if self.intrinsics is not None else "default"
