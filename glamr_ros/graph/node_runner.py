@@ -37,6 +37,31 @@ from glamr_ros.graph.sigsafe import (
     stop_signals_deferred,
 )
 
+EXECUTOR_ENV = "GLAMR_EXECUTOR"
+"""Environment variable: ``wait_set`` gives single-node processes rclpy's SingleThreadedExecutor
+instead of the default events executor (:func:`single_executor`)."""
+
+
+def single_executor() -> Any:
+    """The executor of a process that spins its nodes on one thread: rclpy's EventsExecutor
+    (rclpy.experimental), which keeps its wait set in C++ and dispatches each ready callback
+    from an event queue. The SingleThreadedExecutor rebuilds its wait set in Python on every
+    wait: measured on this machine 106 us of CPU per message received by a node with 15
+    subscriptions and 2 timers, against 12 us with the events executor
+    (docs/streaming_speed.md). ``GLAMR_EXECUTOR=wait_set`` (or an rclpy without it) gives the
+    SingleThreadedExecutor."""
+    import os
+
+    from rclpy.executors import SingleThreadedExecutor
+
+    if os.environ.get(EXECUTOR_ENV, "events") != "wait_set":
+        try:
+            from rclpy.experimental.events_executor import EventsExecutor
+        except ImportError:
+            return SingleThreadedExecutor()
+        return EventsExecutor()
+    return SingleThreadedExecutor()
+
 
 def node_cli_args(node: dict[str, Any]) -> list[str]:
     """``--ros-args`` for one node: name, namespace, remappings, parameter files."""
@@ -103,12 +128,12 @@ def node_main(cls: type[Any]) -> NodeMain:
 
     def main(args: list[str] | None = None) -> int:
         import rclpy
-        from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+        from rclpy.executors import ExternalShutdownException
         from rclpy.utilities import try_shutdown
 
         enable_faulthandler()
         rclpy.init(args=args)
-        executor = SingleThreadedExecutor()
+        executor = single_executor()
         node = None
         try:
             node = cls()
@@ -129,11 +154,7 @@ def node_main(cls: type[Any]) -> NodeMain:
 
 def _run_nodes(spec: dict[str, Any]) -> int:
     import rclpy
-    from rclpy.executors import (
-        ExternalShutdownException,
-        MultiThreadedExecutor,
-        SingleThreadedExecutor,
-    )
+    from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
     from rclpy.utilities import try_shutdown
@@ -148,7 +169,7 @@ def _run_nodes(spec: dict[str, Any]) -> int:
     executor = (
         MultiThreadedExecutor()
         if spec["executor"] == "multi_threaded"
-        else SingleThreadedExecutor()
+        else single_executor()
     )
     nodes: list[Node] = []
     code = 0
