@@ -23,8 +23,6 @@ import dataclasses
 import difflib
 import enum
 import functools
-import inspect
-import itertools
 import types
 import typing
 from dataclasses import dataclass, field
@@ -34,6 +32,7 @@ from typing import Any, Literal, TypeVar, Union
 import yaml
 
 from glamr_core.errors import ConfigError
+from glamr_core.fielddoc import field_docs
 from glamr_core.optimizer.batch import BatchInit
 from glamr_core.optimizer.config import (
     CausalConfig,
@@ -41,7 +40,7 @@ from glamr_core.optimizer.config import (
     SolverConfig,
     batch_solver_config,
 )
-from glamr_core.perception.stage1 import Stage1Config
+from glamr_core.perception.config import Stage1Config
 
 C = TypeVar("C")
 
@@ -173,63 +172,6 @@ SECTIONS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(GlamrConfig
 @functools.cache
 def _hints(cls: type) -> dict[str, Any]:
     return typing.get_type_hints(cls)
-
-
-@functools.cache
-def field_docs(cls: type) -> dict[str, str]:
-    """Attribute docstrings of a dataclass's fields, whitespace-normalised."""
-    import ast
-    import textwrap
-
-    out: dict[str, str] = {}
-    for klass in reversed(cls.__mro__):
-        if not dataclasses.is_dataclass(klass):
-            continue
-        out.update(_attributes_section(inspect.getdoc(klass) or ""))
-        try:
-            src = textwrap.dedent(inspect.getsource(klass))
-        except (OSError, TypeError):
-            continue
-        body = ast.parse(src).body[0].body  # type: ignore[attr-defined]
-        for prev, node in itertools.pairwise(body):
-            if (
-                isinstance(prev, ast.AnnAssign)
-                and isinstance(prev.target, ast.Name)
-                and isinstance(node, ast.Expr)
-                and isinstance(node.value, ast.Constant)
-                and isinstance(node.value.value, str)
-            ):
-                out[prev.target.id] = " ".join(node.value.value.split())
-    return out
-
-
-def _attributes_section(doc: str) -> dict[str, str]:
-    """``name: text`` entries of a Google-style ``Attributes:`` section."""
-    import re
-
-    out: dict[str, str] = {}
-    lines = doc.splitlines()
-    try:
-        i = next(k for k, ln in enumerate(lines) if ln.strip() == "Attributes:")
-    except StopIteration:
-        return out
-    indent = None
-    name = None
-    for ln in lines[i + 1:]:
-        if not ln.strip():
-            continue
-        lead = len(ln) - len(ln.lstrip())
-        if indent is None:
-            indent = lead
-        if lead < indent:
-            break
-        m = re.match(r"(\w+)(?: \(.*?\))?: (.*)", ln.strip())
-        if lead == indent and m:
-            name = m.group(1)
-            out[name] = m.group(2)
-        elif name is not None:
-            out[name] += " " + ln.strip()
-    return {k: " ".join(v.split()) for k, v in out.items()}
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from glamr_core.errors import ConfigError, InputDataError
+from glamr_core.errors import InputDataError
+from glamr_core.perception.config import HogConfig as HogConfig
 from glamr_core.perception.models import POSE_DETECTOR, load_interpreter
 from glamr_core.types import FloatArray
 
@@ -173,54 +174,6 @@ class BlazePoseDetector:
 def _affine(a: FloatArray, pts: FloatArray) -> FloatArray:
     p = np.asarray(pts, dtype=np.float64)
     return np.asarray(p @ a[:, :2].T + a[:, 2], dtype=np.float64)
-
-
-@dataclass(frozen=True)
-class HogConfig:
-    """Coarse HOG people detector settings.
-
-    Attributes:
-        window: which of OpenCV's two trained linear SVMs: ``"daimler"`` (48x96 window, trained
-            on the Daimler pedestrian set; the person is about 80 % of the window height, so
-            people from about 77 / upscale px tall are found) or ``"inria"`` (64x128 window,
-            ``getDefaultPeopleDetector``, INRIA set; person about 75 % of the window, found
-            from about 96 / upscale px). On the vtest ground truth (people >= 80 px, one full
-            frame each) daimler at 1.0x finds 0.83 of the people in about 54 ms and inria at
-            1.5x 0.84 in about 213 ms (grey input, one thread; docs/stage1.md).
-        upscale: the frame is resized by this factor first (small people need it with the
-            larger window).
-        win_stride: window stride in px of the upscaled image.
-        scale: pyramid scale step.
-        hit_threshold: SVM margin threshold (higher: fewer false positives).
-        min_height: drop boxes shorter than this (original px).
-        border: a strip is searched with this many px of its neighbouring columns on each side.
-        edge_border: where the search area meets the image border, the image is padded by this
-            many px (edge pixels repeated), so that windows centred on people at (or cut by) the
-            border fit: a Daimler window's margin is about 10 px at its smallest scale and
-            grows with the scale (on vtest, 48 px instead of 24 found the people walking in
-            at the right edge one frame earlier, at about 8 % more HOG area).
-        gray: run on the grey image (one gradient channel instead of the max over three:
-            about a quarter cheaper, as many people found on vtest).
-    """
-
-    window: str = "daimler"
-    upscale: float = 1.2
-    win_stride: int = 8
-    scale: float = 1.15
-    hit_threshold: float = 1.0
-    min_height: float = 50.0
-    border: int = 24
-    edge_border: int = 48
-    gray: bool = True
-
-    def __post_init__(self) -> None:
-        if self.window not in ("daimler", "inria"):
-            raise ConfigError(f"HogConfig.window must be 'daimler' or 'inria', got {self.window!r}")
-
-    @property
-    def person_fraction(self) -> float:
-        """Height of the person / height of a detection box (the window has a margin)."""
-        return 0.8 if self.window == "daimler" else 0.75
 
 
 class HogPeopleDetector:

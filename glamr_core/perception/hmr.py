@@ -44,6 +44,7 @@ from glamr_core import kinematics
 from glamr_core.body_model import load_smpl_arrays, resolve_model_path
 from glamr_core.errors import InputDataError, ModelError
 from glamr_core.keypoints import BLAZEPOSE33_NAMES, BLAZEPOSE_TO_SMPL_DIRECT
+from glamr_core.perception.config import HmrConfig as HmrConfig
 from glamr_core.perception.seams import PersonKeypoints
 from glamr_core.types import (
     NUM_BETAS,
@@ -283,30 +284,6 @@ def _hinge_twist(
         cands = [float(np.arctan2(b2, a2))]
     best = max(cands, key=lambda psi: float(hv @ _cross(r, d_of(psi))))
     return np.asarray(gj @ _rodrigues(b * best))
-
-
-@dataclass(frozen=True)
-class HmrConfig:
-    """Camera-frame SMPL settings.
-
-    Attributes:
-        body_model_path: SMPL-format .npz or official .pkl; None: $GLAMR_SMPL_MODEL, else the
-            project's default self-made model.
-        refine_iterations: Gauss-Newton iterations of the 2D refinement (0: none; 2 by default:
-            on vtest 4 gave the same median limb reprojection to 0.001 px at 0.4 ms more).
-        refine_prior: weight (px per radian) of the prior to the IK limb rotations.
-        min_keypoint_confidence: keypoints below this are ignored by PnP and refinement.
-        shape_momentum: per-track EMA momentum of the bone lengths.
-        shape_ridge: ridge weight of the betas fit (residuals are relative bone-length errors,
-            so this is about (relative length noise / prior beta std)^2).
-    """
-
-    body_model_path: Path | None = None
-    refine_iterations: int = 2
-    refine_prior: float = 40.0
-    min_keypoint_confidence: float = 0.3
-    shape_momentum: float = 0.9
-    shape_ridge: float = 2e-3
 
 
 @dataclass

@@ -22,6 +22,7 @@ import numpy as np
 
 from glamr_core.errors import InputDataError
 from glamr_core.keypoints import BLAZEPOSE33_NAMES
+from glamr_core.perception.config import LANDMARK_MODEL_NAMES
 from glamr_core.perception.detector import BlazePoseDetector, PoseDetection
 from glamr_core.perception.models import (
     POSE_LANDMARK_FULL_NOSEG,
@@ -38,6 +39,8 @@ LANDMARK_MODELS: dict[str, DerivedModelFile] = {
     "float": POSE_LANDMARK_FULL_NOSEG,
     "int8mid": POSE_LANDMARK_INT8MID,
 }
+if sorted(LANDMARK_MODELS) != sorted(LANDMARK_MODEL_NAMES):  # the names the config accepts
+    raise ImportError("landmarks.LANDMARK_MODELS and config.LANDMARK_MODEL_NAMES differ")
 
 LANDMARK_INPUT = 256
 NUM_BODY_LANDMARKS = 33

@@ -31,29 +31,26 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from glamr_core.errors import ConfigError, InputDataError
-from glamr_core.perception.detector import HogConfig
-from glamr_core.perception.hmr import LIMB_NAMES, CameraFrameHmr, HmrConfig, HmrResult, project
-from glamr_core.perception.landmarks import LANDMARK_MODELS, PoseRoi
-from glamr_core.perception.schedule import Schedule, WorkCosts
+from glamr_core.errors import InputDataError
+from glamr_core.perception.config import Stage1Config as Stage1Config
+from glamr_core.perception.hmr import LIMB_NAMES, CameraFrameHmr, HmrResult, project
+from glamr_core.perception.landmarks import PoseRoi
+from glamr_core.perception.schedule import Schedule
 from glamr_core.perception.seams import (
     PersonKeypoints,
     build_detector,
     build_keypoint_model,
-    check_name,
     keypoints_in_format,
 )
 from glamr_core.perception.tracker import (
     Detection,
     Track,
     Tracker,
-    TrackerConfig,
     appearance_feature,
     iou_matrix,
 )
@@ -66,152 +63,6 @@ from glamr_core.types import (
     KeypointFormat,
     PersonObservation,
 )
-
-
-@dataclass(frozen=True)
-class Stage1Config:
-    """Stage I settings.
-
-    Attributes:
-        coarse_every: the coarse (HOG) detector covers the frame in this many vertical strips,
-            one per frame, so that every frame costs about the same; each place is searched
-            every ``len(strip_order(coarse_every, border_visits))`` frames or, at the two
-            border strips, ``border_visits`` times as often.
-        border_visits: the two border strips (where people enter the view) are visited this
-            many times per cycle, the others once (see ``strip_order``).
-        strip_overlap: strips overlap their neighbours by this many px on each side (people
-            up to twice this wide always lie inside one strip).
-        reject_memory: a coarse box in which nobody was found is skipped for this many cycles
-            of the strips.
-        covered_height_tol: a coarse box whose centre lies in a person already found, whose
-            height matches within this factor, is that person and is not checked (0: only
-            boxes with IoU > 0.5 count as found).
-        box_roi_s: for this long after a person is lost, the landmark model is also tried on
-            an ROI built from the predicted box (when the detector does not fire).
-        duplicate_distance: two candidates are the same person when their limb landmarks lie
-            within this fraction of the person's height of each other (median).
-        crop_scale: side of the detector's square crop / coarse box height.
-        crop_scale_retry: second try when the first crop finds nobody (0: none).
-        coarse_box_first: a coarse box is checked with the landmark model on the box before
-            the detector crops (False: after them). With ``crop_scale_retry=0`` it halved the
-            cost of the checks on vtest and lowered the p95 by 2-4 ms, but found 1-2 fewer
-            boxes and gave 2 more false positives (docs/stage1.md, runs Fb / F); not default.
-        track_crop_scale: side of the detector's crop / predicted box height (known people).
-        min_pose_score: landmark pose flag needed to accept a person.
-        landmark_model: which landmark model file (``landmarks.LANDMARK_MODELS``): "int8mid"
-            (the default: the full model without its segmentation output, its middle stages in
-            int8; about 30 % less time per run, landmarks a median 0.6 px of the 256-px ROI
-            from the float ones) or "float" (that model all float). On vtest, over five runs
-            each: the same recall, a p95 cost 5-9 ms lower, a few more identity switches
-            (docs/stage1.md, round 7). ``work_costs`` were fitted with "float".
-        keypoint_format: COCO17 or OPENPOSE18.
-        max_people: at most this many people are processed per frame.
-        search_lost_s: a lost track is searched for around its predicted box for this long
-            (s), at most ``box_roi_s`` without the detector; after that only the coarse
-            detector can bring it back.
-        search_with_detector: that search starts with BlazePose's detector (False, the
-            default: only the ROI built from the predicted box, within ``box_roi_s``; the
-            detector found the lost person in 11 of 247 tries on vtest frames 0-399 and cost
-            as much as a landmark run; without it the p95 cost was 7 ms lower, with the same
-            recall, docs/stage1.md).
-        search_every: after the first frame of a loss, a lost track is searched on every
-            this many frames only (spreads the cost; on vtest 2 gave a 2.6 ms lower p95 and
-            4 fewer boxes of all people found, docs/stage1.md).
-        box_pad: person box = landmark extent padded by (left/right, top, bottom) x height.
-        split_aspect: a person box at least this wide (x its height) may hold two people side
-            by side (one person walking is up to about 0.45); the landmark model is then tried
-            on its two ends.
-        split_every: that split is tried every this many frames (0: never); it costs two
-            landmark runs per wide box.
-        confirm_coarse: a new person found by checking a coarse (HOG) box with BlazePose (two
-            independent detectors agree) gets an id in the frame where it is found, instead of
-            after ``TrackerConfig.min_hits`` frames (other new tracks still wait).
-        edge_tiles_every: BlazePose's detector runs on one square tile along the bottom edge
-            every this many frames (0: never), the tiles in ``strip_order`` (the two corner
-            tiles ``border_visits`` times per cycle); a find counts only if its landmarks are
-            taller than wide, and where a find was rejected the tile skips the landmark run
-            for ``reject_memory`` cycles. People walking in from below the image are cut off
-            at first, and HOG, which needs the whole body in its window, does not propose
-            them; the detector keys on the face and upper body.
-        edge_tile_side: side of those tiles / image height (the tiles cover the bottom edge
-            side by side, overlapping evenly).
-        edge_tile_budget_ms: a scheduled tile visit runs only when this frame's work so far
-            plus the visit and the people's share of the rest of the frame, priced by
-            ``work_costs``, comes to at most this many ms per person found so far (with
-            nobody found the visit runs); 0: every scheduled visit runs. A tile skipped this
-            way keeps its turn. The price is a model, not a clock, so a run stays
-            reproducible: the same input gives the same visits on any machine.
-        work_costs: nominal CPU cost of each kind of work, for that gate.
-        detector: which person detector proposes new people on the strips, by its name in
-            ``seams.DETECTORS`` ("hog", the default: OpenCV's HOG people detector with
-            ``hog``); a :class:`~glamr_core.perception.seams.PersonDetector`.
-        keypoint_model: which keypoint model finds each person's keypoints, by its name in
-            ``seams.KEYPOINT_MODELS`` ("blazepose", the default: BlazePose's detector on
-            crops and its landmark model ``landmark_model``); a
-            :class:`~glamr_core.perception.seams.KeypointModel`. The camera-frame SMPL fit
-            needs its 3D keypoints.
-        model_dir: BlazePose model folder (None: the default cache).
-        hog: coarse detector settings (``detector="hog"``).
-        tracker: association settings.
-        hmr: camera-frame SMPL settings.
-    """
-
-    coarse_every: int = 6
-    border_visits: int = 2
-    strip_overlap: int = 56
-    reject_memory: int = 2
-    covered_height_tol: float = 1.3
-    box_roi_s: float = 0.5
-    duplicate_distance: float = 0.1
-    crop_scale: float = 1.3
-    crop_scale_retry: float = 1.8
-    coarse_box_first: bool = False
-    track_crop_scale: float = 1.6
-    min_pose_score: float = 0.5
-    landmark_model: str = "int8mid"
-    keypoint_format: KeypointFormat = KeypointFormat.COCO17
-    max_people: int = 20
-    search_lost_s: float = 0.5
-    search_with_detector: bool = False
-    search_every: int = 1
-    box_pad: tuple[float, float, float] = (0.03, 0.12, 0.04)
-    split_aspect: float = 0.5
-    split_every: int = 2
-    confirm_coarse: bool = True
-    edge_tiles_every: int = 1
-    edge_tile_side: float = 0.4
-    edge_tile_budget_ms: float = 45.0
-    work_costs: WorkCosts = field(default_factory=WorkCosts)
-    detector: str = "hog"
-    keypoint_model: str = "blazepose"
-    model_dir: Path | None = None
-    hog: HogConfig = field(default_factory=HogConfig)
-    tracker: TrackerConfig = field(default_factory=TrackerConfig)
-    hmr: HmrConfig = field(default_factory=HmrConfig)
-
-    def __post_init__(self) -> None:
-        check_name("detector", self.detector)
-        check_name("keypoint_model", self.keypoint_model)
-        if self.landmark_model not in LANDMARK_MODELS:
-            raise ConfigError(
-                f"Stage1Config.landmark_model must be one of {sorted(LANDMARK_MODELS)}, got "
-                f"{self.landmark_model!r}"
-            )
-        if (
-            self.edge_tiles_every < 0
-            or not 0.05 <= self.edge_tile_side <= 1.0
-            or not self.edge_tile_budget_ms >= 0.0
-        ):
-            raise ConfigError(
-                "Stage1Config.edge_tiles_every and edge_tile_budget_ms must be >= 0 and "
-                "edge_tile_side in [0.05, 1], got "
-                f"{self.edge_tiles_every}, {self.edge_tile_budget_ms}, {self.edge_tile_side}"
-            )
-        if self.coarse_every < 1 or self.border_visits < 1 or self.search_every < 1:
-            raise ConfigError(
-                "Stage1Config.coarse_every, border_visits and search_every must be >= 1, got "
-                f"{self.coarse_every}, {self.border_visits}, {self.search_every}"
-            )
 
 
 def person_box(lm: PersonKeypoints, pad: tuple[float, float, float]) -> FloatArray:

@@ -28,50 +28,10 @@ import cv2
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from glamr_core.errors import ConfigError
+from glamr_core.perception.config import TrackerConfig as TrackerConfig
 from glamr_core.types import FloatArray
 
 _UIDS = itertools.count()
-
-
-@dataclass(frozen=True)
-class TrackerConfig:
-    """Association and re-identification settings.
-
-    Attributes:
-        high_score: detections at or above this take part in stages 1, 3, 4.
-        low_score: detections between this and ``high_score`` only in stage 2.
-        new_track_score: minimum score to start a track.
-        min_iou: IoU gate for stages 1 and 2.
-        appearance_weight: weight of (1 - similarity) in the stage-1 cost.
-        reid_min_similarity: minimum appearance similarity to revive a lost track.
-        reid_speed: allowed displacement of a lost person, in body heights per second (the
-            reach is 0.5 + reid_speed x gap body heights from the motion-extrapolated box).
-        reid_distance_weight: weight of the displacement / reach in the re-id cost.
-        reid_max_cost: re-id cost (1 - similarity + weighted displacement) must be below this.
-        max_lost_s: a track unseen longer than this (seconds) is dropped for good.
-        min_hits: consecutive frames before a tentative track gets an id.
-        feature_momentum: EMA momentum of the track's appearance feature.
-    """
-
-    high_score: float = 0.6
-    low_score: float = 0.3
-    new_track_score: float = 0.7
-    min_iou: float = 0.2
-    appearance_weight: float = 0.2
-    reid_min_similarity: float = 0.45
-    reid_speed: float = 1.2
-    reid_distance_weight: float = 0.5
-    reid_max_cost: float = 0.8
-    max_lost_s: float = 5.0
-    min_hits: int = 2
-    feature_momentum: float = 0.8
-
-    def __post_init__(self) -> None:
-        if not 0.0 <= self.low_score <= self.high_score <= 1.0:
-            raise ConfigError("need 0 <= low_score <= high_score <= 1")
-        if self.max_lost_s < 0 or self.min_hits < 1:
-            raise ConfigError("max_lost_s must be >= 0 and min_hits >= 1")
 
 
 @dataclass

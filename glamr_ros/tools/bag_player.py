@@ -561,8 +561,8 @@ class BagPlayer(Node):
 
 def field_doc(cls: type, name: str) -> str:
     """The attribute docstring of dataclass ``cls``'s field ``name`` (a parameter description;
-    the same reader as the stage nodes' parameters: glamr_core.config.field_docs)."""
-    from glamr_core.config import field_docs
+    the same reader as the stage nodes' parameters: glamr_core.fielddoc.field_docs)."""
+    from glamr_core.fielddoc import field_docs
 
     return field_docs(cls).get(name, name)
 

@@ -115,3 +115,21 @@ def test_overrides_are_checked_before_a_run() -> None:
     for item, msg in bad.items():
         with pytest.raises(ConfigError, match=msg):
             params.check_overrides(cfgmod.parse_overrides([item]), other)
+
+
+def test_the_configuration_and_the_player_load_neither_opencv_nor_torch() -> None:
+    """glamr_core.config reads stage I's settings from glamr_core.perception.config (no cv2,
+    no stage I); the bag player and the recorder describe their parameters through
+    glamr_core.fielddoc (no configuration tree, so no torch): start-up cost of every node."""
+    import subprocess
+    import sys
+
+    code = ("import sys, glamr_core.config; bad = {'cv2', 'glamr_core.perception.stage1'} & "
+            "set(sys.modules); assert not bad, bad; import glamr_core.fielddoc as f; "
+            "from glamr_ros.tools.bag_player import PlayerConfig; "
+            "assert f.field_docs(PlayerConfig)['rate']")  # fmt: skip
+    subprocess.run([sys.executable, "-c", code], check=True)
+    player = ("import sys; from glamr_ros.tools import bag_player; "
+              "bag_player.field_doc(bag_player.PlayerConfig, 'rate'); "
+              "assert 'torch' not in sys.modules and 'glamr_core.config' not in sys.modules")
+    subprocess.run([sys.executable, "-c", player], check=True)
