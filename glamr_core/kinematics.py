@@ -142,6 +142,9 @@ def forward_kinematics(
     Raises:
         InputDataError: bad shapes.
     """
+    single = _single_frame(rest_joints, pose, root_rotation, root_position)
+    if single is not None:
+        return single
     local = local_rotations(pose, root_rotation)
     rest = np.asarray(rest_joints, dtype=np.float64)
     if rest.shape[-2:] != (NUM_JOINTS, 3):
@@ -161,6 +164,43 @@ def forward_kinematics(
         g[..., idx, :, :] = gp @ local[..., idx, :, :]
         p[..., idx, :] = p[..., par, :] + (gp @ bones[..., idx, :, :])[..., 0]
     return ChainPose(joints=p, rotations=g)
+
+
+def _single_frame(
+    rest_joints: npt.ArrayLike, pose: npt.ArrayLike, root_rotation: npt.ArrayLike | None,
+    root_position: npt.ArrayLike | None,
+) -> ChainPose | None:
+    """:func:`forward_kinematics` of one frame (rest (24, 3), an axis-angle pose (23, 3) with an
+    axis-angle root or none, or (24, 3)), joint by joint on 3x3 arrays: the level-wise chain's
+    fancy indexing and broadcasting cost more than its saved calls for a single frame (about
+    260 us against 90 us here, a stage's per-frame call). None: not that case."""
+    rest = np.asarray(rest_joints, dtype=np.float64)
+    p_aa = np.asarray(pose, dtype=np.float64)
+    if rest.shape != (NUM_JOINTS, 3) or p_aa.shape not in ((NUM_JOINTS - 1, 3), (NUM_JOINTS, 3)):
+        return None
+    if p_aa.shape[0] == NUM_JOINTS:
+        if root_rotation is not None:
+            return None  # local_rotations raises the error
+        aa = p_aa
+    else:
+        r = np.zeros(3) if root_rotation is None else np.asarray(root_rotation, np.float64)
+        if r.shape != (3,):
+            return None
+        aa = np.concatenate([r[None], p_aa])
+    root = rest[0] if root_position is None else np.asarray(root_position, dtype=np.float64)
+    if root.shape != (3,):
+        return None
+    local = axis_angle_to_matrix(aa)
+    if root_rotation is None and p_aa.shape[0] == NUM_JOINTS - 1:
+        local[0] = np.eye(3)
+    bones = rest - rest[PARENT0]
+    g: list[FloatArray] = [local[0]] * NUM_JOINTS
+    p: list[FloatArray] = [root] * NUM_JOINTS
+    for j in range(1, NUM_JOINTS):
+        gp = g[SMPL_PARENTS[j]]
+        g[j] = gp @ local[j]
+        p[j] = p[SMPL_PARENTS[j]] + gp @ bones[j]
+    return ChainPose(joints=np.stack(p), rotations=np.stack(g))
 
 
 def joints(
