@@ -795,7 +795,9 @@ def skeleton_markers_msg(
     for k, h in enumerate(frame.humans):
         j = np.asarray(h.joints, dtype=np.float64)
         alpha = 1.0 if h.observed else 0.45
-        pts = [_point(make, j[a]) for bone in SKELETON_BONES for a in bone]
+        jl = j.tolist()
+        pts = [make("geometry_msgs/msg/Point", x=jl[a][0], y=jl[a][1], z=jl[a][2])
+               for bone in SKELETON_BONES for a in bone]  # fmt: skip
         markers.append(marker("skeleton", k, LINE_LIST, ADD, points=pts,
                               color=_colour(h.track_id, make, alpha)))  # fmt: skip
         head = j[15] + np.array([0.0, 0.0, 0.25])
@@ -854,13 +856,10 @@ def skeleton2d_msg(
 ) -> Any:  # fmt: skip
     """hri_msgs/Skeleton2D: 18 OpenPose points, x = u / width, y = v / height, c."""
     kp = openpose18_keypoints(obs)
+    kp[:, 0] /= intr.width  # one clip of the array, not 54 scalar ones: the same values
+    kp[:, 1] /= intr.height
     pts = [
-        make(
-            "hri_msgs/msg/NormalizedPointOfInterest2D",
-            x=float(np.clip(u / intr.width, 0.0, 1.0)),
-            y=float(np.clip(v / intr.height, 0.0, 1.0)),
-            c=float(np.clip(c, 0.0, 1.0)),
-        )
-        for u, v, c in kp
+        make("hri_msgs/msg/NormalizedPointOfInterest2D", x=x, y=y, c=c)
+        for x, y, c in np.clip(kp, 0.0, 1.0).tolist()
     ]
     return make("hri_msgs/msg/Skeleton2D", header=_header(make, stamp_ns, frame_id), skeleton=pts)
