@@ -325,18 +325,25 @@ def graph_speed(bag: Path, overrides: list[str]) -> dict[str, Any]:
         for o in overrides:
             cmd += ["--param", o]
         t0 = time.perf_counter()
+        load = os.getloadavg()[0]
+        ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
         subprocess.run(cmd, check=True, cwd=repo_root())
+        ru = resource.getrusage(resource.RUSAGE_CHILDREN)
         wall = time.perf_counter() - t0
         summary = json.loads((Path(d) / "run" / "summary.json").read_text())
-    return {"bag": str(bag), "wall_s_including_startup": wall,
+    stages = {n: {k[6:]: float(v) for k, v in st.items() if k.startswith("cpu_s_")}
+              for n, st in summary.get("timings", {}).get("stages", {}).items()}  # fmt: skip
+    return {"bag": str(bag), "wall_s_including_startup": wall, "load_average_1min": load,
+            "graph_cpu_s": (ru.ru_utime + ru.ru_stime) - (ru0.ru_utime + ru0.ru_stime),
+            "stage_cpu_s": stages,
             "frames_in": summary.get("frames_in"), "frames_out": summary.get("frames_out"),
             "duration_s": summary.get("bag_duration_s"),
             "processing_s": summary.get("timings", {}).get("processing_s"),
             "real_time_factor": summary.get("real_time_factor")}  # fmt: skip
 
 
-def _fmt(v: Any) -> str:
-    return "-" if v is None else f"{v:.1f}"
+def _fmt(v: Any, digits: int = 1) -> str:
+    return "-" if v is None else f"{v:.{digits}f}"
 
 
 def table(acc: dict[str, Any]) -> str:
@@ -437,12 +444,18 @@ def run(args: argparse.Namespace) -> int:
         g = [graph_speed(b, args.param) for b in args.graph]
         report["graph"] = g
         md += ["## The node graph (`glamr run`, processes, lockstep)", "",
-               "| bag | frames in / out | duration s | processing s | real-time factor |",
-               "|---|---|---|---|---|"]  # fmt: skip
+               "| bag | frames in / out | duration s | processing s | real-time factor | "
+               "CPU s, all processes | stage nodes' CPU s: worker (process / publish), "
+               "other threads | load average |",
+               "|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for r in g:
+            per = "; ".join(f"{n} {c.get('total', 0):.1f} ({c.get('process', 0):.1f} / "
+                            f"{c.get('publish', 0):.1f}), {c.get('other_threads', 0):.1f}"
+                            for n, c in r["stage_cpu_s"].items() if c)  # fmt: skip
             md.append(f"| {r['bag']} | {r['frames_in']} / {r['frames_out']} | "
                       f"{_fmt(r['duration_s'])} | {_fmt(r['processing_s'])} | "
-                      f"{r['real_time_factor']} |")  # fmt: skip
+                      f"{_fmt(r['real_time_factor'], 3)} | {r['graph_cpu_s']:.1f} | {per or '-'} | "
+                      f"{r['load_average_1min']:.1f} |")  # fmt: skip
             print(f"  graph {r}", file=sys.stderr)
         md.append("")
     report["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
