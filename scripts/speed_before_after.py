@@ -141,14 +141,15 @@ def graph_rows(a: argparse.Namespace, trees: list[tuple[str, Path]], tmp: Path,
                 p = subprocess.run([sys.executable, "-c", CHILD_GRAPH, str(bag.resolve()),
                                     str(out), str(rate), str(tmp / f"graph_{label}.npz")],
                                    env=env, cwd=tree, capture_output=True, text=True)  # fmt: skip
-                if p.returncode:
+                if p.returncode:  # reported in the table, the other runs go on
                     print(p.stdout[-3000:], p.stderr[-3000:], file=sys.stderr)
-                    raise SystemExit(f"{label} graph failed on {bag}")
-                res = json.loads(p.stdout.strip().splitlines()[-1])
+                    res = {"error": f"exit {p.returncode}: {p.stderr.strip()[-300:]}"}
+                else:
+                    res = json.loads(p.stdout.strip().splitlines()[-1])
                 row.setdefault(label, {})["rate_0" if rate == 0 else "rate_1"] = res
                 print(f"graph {bag} {label} rate {rate}: {json.dumps(res)[:400]}",
                       file=sys.stderr)  # fmt: skip
-            if rate == 0:
+            if rate == 0 and all("error" not in row[k]["rate_0"] for k in ("base", "new")):
                 b, n = np.load(tmp / "graph_base.npz"), np.load(tmp / "graph_new.npz")
                 same = (b["cams"].shape == n["cams"].shape
                         and b["joints"].shape == n["joints"].shape)  # fmt: skip
