@@ -133,8 +133,11 @@ def graph_rows(a: argparse.Namespace, trees: list[tuple[str, Path]], tmp: Path,
     rows: list[dict[str, Any]] = []
     for bag in a.graph:
         row: dict[str, Any] = {"bag": str(bag)}
-        for rate in (0.0, 1.0) if not a.no_latency else (0.0,):
+        for rate in (0.0, 1.0) if a.latency != "none" else (0.0,):
             for label, tree in trees:
+                skip_base = a.graph_trees == "new" or (rate > 0 and a.latency == "new")
+                if label == "base" and skip_base:
+                    continue
                 out = tmp / f"graph_{label}"
                 shutil.rmtree(out, ignore_errors=True)
                 env = dict(os.environ, PYTHONPATH=str(tree))
@@ -149,7 +152,8 @@ def graph_rows(a: argparse.Namespace, trees: list[tuple[str, Path]], tmp: Path,
                 row.setdefault(label, {})["rate_0" if rate == 0 else "rate_1"] = res
                 print(f"graph {bag} {label} rate {rate}: {json.dumps(res)[:400]}",
                       file=sys.stderr)  # fmt: skip
-            if rate == 0 and all("error" not in row[k]["rate_0"] for k in ("base", "new")):
+            if rate == 0 and all("error" not in row.get(k, {}).get("rate_0", {"error": 1})
+                                 for k in ("base", "new")):  # fmt: skip
                 b, n = np.load(tmp / "graph_base.npz"), np.load(tmp / "graph_new.npz")
                 same = (b["cams"].shape == n["cams"].shape
                         and b["joints"].shape == n["joints"].shape)  # fmt: skip
@@ -215,9 +219,14 @@ def main() -> int:
     ap.add_argument("--obs-bag", type=Path, default=None, help="also this recorded stream")
     ap.add_argument("--graph", type=Path, nargs="*", default=[], metavar="BAG",
                     help="also run both trees' node graphs on these bags (glamr run)")
-    ap.add_argument("--no-latency", action="store_true",
-                    help="--graph: skip the real-time (latency) runs")
+    ap.add_argument("--latency", choices=("both", "new", "none"), default="both",
+                    help="--graph: which trees also get the real-time (latency) run; a base "
+                    "that is far below real time takes as long at rate 1 as at rate 0")
     ap.add_argument("--graph-first", action="store_true", help="run the graph bags first")
+    ap.add_argument("--graph-trees", choices=("both", "new"), default="both",
+                    help="--graph: run both trees or only the new one")
+    ap.add_argument("--no-chain", action="store_true",
+                    help="only the graph runs (no StreamingChain inputs)")
     ap.add_argument("--out", type=Path, default=None, help="write OUT.md / OUT.json")
     a = ap.parse_args()
     def export(commit: str) -> tuple[str, Path]:
@@ -241,7 +250,7 @@ def main() -> int:
     inputs = [(n, str(suite / n), "seq") for n in names]
     if a.obs_bag:
         inputs.append((f"recorded {a.obs_bag}", str(a.obs_bag.resolve()), "bag"))
-    tmp = ROOT / "build" / "speed_base" / "out"
+    tmp = ROOT / "build" / "speed_base" / ("out_" + a.out.name if a.out else "out")  # per report
     tmp.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, Any]] = []
     graph: list[dict[str, Any]] = []
@@ -254,7 +263,7 @@ def main() -> int:
     trees = [("base", base), ("new", new_tree)]
     if a.graph and a.graph_first:
         graph_rows(a, trees, tmp, graph_done)
-    for name, src, what in inputs:
+    for name, src, what in [] if a.no_chain else inputs:
         row: dict[str, object] = {"input": name}
         for label, tree in (("base", base), ("new", new_tree)):
             env = dict(os.environ, PYTHONPATH=str(tree))
