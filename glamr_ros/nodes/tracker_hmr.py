@@ -15,6 +15,7 @@ Parameters: ``common`` + ``tracker_hmr`` of glamr_ros/config/glamr.yaml.
 
 from __future__ import annotations
 
+import threading
 from typing import Any
 
 import numpy as np
@@ -31,6 +32,8 @@ COMPRESSED_TOPIC = "/camera/image_raw/compressed"
 INFO_TOPIC = "/camera/camera_info"
 OUTPUT_TOPIC = "/glamr/observations"
 CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
+CAMERA_INFO_WAIT_S = 5.0
+"""Offline: seconds the first frame waits for the bag's first CameraInfo (when it has one)."""
 
 
 class TrackerHmrNode(StageNode):
@@ -48,6 +51,7 @@ class TrackerHmrNode(StageNode):
         self.stage = Stage1(self.params.section)
         self.use_camera_info = bool(self.params.extras.use_camera_info)
         self.intrinsics: CameraIntrinsics | None = None
+        self._have_info = threading.Event()
         self._make = msgconv.rclpy_factory()
         self._pub = self.create_publisher(PersonObservationArray, OUTPUT_TOPIC, self.out_qos)
         self.camera_motion = None
@@ -71,6 +75,17 @@ class TrackerHmrNode(StageNode):
             return
         if k.fx > 0 and k.fy > 0 and k.width > 0 and k.height > 0:
             self.intrinsics = k
+            self._have_info.set()
+
+    def _wait_camera_info(self) -> None:
+        """Offline, before the first frame: wait (up to CAMERA_INFO_WAIT_S) for the bag's first
+        CameraInfo when the topic has a publisher. The player sends it before the first image,
+        but it reaches this node's executor on another reader than the image reaches the
+        worker's queue: without the wait the first frame's camera-frame SMPL could use the
+        default focal length or the bag's, depending on timing."""
+        if (self.common.offline and self.use_camera_info and not self._have_info.is_set()
+                and self.count_publishers(INFO_TOPIC) > 0):  # fmt: skip
+            self._have_info.wait(CAMERA_INFO_WAIT_S)
 
     def convert(self, topic: str, msg: Any) -> tuple[np.ndarray, int, str]:
         rgb = imageconv.colour_image(msg, topic == COMPRESSED_TOPIC, "rgb8")  # or rejected
@@ -80,6 +95,8 @@ class TrackerHmrNode(StageNode):
     def process(self, frame: tuple[np.ndarray, int, str]) -> list[FrameObservations]:
         rgb, stamp, frame_id = frame
         self._frame_id = frame_id
+        if self._index == 0:
+            self._wait_camera_info()
         k = self.intrinsics
         if k is not None and (k.width, k.height) != (rgb.shape[1], rgb.shape[0]):
             k = None  # CameraInfo of another resolution: use the default
