@@ -12,7 +12,9 @@ Public API (everything else is private):
   bytes) in time order, optionally for selected topics, a start offset and a duration;
   :meth:`BagReader.check_stamps` makes one validating pass over the selected topics (refuses
   header stamps that go backwards, and chunks that yield fewer messages than indexed);
-  :meth:`BagReader.deserialize` turns raw bytes into a rosbags message object.
+  :meth:`BagReader.deserialize` turns raw bytes into a rosbags message object, with the
+  definition the bag recorded for the topic where it differs from the installed one (a bag
+  made before an interface package changed still decodes: its messages lack the newer fields).
 - :class:`BagWriter` writes a rosbag2 bag, storage MCAP (with chunk CRC-32s), metadata
   version 9 (what Jazzy's rosbag2 writes), with the full message definition of every type
   (custom ones included) in the MCAP schema records, so rosbags, the ``mcap`` library with
@@ -108,6 +110,35 @@ def typestore() -> Typestore:
         for path in sorted(found[0].glob("*.msg")):
             types.update(get_types_from_msg(path.read_text(), f"{package}/msg/{path.stem}"))
         store.register(types)
+    return store
+
+
+@lru_cache(maxsize=64)
+def recorded_typestore(msgtype: str, definition: str) -> Typestore | None:
+    """A typestore for a bag's own ``definition`` of ``msgtype`` (ros2msg text with its
+    dependencies, as MCAP schema records hold it), or None when it has the same fields as the
+    installed one (:func:`typestore`) or cannot be parsed (then the installed one is used).
+
+    Only the field layout is compared, so a recorder that kept the .msg comments (rosbag2)
+    still uses the installed types. BagError when the bag's definition clashes with a ROS 2
+    Jazzy type it depends on."""
+    if not definition.strip():
+        return None
+    try:
+        types = get_types_from_msg(definition, msgtype)
+    except Exception:
+        return None
+    main = typestore()
+    if all(main.fielddefs.get(name) == fields for name, fields in types.items()):
+        return None
+    store = get_typestore(Stores.ROS2_JAZZY)
+    try:
+        store.register(types)
+    except Exception as err:
+        raise BagError(
+            f"the bag's definition of {msgtype} clashes with a ROS 2 Jazzy type ({err}); "
+            "it was recorded with another ROS distribution's messages"
+        ) from err
     return store
 
 
@@ -214,6 +245,14 @@ class BagReader:
             raise _wrap(err, self.path) from err
         except Exception as err:  # rosbags raises a few other types on garbage input
             raise _wrap(err, self.path) from err
+        self._stores: dict[str, Typestore] = {}
+        """Topic -> the store of the bag's own definition, where it differs (see deserialize)."""
+        for conn in self._reader.connections:
+            if getattr(conn.msgdef, "encoding", "ros2msg") != "ros2msg":
+                continue
+            own = recorded_typestore(str(conn.msgtype), str(conn.msgdef.data or ""))
+            if own is not None:
+                self._stores[conn.topic] = own
         if self._reader.message_count == 0:
             self._reader.close()
             raise BagError(
@@ -370,10 +409,19 @@ class BagReader:
             )
         return in_range
 
+    def recorded_definition_differs(self, topic: str) -> bool:
+        """True when ``topic``'s recorded definition differs from the installed interface (its
+        messages decode with the recorded one and lack fields added since)."""
+        return topic in self._stores
+
     def deserialize(self, msg: BagMessage) -> Any:
-        """The rosbags message object of ``msg`` (fields as in the .msg, arrays as numpy)."""
+        """The rosbags message object of ``msg`` (fields as in the .msg, arrays as numpy), made
+        with the definition the bag recorded for its topic where that differs from the
+        installed one (an older glamr_msgs: the object then lacks the fields added since; read
+        them with ``getattr(obj, name, default)``)."""
+        store = self._stores.get(msg.topic) or typestore()
         try:
-            return typestore().deserialize_cdr(msg.data, msg.msgtype)
+            return store.deserialize_cdr(msg.data, msg.msgtype)
         except Exception as err:
             raise BagError(
                 f"cannot decode a {msg.msgtype} on {msg.topic} in {str(self.path)!r}: {err}; "

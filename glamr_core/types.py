@@ -200,6 +200,14 @@ class HumanPose:
     root_position: FloatArray  # (3,) pelvis, world
     betas: FloatArray  # (NUM_BETAS,)
     joints: FloatArray  # (24, 3) world
+    velocity: FloatArray | None = None
+    """(3,) pelvis velocity in the world frame, m/s (None: unknown, e.g. an old bag)."""
+    position_covariance: FloatArray | None = None
+    """(3, 3) covariance of root_position, m^2 (None: unknown;
+    glamr_core.optimizer.uncertainty)."""
+    time_since_seen: float | None = None
+    """Seconds since the person was last observed, at or before this frame (0 when observed;
+    None: not observed yet, or unknown)."""
 
 
 @dataclass

@@ -2,7 +2,7 @@
 <?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
 <package format="3">
   <name>glamr_msgs</name>
-  <version>0.1.0</version>
+  <version>0.2.0</version>
   <description>GLAMR-ROS stage messages: observations, body motion, trajectories, world poses</description>
   <maintainer email="glamr-ros@example.com">GLAMR-ROS developers</maintainer>
   <license>Apache-2.0</license>
