@@ -28,6 +28,7 @@ from glamr_core.keypoints import OPENPOSE18_NAMES, keypoint_names
 from glamr_core.tf_buffer import TfBuffer
 from glamr_core.types import (
     NUM_BETAS,
+    SMPL_JOINT_NAMES,
     SMPL_PARENTS,
     BodyMotion,
     CameraDelta,
@@ -490,6 +491,7 @@ def humans_to_msg(
             root_position=_f32(h.root_position, 3, "root_position"),
             betas=_f32(h.betas, NUM_BETAS, "betas"),
             joints=_f32(h.joints, 72, "joints"),
+            **_planner_fields(h),
         )
         for h in frame.humans
     ]
@@ -502,8 +504,40 @@ def humans_to_msg(
     )
 
 
+_UNKNOWN_COVARIANCE = np.array([-1.0] + [0.0] * 8)
+
+
+def _planner_fields(h: HumanPose) -> dict[str, Any]:
+    """HumanPose.msg's fields of glamr_msgs 0.2.0 (velocity, position_covariance,
+    time_since_seen); the unknown markers of the .msg where the core value is None."""
+    v = np.zeros(3, np.float32) if h.velocity is None else _f32(h.velocity, 3, "velocity")
+    if h.position_covariance is None:
+        cov = _UNKNOWN_COVARIANCE.copy()
+    else:
+        cov = np.asarray(h.position_covariance, np.float64).reshape(-1)
+        if cov.size != 9 or not np.all(np.isfinite(cov)):
+            raise MessageConversionError("position_covariance: expected 9 finite values")
+    seen = -1.0 if h.time_since_seen is None else float(h.time_since_seen)
+    return {"velocity": v, "position_covariance": cov, "time_since_seen": seen}
+
+
+def _msg_planner_fields(h: Any) -> dict[str, Any]:
+    """The fields of :func:`_planner_fields` back; None for what the message marks unknown, and
+    for a message of glamr_msgs 0.1.0 (a bag recorded before they existed)."""
+    v = getattr(h, "velocity", None)
+    cov = getattr(h, "position_covariance", None)
+    seen = getattr(h, "time_since_seen", None)
+    c = None if cov is None else np.asarray(cov, np.float64)
+    return {
+        "velocity": None if v is None else np.asarray(v, np.float64),
+        "position_covariance": None if c is None or c[0] < 0 else c.reshape(3, 3),
+        "time_since_seen": None if seen is None or seen < 0 else float(seen),
+    }
+
+
 def msg_to_humans(msg: Any) -> list[HumanPose]:
-    """glamr_msgs/HumanPoseArray -> list of HumanPose (float64 arrays)."""
+    """glamr_msgs/HumanPoseArray -> list of HumanPose (float64 arrays); a message of
+    glamr_msgs 0.1.0 gives None for the planner fields added in 0.2.0."""
     return [
         HumanPose(
             track_id=str(h.id),
@@ -514,6 +548,7 @@ def msg_to_humans(msg: Any) -> list[HumanPose]:
             root_position=np.asarray(h.root_position, dtype=np.float64),
             betas=np.asarray(h.betas, dtype=np.float64),
             joints=np.asarray(h.joints, dtype=np.float64).reshape(24, 3),
+            **_msg_planner_fields(h),
         )
         for h in msg.humans
     ]
@@ -712,6 +747,31 @@ def skeleton_markers_msg(
                               scale=make("geometry_msgs/msg/Vector3", x=0.0, y=0.0, z=0.2),
                               color=_colour(h.track_id, make, alpha)))  # fmt: skip
     return make("visualization_msgs/msg/MarkerArray", markers=markers)
+
+
+JOINT_STATE_AXES = ("z", "x", "y")
+"""Per SMPL joint, three revolute angles applied in this order (intrinsic Z, X, Y: the BVH
+export's convention, glamr_core.export.axes.matrix_to_euler_zxy)."""
+JOINT_STATE_NAMES: tuple[str, ...] = tuple(
+    f"{j}_r{a}" for j in SMPL_JOINT_NAMES[1:] for a in JOINT_STATE_AXES
+)
+"""The 69 names of /humans/bodies/<id>/joint_states: ``<smpl joint>_rz``, ``_rx``, ``_ry`` for
+joints 1-23 in SMPL order (glamr_core.types.SMPL_JOINT_NAMES)."""
+
+
+def joint_state_msg(h: HumanPose, stamp_ns: int, frame_id: str,
+                    make: MessageFactory = ROSBAGS) -> Any:  # fmt: skip
+    """REP-155 /humans/bodies/<id>/joint_states (sensor_msgs/JointState): the SMPL body pose
+    (joints 1-23, each relative to its parent in SMPL's body frame: x = the body's left, y up,
+    z forward) as three angles per joint (radians, :data:`JOINT_STATE_NAMES`): the joint's
+    rotation is ``Rz(rz) @ Rx(rx) @ Ry(ry)``. No velocity or effort."""
+    from glamr_core.export.axes import matrix_to_euler_zxy
+
+    R = geo.axis_angle_to_matrix(np.asarray(h.body_pose, np.float64).reshape(23, 3))
+    ang = np.asarray(matrix_to_euler_zxy(np.asarray(R)), np.float64).reshape(-1)
+    return make("sensor_msgs/msg/JointState", header=_header(make, stamp_ns, frame_id),
+                name=list(JOINT_STATE_NAMES), position=ang, velocity=np.zeros(0),
+                effort=np.zeros(0))  # fmt: skip
 
 
 def ids_list_msg(

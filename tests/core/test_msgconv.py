@@ -84,3 +84,44 @@ def test_batched_camera_poses_match_single() -> None:
     for m, T in zip(msgs, Ts, strict=True):
         np.testing.assert_allclose(C.pose_stamped_to_matrix(m), T, atol=1e-12)
     assert [C.stamp_ns_of(m) for m in msgs] == list(range(5))
+
+
+def test_planner_fields_round_trip_and_unknown_markers() -> None:
+    """glamr_msgs 0.2.0: velocity, position_covariance, time_since_seen through CDR; None goes
+    out as the .msg's unknown markers (covariance[0] = -1, time_since_seen = -1) and back."""
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(3, 3))
+    cov = A @ A.T
+    base = (rng.normal(size=(23, 3)), rng.normal(size=3), rng.normal(size=3),
+            rng.normal(size=10), rng.normal(size=(24, 3)))  # fmt: skip
+    known = HumanPose("a", True, 0.9, *base, velocity=np.array([0.4, -1.2, 0.05]),
+                      position_covariance=cov, time_since_seen=1.5)  # fmt: skip
+    unknown = HumanPose("b", False, 0.5, *base)
+    msg = C.humans_to_msg(FrameWorldPoses(9, 1, True, np.eye(4), [known, unknown]))
+    raw = msg.humans[1]
+    assert raw.position_covariance[0] == -1.0 and raw.time_since_seen == -1.0
+    a, b = C.msg_to_humans(_cdr(msg, C.T_HUMANS))
+    np.testing.assert_allclose(a.velocity, [0.4, -1.2, 0.05], rtol=1e-6)
+    np.testing.assert_allclose(a.position_covariance, cov, rtol=1e-12)
+    assert a.time_since_seen == 1.5
+    assert b.position_covariance is None and b.time_since_seen is None
+    np.testing.assert_array_equal(b.velocity, np.zeros(3))
+    bad = HumanPose("c", True, 1.0, *base, position_covariance=np.full((3, 3), np.nan))
+    with pytest.raises(C.MessageConversionError, match="position_covariance"):
+        C.humans_to_msg(FrameWorldPoses(0, 0, True, np.eye(4), [bad]))
+
+
+def test_joint_states_rebuild_the_body_pose() -> None:
+    """REP-155 joint_states: 69 named angles, Rz Rx Ry per joint, give back each joint's
+    rotation of the SMPL body pose."""
+    from glamr_core.bvh import euler_to_matrix
+
+    rng = np.random.default_rng(5)
+    bp = rng.normal(size=(23, 3)) * 0.6
+    h = HumanPose("a", True, 1.0, bp, np.zeros(3), np.zeros(3), np.zeros(10), np.zeros((24, 3)))
+    m = _cdr(C.joint_state_msg(h, 7, "body_a"), "sensor_msgs/msg/JointState")
+    assert list(m.name) == list(C.JOINT_STATE_NAMES) and len(m.name) == 69
+    assert m.name[:3] == ["left_hip_rz", "left_hip_rx", "left_hip_ry"]
+    assert m.header.frame_id == "body_a" and C.stamp_ns_of(m) == 7
+    R = euler_to_matrix(np.asarray(m.position).reshape(23, 3), "ZXY")
+    np.testing.assert_allclose(R, geo.axis_angle_to_matrix(bp), atol=1e-12)
