@@ -132,6 +132,15 @@ class OptimizerStageConfig:
     batch_solver: SolverConfig = field(default_factory=batch_solver_config)
     """Solver of the batch reference (glamr_core.stages.run_batch; why 200 iterations:
     glamr_core.optimizer.config.batch_solver_config)."""
+    covariance_scale: float = 1.0
+    """Calibration factor of the published root-position covariance (HumanPose
+    position_covariance = this x the residual variance x the root block of stage IV's inverse
+    normal matrix, glamr_core.optimizer.uncertainty); fitted on part of the synthetic suite
+    by ``glamr bench-uncertainty`` (docs/results/uncertainty_calibration.md)."""
+    covariance_floor_m: float = 0.0
+    """Standard deviation (m) added in quadrature on each axis of the published root-position
+    covariance (+ this^2 I): the error the normal equations cannot see (monocular depth, stage
+    III's bias, conditioning on frozen frames); fitted with ``covariance_scale``."""
     batch_init: BatchInit = "best"
     """Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper'
     (the paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM
@@ -144,6 +153,10 @@ class OptimizerStageConfig:
             raise ConfigError(
                 f"camera_dof must be 'auto', 'free' or 'rotation_only', got {self.camera_dof!r}"
             )
+        if not self.covariance_floor_m >= 0.0:
+            raise ConfigError(f"covariance_floor_m must be >= 0, got {self.covariance_floor_m}")
+        if not self.covariance_scale > 0.0:
+            raise ConfigError(f"covariance_scale must be > 0, got {self.covariance_scale}")
         if not 0.0 <= self.confidence_decay <= 1.0:
             raise ConfigError(f"confidence_decay must be in [0, 1], got {self.confidence_decay}")
 

@@ -66,6 +66,7 @@ from glamr_core.optimizer.evidence import (
     RelativeRotation,
 )
 from glamr_core.optimizer.problem import SPHERE_JOINTS
+from glamr_core.optimizer.uncertainty import central_velocity, root_position_covariances
 from glamr_core.paths import repo_root
 from glamr_core.trajectory import (
     CommittedTrajectory,
@@ -639,6 +640,8 @@ class OptimizerStage:
         """(stamp, had a rotation) of the last frames seen, newest last."""
         self.amend: list[tuple[int, FrameEvidence]] = []
         """Set by :meth:`frame_evidence`: evidence for earlier frames (frames back, items)."""
+        self._seen_ns: dict[str, int] = {}
+        """Stamp of each person's last observed committed frame (:meth:`human`)."""
 
     def joints_local(self, body_pose: FloatArray, betas: FloatArray) -> FloatArray:
         """Joints (24, 3) of one pose (23, 3) and shape betas (B,) in the root frame, pelvis at 0
@@ -707,24 +710,40 @@ class OptimizerStage:
         )  # fmt: skip
 
     def human(self, track_id: str, visible: bool, R: FloatArray, p: FloatArray,
-              pay: _Payload) -> HumanPose:  # fmt: skip
+              pay: _Payload, stamp_ns: int | None = None, velocity: FloatArray | None = None,
+              covariance: FloatArray | None = None) -> HumanPose:  # fmt: skip
         """The output of one committed person-frame (streaming and batch alike): ``observed`` =
         seen by stage I and not infilled; confidence = stage I's when observed, else 0.5
-        decaying by ``confidence_decay`` per frame since the person was last seen."""
+        decaying by ``confidence_decay`` per frame since the person was last seen. For
+        planners: ``velocity`` as given; ``covariance`` (unscaled, glamr_core.optimizer.
+        uncertainty) times ``covariance_scale`` plus ``covariance_floor_m``^2 I;
+        ``time_since_seen`` from the stamps of this
+        person's committed frames so far (call in time order per person; needs ``stamp_ns``)."""
         obs = pay.motion.observation
         conf = (float(obs.confidence) if visible
                 else 0.5 * self.config.confidence_decay ** pay.since_visible)  # fmt: skip
+        seen: float | None = None
+        if stamp_ns is not None:
+            if visible:
+                self._seen_ns[track_id] = stamp_ns
+            last = self._seen_ns.get(track_id)
+            seen = None if last is None else (stamp_ns - last) * 1e-9
+        c = self.config
+        cov = (None if covariance is None else covariance * c.covariance_scale
+               + c.covariance_floor_m**2 * np.eye(3))  # fmt: skip
         return HumanPose(
             track_id=track_id, observed=bool(visible), confidence=conf,
             body_pose=pay.motion.body_pose.copy(), root_orient=rotation_to_axis_angle(R),
             root_position=np.asarray(p, np.float64).copy(), betas=pay.motion.betas.copy(),
-            joints=pay.joints_local @ R.T + p,
+            joints=pay.joints_local @ R.T + p, velocity=velocity, position_covariance=cov,
+            time_since_seen=seen,
         )  # fmt: skip
 
     def _world(self, frames: list[CommittedFrame]) -> list[FrameWorldPoses]:
         out = []
         for c in frames:
-            humans = [self.human(p.track_id, p.visible, p.root_R, p.root_p, p.payload)
+            humans = [self.human(p.track_id, p.visible, p.root_R, p.root_p, p.payload,
+                                 c.stamp_ns, p.velocity, p.position_covariance)
                       for p in c.people]  # fmt: skip
             out.append(FrameWorldPoses(c.stamp_ns, self._index.pop(c.index), True,
                                        c.T_world_cam.copy(), humans))  # fmt: skip
@@ -1053,9 +1072,15 @@ def run_batch(frames: list[FrameObservations], config: GlamrConfig | None = None
     sol = solve_batch(seq, oc.weights, oc.batch_solver, init=oc.batch_init, causal=oc.causal)
     out = [FrameWorldPoses(f.stamp_ns, f.frame_index, True, sol.T_world_cam[t].copy(), [])
            for t, f in enumerate(frames)]  # fmt: skip
-    for ps, inputs in zip(sol.persons, payloads, strict=True):
+    normal = sol.stats.normal if sol.stats is not None else None
+    cov = {} if normal is None else root_position_covariances(normal, [
+        (i, ps.start + k) for i, ps in enumerate(sol.persons) for k in range(len(ps.root_p))])
+    for i, (ps, inputs) in enumerate(zip(sol.persons, payloads, strict=True)):
+        stamps = [frames[ps.start + k].stamp_ns for k in range(len(inputs))]
         for k, inp in enumerate(inputs):
             out[ps.start + k].humans.append(
-                stage4.human(inp.track_id, inp.visible, ps.root_R[k], ps.root_p[k], inp.payload)
+                stage4.human(inp.track_id, inp.visible, ps.root_R[k], ps.root_p[k], inp.payload,
+                             stamps[k], central_velocity(ps.root_p, stamps, k),
+                             cov.get((i, ps.start + k)))
             )
     return BatchResult(out, sol.stats)

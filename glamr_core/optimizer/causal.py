@@ -53,6 +53,11 @@ from glamr_core.optimizer.init import (
 )
 from glamr_core.optimizer.problem import SPHERE_JOINTS, empty_window
 from glamr_core.optimizer.solver import SolveStats, solve_window
+from glamr_core.optimizer.uncertainty import (
+    VELOCITY_HALF_SPAN,
+    central_velocity,
+    root_position_covariances,
+)
 from glamr_core.types import CameraIntrinsics
 
 FloatArray = npt.NDArray[np.float64]
@@ -93,6 +98,7 @@ class _PersonFrame:
     prior_p: FloatArray
     committed_R: FloatArray | None = None
     committed_p: FloatArray | None = None
+    cov: FloatArray | None = None  # (3, 3) root position, from the latest solve
 
 
 @dataclass
@@ -115,6 +121,12 @@ class CommittedPerson:
     root_R: FloatArray  # (3, 3)
     root_p: FloatArray  # (3,)
     payload: Any
+    velocity: FloatArray | None = None
+    """(3,) m/s: :func:`~glamr_core.optimizer.uncertainty.central_velocity` over the committed
+    and in-window frames of the person's segment at the commit."""
+    position_covariance: FloatArray | None = None
+    """(3, 3) m^2, unscaled (glamr_core.optimizer.uncertainty) from the last solve that had
+    this frame in its window."""
 
 
 @dataclass
@@ -320,19 +332,43 @@ class CausalOptimizer:
         w.anchor_cam_R, w.anchor_cam_t = tt(a_cR), tt(a_ct)
         w.anchor_root_R, w.anchor_root_p = tt(a_rR), tt(a_rp)
         w.camera_evidence = [f.evidence for f in frames]  # frames are consecutive
-        self.stats.append(
-            solve_window(w, self.weights, self.config.solver, self.config.anchor_weight)
-        )
+        stats = solve_window(w, self.weights, self.config.solver, self.config.anchor_weight)
+        self.stats.append(stats)
+        cov: dict[tuple[int, int], FloatArray] = {}
+        if stats.normal is not None:  # uncommitted frames only: committed outputs never change
+            cov = root_position_covariances(stats.normal, [
+                (col[i], t) for t in range(n_fixed, T) if frames[t].index > self.last_committed
+                for i in frames[t].people])  # fmt: skip
+            stats.normal = None  # the band is not kept with the statistics
         cR, ct, rR, rp = w.cam_R.numpy(), w.cam_t.numpy(), w.root_R.numpy(), w.root_p.numpy()
         for t in range(n_fixed, T):
             f = frames[t]
             f.cam_R, f.cam_t = cR[t].copy(), ct[t].copy()
             for i, q in f.people.items():
                 q.R, q.p = rR[col[i], t].copy(), rp[col[i], t].copy()
+                q.cov = cov.get((col[i], t), q.cov)
+
+    def _velocity(self, k: int, track_id: str) -> FloatArray:
+        """Velocity of ``track_id`` at ``self.frames[k]`` from what the smoother holds now:
+        committed positions before it, the current solution after it (up to the newest frame),
+        within the person's current segment (central_velocity)."""
+        n = VELOCITY_HALF_SPAN
+        frames = self.frames
+        lo = k
+        while lo > k - n and lo > 0 and track_id in frames[lo - 1].people \
+                and not frames[lo].people[track_id].is_start:  # fmt: skip
+            lo -= 1
+        hi = k
+        while hi < k + n and hi + 1 < len(frames) and track_id in frames[hi + 1].people \
+                and not frames[hi + 1].people[track_id].is_start:  # fmt: skip
+            hi += 1
+        qs = [frames[j].people[track_id] for j in range(lo, hi + 1)]
+        p = np.stack([q.committed_p if q.committed_p is not None else q.p for q in qs])
+        return central_velocity(p, [frames[j].stamp_ns for j in range(lo, hi + 1)], k - lo, n)
 
     def _commit(self, upto: int) -> list[CommittedFrame]:
         out = []
-        for f in self.frames:
+        for k, f in enumerate(self.frames):
             if self.last_committed < f.index <= upto:
                 f.committed_T = pose(f.cam_R, f.cam_t)
                 for q in f.people.values():
@@ -340,7 +376,8 @@ class CausalOptimizer:
                 out.append(
                     CommittedFrame(
                         f.index, f.stamp_ns, pose(f.cam_R, f.cam_t),
-                        [CommittedPerson(i, q.inp.visible, q.R.copy(), q.p.copy(), q.inp.payload)
+                        [CommittedPerson(i, q.inp.visible, q.R.copy(), q.p.copy(), q.inp.payload,
+                                         self._velocity(k, i), q.cov)
                          for i, q in f.people.items()],
                     )
                 )  # fmt: skip

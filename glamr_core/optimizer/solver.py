@@ -36,6 +36,7 @@ from glamr_core.optimizer.energy import (
 )
 from glamr_core.optimizer.kernels import KERNELS, Jac, Kernel, so3_exp
 from glamr_core.optimizer.problem import Window
+from glamr_core.optimizer.uncertainty import NormalEquations
 
 
 @dataclass
@@ -51,6 +52,8 @@ class SolveStats:
     num_variables: int
     ms: float
     terms_final: dict[str, float] = field(default_factory=dict)
+    normal: NormalEquations | None = field(default=None, repr=False)
+    """LM: the last linearisation's J^T J (glamr_core.optimizer.uncertainty); None otherwise."""
 
 
 @dataclass
@@ -285,8 +288,11 @@ def solve_lm(
                 break
         if accepted:
             _set_flat_state(w, R, t)
+        m = sum(int(np.count_nonzero(lb.scale)) for lb in lbs)
+        hb = np.asarray(ab, np.float64) if it else None
+        normal = None if hb is None else NormalEquations(hb, root_id.numpy(), energy, m)
     ms = (time.perf_counter() - t0) * 1e3
-    return SolveStats("lm", it, accepted, e0, energy, N, ms, terms)
+    return SolveStats("lm", it, accepted, e0, energy, N, ms, terms, normal)
 
 
 def solve_adam(

@@ -556,6 +556,15 @@ optimizer:
       # leaves the library's setting. 1 by default: threaded BLAS on these small banded systems is
       # orders of magnitude slower under load (docs/optimizer.md, "Why the defaults"). (-1: none)
       blas_threads: 1
+    # Calibration factor of the published root-position covariance (HumanPose position_covariance
+    # = this x the residual variance x the root block of stage IV's inverse normal matrix,
+    # glamr_core.optimizer.uncertainty); fitted on part of the synthetic suite by ``glamr bench-
+    # uncertainty`` (docs/results/uncertainty_calibration.md).
+    covariance_scale: 1.0
+    # Standard deviation (m) added in quadrature on each axis of the published root-position
+    # covariance (+ this^2 I): the error the normal equations cannot see (monocular depth, stage
+    # III's bias, conditioning on frozen frames); fitted with ``covariance_scale``.
+    covariance_floor_m: 0.0
     # Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper' (the
     # paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM from both,
     # the lower final energy kept; docs/optimizer.md).
