@@ -39,6 +39,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench-trajectory": ("glamr_core.bench.trajectory", "benchmark stage III on the test split"),
     "bench-stream": ("glamr_core.bench.stream", "cost of the II / III streams per person-frame"),
     "bench-pipeline": ("glamr_core.bench.pipeline", "stages II-IV on the synthetic suite"),
+    "bench-uncertainty": ("glamr_core.bench.uncertainty",
+                          "root-position covariance calibration and velocity error"),
     "robot-sim": ("glamr_ros.tools.robot_sim", "publish a bag as a live robot camera (images, TF)"),
     "robot-planner": ("glamr_ros.tools.robot_planner", "listen to the outputs as a planner would"),
     "bench-camera-motion": ("glamr_core.bench.camera_motion", "image camera rotation + E_vo vs GT"),
