@@ -13,6 +13,7 @@ Published for every committed frame, at the source image's stamp:
 | /humans/bodies/tracked | hri_msgs/IdsList | REP-155: ids in the frame (msgconv.rep155_id) |
 | /humans/bodies/<id>/roi | hri_msgs/NormalizedRegionOfInterest2D | REP-155, observed people |
 | /humans/bodies/<id>/skeleton2d | hri_msgs/Skeleton2D | REP-155, 18 OpenPose points |
+| /humans/bodies/<id>/joint_states | sensor_msgs/JointState | REP-155, 3 angles per joint |
 
 /humans/global_poses goes out last for each frame. Parameters: glamr_ros.graph.params
 (CommonConfig, OptimizerNodeConfig, GlamrConfig.optimizer).
@@ -47,6 +48,7 @@ from geometry_msgs.msg import PoseStamped
 from glamr_msgs.msg import CameraMotion, HumanPoseArray, TrajectoryArray
 from hri_msgs.msg import IdsList, NormalizedRegionOfInterest2D, Skeleton2D
 from nav_msgs.msg import Path
+from sensor_msgs.msg import JointState
 from tf2_msgs.msg import TFMessage
 from visualization_msgs.msg import MarkerArray
 
@@ -105,6 +107,7 @@ class OptimizerNode(StageNode):
         self._tf = self.create_publisher(TFMessage, "/tf", q)
         self._tracked = self.create_publisher(IdsList, TRACKED_TOPIC, q)
         self._body_pubs: dict[str, tuple[Any, Any]] = {}
+        self._joint_pubs: dict[str, Any] = {}
         # observations of frames in flight, for REP-155 (stage IV keeps them in its payloads)
         self._obs: dict[int, tuple[str, CameraIntrinsics, list[PersonObservation]]] = {}
         # measured camera rotations by image stamp (E_vo), filled in the executor thread
@@ -262,6 +265,14 @@ class OptimizerNode(StageNode):
             )
         return self._body_pubs[pid]
 
+    def _joints(self, pid: str) -> Any:
+        """The /humans/bodies/<id>/joint_states publisher (latched as _body's)."""
+        if pid not in self._joint_pubs:
+            q = lockstep.data_qos(PERSON_TOPIC_DEPTH, latched=True)
+            self._joint_pubs[pid] = self.create_publisher(
+                JointState, f"/humans/bodies/{msgconv.rep155_id(pid)}/joint_states", q)
+        return self._joint_pubs[pid]
+
     def _send(self, pub: Any, msg: Any) -> None:
         pub.publish(msg)
         self.count_out(pub.topic_name)
@@ -293,6 +304,9 @@ class OptimizerNode(StageNode):
                     roi, skel = self._body(o.track_id)
                     self._send(roi, msgconv.roi_msg(o, intr, s, cam_frame, mk))
                     self._send(skel, msgconv.skeleton2d_msg(o, intr, s, cam_frame, mk))
+                for h in f.humans:
+                    self._send(self._joints(h.track_id), msgconv.joint_state_msg(
+                        h, s, msgconv.body_frame_id(h.track_id), mk))  # fmt: skip
             self._send(self._humans, msgconv.humans_to_msg(f, wf, mk))
         for k in [k for k in self._obs if outputs and k < outputs[-1].frame_index]:
             del self._obs[k]  # frames that never came out (a gap): do not keep them

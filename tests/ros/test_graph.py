@@ -88,6 +88,7 @@ def test_observation_bag_through_nodes_equals_in_process_chain(tmp_path: Path) -
         assert counts[t] == n, t
     assert topics["/humans/bodies/p0/skeleton2d"].msgtype == "hri_msgs/msg/Skeleton2D"
     assert topics["/humans/bodies/p0/roi"].msgtype == "hri_msgs/msg/NormalizedRegionOfInterest2D"
+    assert topics["/humans/bodies/p0/joint_states"].msgtype == "sensor_msgs/msg/JointState"
     assert {t.child_frame_id for t in tf[-1].transforms} == {"camera"} | {
         f"body_{h.track_id}" for h in graph[-1].humans
     }

@@ -57,6 +57,16 @@ def test_glamr_run_uses_the_bags_tf_by_default(tmp_path: Path) -> None:
     ref = StreamingChain(message_precision=True, camera_evidence=ev).run(seq.observations)
     for g, f in zip(graph, ref, strict=True):
         np.testing.assert_allclose(g.T_world_cam, f.T_world_cam, atol=1e-9)
+        # the planner fields (glamr_msgs 0.2.0) over DDS equal the in-process chain's
+        for gh, fh in zip(g.humans, f.humans, strict=True):
+            assert gh.position_covariance is not None and fh.position_covariance is not None
+            np.testing.assert_allclose(gh.position_covariance, fh.position_covariance,
+                                       rtol=1e-6, atol=1e-12)  # fmt: skip
+            assert gh.velocity is not None and fh.velocity is not None
+            np.testing.assert_allclose(gh.velocity, fh.velocity, atol=1e-5)
+            assert (gh.time_since_seen is None) == (fh.time_since_seen is None)
+            if gh.time_since_seen is not None:  # float32 on the wire
+                assert abs(gh.time_since_seen - fh.time_since_seen) < 1e-6
     # the committed camera is near the truth (odom = the true world at the first frame)
     gt = {f.stamp_ns: f.T_world_cam for f in seq.ground_truth}
     err = [np.linalg.norm(g.T_world_cam[:3, 3] - gt[g.stamp_ns][:3, 3]) for g in graph]
