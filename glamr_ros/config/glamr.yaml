@@ -558,13 +558,14 @@ optimizer:
       blas_threads: 1
     # Calibration factor of the published root-position covariance (HumanPose position_covariance
     # = this x the residual variance x the root block of stage IV's inverse normal matrix,
-    # glamr_core.optimizer.uncertainty); fitted on part of the synthetic suite by ``glamr bench-
-    # uncertainty`` (docs/results/uncertainty_calibration.md).
-    covariance_scale: 1.0
+    # glamr_core.optimizer.uncertainty, + ``covariance_floor_m``^2 I); fitted with the floor on
+    # pan_1p, orbit_1p, walk_2p of the synthetic suite v2 with TF by ``glamr bench-uncertainty``
+    # (docs/results/uncertainty_calibration.md).
+    covariance_scale: 0.141
     # Standard deviation (m) added in quadrature on each axis of the published root-position
     # covariance (+ this^2 I): the error the normal equations cannot see (monocular depth, stage
     # III's bias, conditioning on frozen frames); fitted with ``covariance_scale``.
-    covariance_floor_m: 0.0
+    covariance_floor_m: 0.17
     # Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper' (the
     # paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM from both,
     # the lower final energy kept; docs/optimizer.md).

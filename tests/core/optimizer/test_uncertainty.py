@@ -110,7 +110,7 @@ def test_time_since_seen_and_covariance_scale_in_the_stage_outputs() -> None:
     from glamr_core.config import OptimizerStageConfig
     from glamr_core.stages import OptimizerStage
 
-    stage = OptimizerStage(OptimizerStageConfig(covariance_scale=3.0))
+    stage = OptimizerStage(OptimizerStageConfig(covariance_scale=3.0, covariance_floor_m=0.5))
     pay = SimpleNamespace(motion=SimpleNamespace(observation=SimpleNamespace(confidence=0.9),
                                                  body_pose=np.zeros((23, 3)), betas=np.zeros(10)),
                           since_visible=0, joints_local=np.zeros((24, 3)))  # fmt: skip
@@ -123,4 +123,4 @@ def test_time_since_seen_and_covariance_scale_in_the_stage_outputs() -> None:
                            (True, 2_000_000_000))]  # fmt: skip
     assert seen == [0.0, 0.5, 1.5, 0.0]
     out = stage.human("a", True, R, p, pay, stamp_ns=3, covariance=np.eye(3))  # type: ignore[arg-type]
-    np.testing.assert_array_equal(out.position_covariance, 3.0 * np.eye(3))
+    np.testing.assert_allclose(out.position_covariance, 3.25 * np.eye(3))
