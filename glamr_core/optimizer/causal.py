@@ -245,7 +245,9 @@ class CausalOptimizer:
         self.frames.append(fr)
 
     # ------------------------------------------------------------------ solving
-    def _solve(self) -> None:
+    def _solve(self, commit_upto: int | None = None) -> None:
+        """Re-optimise the window; the root covariances are made for the frames the following
+        commit hands out (index <= ``commit_upto``; None: every uncommitted frame)."""
         frames = list(self.frames)
         if not frames or frames[-1].index <= self.last_committed:
             return
@@ -335,9 +337,11 @@ class CausalOptimizer:
         stats = solve_window(w, self.weights, self.config.solver, self.config.anchor_weight)
         self.stats.append(stats)
         cov: dict[tuple[int, int], FloatArray] = {}
-        if stats.normal is not None:  # uncommitted frames only: committed outputs never change
+        upto = frames[-1].index if commit_upto is None else commit_upto
+        if stats.normal is not None:  # the frames about to be committed (outputs never change)
             cov = root_position_covariances(stats.normal, [
-                (col[i], t) for t in range(n_fixed, T) if frames[t].index > self.last_committed
+                (col[i], t) for t in range(n_fixed, T)
+                if self.last_committed < frames[t].index <= upto
                 for i in frames[t].people])  # fmt: skip
             stats.normal = None  # the band is not kept with the statistics
         cR, ct, rR, rp = w.cam_R.numpy(), w.cam_t.numpy(), w.root_R.numpy(), w.root_p.numpy()
@@ -420,7 +424,7 @@ class CausalOptimizer:
         self.since_solve += 1
         if self.since_solve >= self.config.stride:
             self.since_solve = 0
-            self._solve()
+            self._solve(index - self.config.lag)
             return self._commit(index - self.config.lag)
         return []
 
