@@ -230,6 +230,8 @@ def accuracy(args: argparse.Namespace, cfg: GlamrConfig) -> dict[str, Any]:
     seqs = _sequences(args, list(args.only), args.frames)
     rows = []
     todo = methods(cfg, args.oracle)
+    if getattr(args, "methods", None):
+        todo = [m for m in todo if m[0].startswith(tuple(args.methods))]
     drift = tf_drift(args)
     if drift is not None:
         todo = [m for m in todo if m[0].startswith(("batch (learned", "causal L="))]
@@ -382,14 +384,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--graph", type=Path, nargs="*", default=[], metavar="BAG",
                         help="speed: also `glamr run` of these observation bags (real-time "
                         "factor of the node graph)")  # fmt: skip
+    parser.add_argument("--weights-dir", type=Path, default=None,
+                        help="stage II/III weights from this folder (infiller.pt, trajectory.pt, "
+                        "traj_causal.pt, as `glamr train` writes them) instead of "
+                        "glamr_core/weights/: the same as the three --param weights overrides")
+    parser.add_argument("--methods", nargs="+", default=None, metavar="PREFIX",
+                        help="accuracy: only the rows whose name starts with one of these "
+                        "(e.g. 'camera-frame + linear' batch causal); default all")
     add_tf_arguments(parser)
     parser.add_argument("--out", type=Path,
                         default=repo_root() / "docs" / "results" / "bench_pipeline")
 
 
+WEIGHTS_DIR_FILES = (("infiller.weights", "infiller.pt"), ("traj_pred.weights", "traj_causal.pt"),
+                     ("traj_pred.batch_weights", "trajectory.pt"))  # fmt: skip
+"""``--weights-dir``: the parameter each file of the folder sets."""
+
+
+def weights_params(weights_dir: Path | None) -> list[str]:
+    """The ``--param`` overrides ``--weights-dir`` stands for (none without it)."""
+    if weights_dir is None:
+        return []
+    return [f"{k}:={(weights_dir / f).resolve()}" for k, f in WEIGHTS_DIR_FILES]
+
+
 def bench_config(args: argparse.Namespace) -> GlamrConfig:
-    """What the benchmark runs: the node graph's defaults with ``--param`` applied."""
-    return cfgmod.apply_overrides(GlamrConfig(), list(args.param))
+    """What the benchmark runs: the node graph's defaults with ``--weights-dir``'s overrides
+    and then ``--param`` applied."""
+    return cfgmod.apply_overrides(GlamrConfig(), weights_params(getattr(args, "weights_dir",
+                                                                        None)) + list(args.param))
+
+
+def weight_files(cfg: GlamrConfig) -> dict[str, dict[str, str]]:
+    """The stage II/III weight files ``cfg`` names (default glamr_core/weights/...), with
+    their sha256 (what a figure was measured with)."""
+    import hashlib
+
+    from glamr_core.stages import WEIGHTS_DIR
+
+    out = {}
+    for key, (given, name) in {"infiller": (cfg.infiller.weights, "infiller.pt"),
+                               "traj_causal": (cfg.traj_pred.weights, "traj_causal.pt"),
+                               "trajectory": (cfg.traj_pred.batch_weights, "trajectory.pt")
+                               }.items():  # fmt: skip
+        path = Path(given) if given else WEIGHTS_DIR / name
+        sha = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else "missing"
+        out[key] = {"path": str(path), "sha256": sha}
+    return out
 
 
 def run(args: argparse.Namespace) -> int:
@@ -403,9 +444,12 @@ def run(args: argparse.Namespace) -> int:
         "configuration_full": cfgmod.describe(cfg),
         "suite_version": args.suite,
         "load_average_at_start": os.getloadavg(),
+        "weights": weight_files(cfg),
     }
     md = [f"Configuration: {conf_text} (glamr_core.config.GlamrConfig; the same code as the "
-          "nodes: glamr_core.stages.StreamingChain / run_batch).", ""]  # fmt: skip
+          "nodes: glamr_core.stages.StreamingChain / run_batch).", "",
+          "Weights: " + ", ".join(f"{k} `{v['path']}` (sha256 {v['sha256'][:16]})"
+                                  for k, v in report["weights"].items()) + ".", ""]  # fmt: skip
     if not args.no_accuracy:
         acc = accuracy(args, cfg)
         report["accuracy"] = acc
@@ -434,7 +478,8 @@ def run(args: argparse.Namespace) -> int:
                "spent waiting for a core is not counted); every suite sequence's first "
                f"{args.speed_frames or 'all'} frames.", "", t, ""]  # fmt: skip
     if args.graph:
-        g = [graph_speed(b, args.param) for b in args.graph]
+        g = [graph_speed(b, weights_params(args.weights_dir) + list(args.param))
+             for b in args.graph]
         report["graph"] = g
         md += ["## The node graph (`glamr run`, processes, lockstep)", "",
                "| bag | frames in / out | duration s | processing s | real-time factor |",

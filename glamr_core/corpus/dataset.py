@@ -45,6 +45,71 @@ LOCOMOTION_CONTENTS = frozenset(
 _NAME_RE = re.compile(r"^(dataset-\d+)_([a-z0-9-]+)_([a-z0-9-]+)_(\d+)$")
 _TAG_KEYS = ("dataset", "content", "style", "take", "category")
 
+SPLIT_SCHEMES: tuple[str, ...] = ("file", "kinds")
+"""How :func:`load_split` splits the corpus. ``file``: the fixed split by file-name hash
+(:func:`split_of`; holds out takes). ``kinds``: the same split with every clip of a
+:data:`HELD_OUT_KINDS` kind removed from train / val / test, plus the split ``heldout`` = all
+those clips (from every file split): whole kinds never seen in training (docs/corpus.md)."""
+
+#: Performers, recognised by the BVH rig (the bone offsets of the file's HIERARCHY, identical
+#: for every file of a group; the release does not name its actors). Dataset 2 has three rigs,
+#: each recording whole styles; dataset 1 has two rigs for all styles but ``normal`` (which
+#: spreads over four), so its ``normal`` clips get no performer. Checked against the BVH
+#: headers by tests/core/test_corpus_heldout.py when the archive is unpacked.
+PERFORMERS: dict[tuple[str, str], str] = {
+    **{("dataset-2", s): "d2-rig-6e858aa8" for s in ("active", "elderly", "exhausted")},
+    **{("dataset-2", s): "d2-rig-cb32cfc2" for s in ("feminine", "youthful")},
+    **{("dataset-2", s): "d2-rig-6897c6c9" for s in ("masculine", "normal")},
+    **{("dataset-1", s): "d1-rig-e5040cd2" for s in
+       ("active", "childish", "chimpira", "giant", "masculinity", "old", "tired")},
+    **{("dataset-1", s): "d1-rig-62325d88" for s in
+       ("angry", "feminine", "happy", "musical", "not-confident", "proud", "sad")},
+}  # fmt: skip
+
+
+def performer_of(tags: Mapping[str, str]) -> str:
+    """The performer (BVH rig, :data:`PERFORMERS`) of a clip's tags, or "unknown"."""
+    return PERFORMERS.get((tags.get("dataset", ""), tags.get("style", "")), "unknown")
+
+
+@dataclass(frozen=True)
+class HeldOutKinds:
+    """Whole kinds of the corpus kept out of training by the ``kinds`` split scheme: a clip is
+    held out when any one of its content, style or performer is listed."""
+
+    contents: frozenset[str]
+    """Motion types (the ``content`` tag)."""
+    styles: frozenset[str]
+    """Styles (the ``style`` tag, in either dataset)."""
+    performers: frozenset[str]
+    """Performers (:func:`performer_of`)."""
+
+    def reasons(self, tags: Mapping[str, str]) -> list[str]:
+        """Which of the kinds hold this clip out (empty: it is not held out)."""
+        out = []
+        if tags.get("content") in self.contents:
+            out.append(f"content={tags['content']}")
+        if tags.get("style") in self.styles:
+            out.append(f"style={tags['style']}")
+        if performer_of(tags) in self.performers:
+            out.append(f"performer={performer_of(tags)}")
+        return out
+
+    def holds_out(self, tags: Mapping[str, str]) -> bool:
+        return bool(self.reasons(tags))
+
+
+HELD_OUT_KINDS = HeldOutKinds(
+    # walking backwards and dashing: the two locomotion types of dataset 1 that no other
+    # content resembles (walk-turn-left would be walk-turn-right mirrored by the augmentation)
+    contents=frozenset({"walk-back", "dash"}),
+    # the tired style under both datasets' names
+    styles=frozenset({"exhausted", "tired"}),
+    # the dataset-2 performer of the feminine and youthful styles
+    performers=frozenset({"d2-rig-cb32cfc2"}),
+)
+"""What the ``kinds`` scheme holds out (docs/corpus.md gives the clip and frame counts)."""
+
 
 def cache_dir() -> Path:
     """The corpus cache: ``$GLAMR_CACHE_DIR`` if set, else ``<repo>/data_cache`` (gitignored)."""
@@ -182,19 +247,77 @@ class MotionDataset:
         """Clips whose tags match all the given values, e.g. ``indices(category="locomotion")``."""
         return [i for i, t in enumerate(self.tags) if all(t.get(k) == v for k, v in tags.items())]
 
+    def subset(self, indices: Iterable[int], split: str | None = None) -> MotionDataset:
+        """A new dataset of the given clips (in the given order; the arrays are copied)."""
+        return concat_datasets([self], [list(indices)], split or self.split)
+
+
+def concat_datasets(
+    parts: list[MotionDataset], indices: list[list[int]], split: str
+) -> MotionDataset:
+    """The clips ``indices[k]`` of ``parts[k]``, concatenated into one dataset named ``split``
+    (every part must have the same fps and rest joints)."""
+    if not parts:
+        raise InputDataError("concat_datasets needs at least one dataset")
+    for p in parts[1:]:
+        if p.fps != parts[0].fps or not np.array_equal(p.rest_joints, parts[0].rest_joints):
+            raise InputDataError(f"cannot concatenate {p.split} with {parts[0].split}: "
+                                 "different fps or rest joints")  # fmt: skip
+    rows = [np.arange(p.clip_start[i], p.clip_start[i + 1]) for p, idx in zip(parts, indices,
+            strict=True) for i in idx]  # fmt: skip
+    srcs = [p for p, idx in zip(parts, indices, strict=True) for _ in idx]
+    lengths = [len(r) for r in rows]
+
+    def cat(attr: str, shape: tuple[int, ...]) -> Float32Array:
+        return _concat([getattr(p, attr)[r] for p, r in zip(srcs, rows, strict=True)], shape)
+
+    return MotionDataset(
+        split=split,
+        fps=parts[0].fps,
+        body_pose=cat("body_pose", (23, 3)),
+        root_orient=cat("root_orient", (3,)),
+        root_position=cat("root_position", (3,)),
+        clip_start=np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64),
+        names=tuple(p.names[i] for p, idx in zip(parts, indices, strict=True) for i in idx),
+        tags=tuple(p.tags[i] for p, idx in zip(parts, indices, strict=True) for i in idx),
+        rest_joints=parts[0].rest_joints,
+    )
+
 
 def corpus_dir(cache: Path | None = None) -> Path:
     """Where the built splits live: ``<cache>/corpus/bandai-namco-v<CORPUS_VERSION>``."""
     return (cache or cache_dir()) / "corpus" / f"bandai-namco-v{CORPUS_VERSION}"
 
 
-def load_split(name: str, cache: Path | None = None) -> MotionDataset:
-    """Load one split ("train", "val", "test") of the cached corpus.
+def load_split(
+    name: str, cache: Path | None = None, scheme: str = "file", held_out: HeldOutKinds | None = None
+) -> MotionDataset:
+    """Load one split of the cached corpus.
+
+    Args:
+        name: "train", "val" or "test"; with ``scheme="kinds"`` also "heldout".
+        cache: cache root (default :func:`cache_dir`).
+        scheme: :data:`SPLIT_SCHEMES`: ``file`` (the stored split) or ``kinds`` (the stored
+            split without the held-out kinds; "heldout" = those clips of all three splits, in
+            train, val, test order).
+        held_out: the kinds for ``scheme="kinds"`` (default :data:`HELD_OUT_KINDS`).
 
     Raises:
-        InputDataError: unknown split name, or the corpus has not been built yet (the message
-            says to run ``glamr make-corpus``).
+        InputDataError: unknown split name or scheme, or the corpus has not been built yet (the
+            message says to run ``glamr make-corpus``).
     """
+    if scheme not in SPLIT_SCHEMES:
+        raise InputDataError(f"unknown split scheme {scheme!r}: use one of "
+                             f"{', '.join(SPLIT_SCHEMES)}")  # fmt: skip
+    if scheme == "kinds":
+        kinds = held_out or HELD_OUT_KINDS
+        if name == "heldout":
+            parts = [load_split(s, cache) for s in SPLITS]
+            idx = [[i for i, t in enumerate(p.tags) if kinds.holds_out(t)] for p in parts]
+            return concat_datasets(parts, idx, "heldout")
+        ds = load_split(name, cache)
+        keep = [i for i, t in enumerate(ds.tags) if not kinds.holds_out(t)]
+        return ds.subset(keep, f"{name}-kinds")
     if name not in SPLITS:
         raise InputDataError(f"unknown split {name!r}: use one of {', '.join(SPLITS)}")
     path = corpus_dir(cache) / f"{name}.npz"

@@ -42,11 +42,23 @@ from glamr_core.synth.scene import SceneConfig, SequenceSpec, SynthSequence, gen
 SUITE_VERSION = "glamr-synth-v1"
 """Version of the suite definition and generator used by default (all figures before
 2026-12-12's session 3 are on it)."""
-SUITE_VERSIONS = ("glamr-synth-v1", "glamr-synth-v2")
+HELDOUT_SUITE = "glamr-synth-heldout-v1"
+"""v2's sequences (same seeds, cameras, noise and steering) plus one camera path that no other
+suite has (``orbit_high_1p``), played from the clips of the held-out kinds only
+(glamr_core.corpus.HELD_OUT_KINDS: ``load_split("heldout", scheme="kinds")``), so nets trained
+with ``glamr train --split-scheme kinds`` never saw its motions' kinds (docs/corpus.md)."""
+SUITE_VERSIONS = ("glamr-synth-v1", "glamr-synth-v2", HELDOUT_SUITE)
 """The suites that can be generated. v2 = v1's sequences, seeds, cameras and noise with
 ``SceneConfig.steering="choose"``: people who would leave the area are steered by choosing a
 clip that ends near the goal instead of rotating the clip (v1's turns are invisible in the
-body pose, so no stage III can predict them; see docs/optimizer.md)."""
+body pose, so no stage III can predict them; see docs/optimizer.md). :data:`HELDOUT_SUITE`:
+v2 on the held-out kinds."""
+SUITE_POOLS: dict[str, tuple[str, str]] = {
+    "glamr-synth-v1": ("test", "file"),
+    "glamr-synth-v2": ("test", "file"),
+    HELDOUT_SUITE: ("heldout", "kinds"),
+}
+"""Per suite, the corpus split and split scheme its motions come from (:func:`suite_pool`)."""
 
 
 def _check_version(version: str) -> str:
@@ -103,8 +115,19 @@ def suite_specs(seed: int = SUITE_SEED, version: str = SUITE_VERSION) -> list[Se
     return [
         SequenceSpec(name=n, seed=seed * 1000 + i, duration_s=d, num_people=p, camera=c,
                      scene=replace(s, steering=steering), locomotion_frac=lf)
-        for i, (n, d, p, c, s, lf) in enumerate(rows)
+        for i, (n, d, p, c, s, lf) in enumerate(rows + _extra_rows(version, jit))
     ]  # fmt: skip
+
+
+def _extra_rows(version: str, jit: float) -> list[tuple[str, float, int, CameraPathConfig,
+                                                         SceneConfig, float]]:  # fmt: skip
+    """Sequences only :data:`HELDOUT_SUITE` has: a camera path in no other suite (an elevated
+    orbit, 4.5 m up, looking down at 10 deg/s with more jitter), so its figure is reported
+    apart from the kinds every suite shares."""
+    if version != HELDOUT_SUITE:
+        return []
+    return [("orbit_high_1p", 30, 1, CameraPathConfig("orbit", distance=8.0, height=4.5,
+             target_height=0.5, orbit_speed_deg_s=10, jitter_deg=2.0), SceneConfig(), 0.8)]
 
 
 @dataclass
@@ -119,23 +142,33 @@ class MotionPool:
     """Where the clips came from (for the sequence info)."""
 
 
-def corpus_pool(split: str = "test", build: bool = True, min_frames: int = 30) -> MotionPool:
-    """The corpus split as a pool (held-out motions: ``test``). Builds the corpus when it is
-    missing and ``build`` is True (about a minute)."""
+def corpus_pool(
+    split: str = "test", build: bool = True, min_frames: int = 30, scheme: str = "file"
+) -> MotionPool:
+    """The corpus split as a pool (held-out motions: ``test``; held-out kinds: ``heldout`` with
+    ``scheme="kinds"``). Builds the corpus when it is missing and ``build`` is True (about a
+    minute)."""
 
     try:
-        ds = load_split(split)
+        ds = load_split(split, scheme=scheme)
     except InputDataError:
         if not build:
             raise
         build_corpus(progress=True)
-        ds = load_split(split)
+        ds = load_split(split, scheme=scheme)
     clips = [c for c in ds if c.num_frames >= min_frames]
     return MotionPool(
         clips=clips,
         locomotion=[c.tags.get("category") == "locomotion" for c in clips],
-        source=f"bandai-namco corpus v{CORPUS_VERSION} split {split} ({len(clips)} clips)",
+        source=f"bandai-namco corpus v{CORPUS_VERSION} split {split}"
+        + ("" if scheme == "file" else f" (scheme {scheme})") + f" ({len(clips)} clips)",
     )
+
+
+def suite_pool(version: str = SUITE_VERSION, build: bool = True) -> MotionPool:
+    """The motions of suite ``version`` (:data:`SUITE_POOLS`)."""
+    split, scheme = SUITE_POOLS[_check_version(version)]
+    return corpus_pool(split, build=build, scheme=scheme)
 
 
 def bvh_pool(paths: Sequence[str | Path], skeleton: str) -> MotionPool:
@@ -199,7 +232,7 @@ def build_suite(
                 f"{out_dir} holds suite {old.get('suite_version')!r}, not {version!r}; "
                 "pass --force to regenerate or choose another --out"
             )
-    pool = pool or corpus_pool()
+    pool = pool or suite_pool(version)
     paths = []
     entries = []
     for spec in specs:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from glamr_core.corpus import SPLIT_SCHEMES
 from glamr_core.errors import ModelError
 from glamr_core.paths import repo_root
 from glamr_core.training.train import MODELS, WEIGHT_FILES, TrainConfig, publish_weights, train
@@ -62,6 +63,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="KL weight 0 before START, full at END (fractions of the schedule)",
     )
     parser.add_argument(
+        "--split-scheme",
+        choices=SPLIT_SCHEMES,
+        default="file",
+        help="corpus split: file (by file-name hash, the product) or kinds (whole kinds held "
+        "out, glamr_core.corpus.HELD_OUT_KINDS; docs/corpus.md)",
+    )
+    parser.add_argument(
         "--bf16",
         action="store_true",
         help="bf16 autocast for the training passes (CPU AMX)",
@@ -82,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
         max_minutes=args.max_minutes, threads=args.threads, seed=args.seed,
         val_every=args.val_every, ckpt_every_s=args.ckpt_every_s, seq_len=args.seq_len,
         fp16_export=not args.fp32, bf16=args.bf16, kl_warmup=tuple(args.kl_warmup),
+        split_scheme=args.split_scheme,
     )  # fmt: skip
     train(cfg)
     return 0

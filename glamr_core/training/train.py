@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
@@ -28,7 +29,7 @@ import torch
 from torch import Tensor, nn
 
 from glamr_core import geometry as geo
-from glamr_core.corpus import MotionDataset, load_split
+from glamr_core.corpus import SPLIT_SCHEMES, MotionDataset, load_split
 from glamr_core.errors import ConfigError
 from glamr_core.infiller import InfillerConfig, MotionInfillerNet, interpolation_base, kl_divergence
 from glamr_core.training.data import (
@@ -105,12 +106,18 @@ class TrainConfig:
     bf16: bool = False
     """Run the network's training passes under bf16 autocast (CPU AMX); the geometry, losses
     and validation stay fp32."""
+    split_scheme: str = "file"
+    """Corpus split scheme of the default loader (glamr_core.corpus.SPLIT_SCHEMES): ``file``
+    (the product weights) or ``kinds`` (held-out kinds removed from train and val)."""
 
     def __post_init__(self) -> None:
         if self.model not in MODELS:
             raise ConfigError(f"unknown model {self.model!r}: use one of {', '.join(MODELS)}")
         if self.steps < 1 or self.batch < 1 or self.lr <= 0:
             raise ConfigError("steps, batch and lr must be positive")
+        if self.split_scheme not in SPLIT_SCHEMES:
+            raise ConfigError(f"unknown split scheme {self.split_scheme!r}: use one of "
+                              f"{', '.join(SPLIT_SCHEMES)}")  # fmt: skip
 
 
 class Task(Protocol):
@@ -321,11 +328,14 @@ def publish_weights(src: Path, dst: Path) -> Path:
     return dst
 
 
-def train(cfg: TrainConfig, load: Loader = load_split) -> Path:
+def train(cfg: TrainConfig, load: Loader | None = None) -> Path:
     """Run (or resume) one training; returns the exported weight file.
 
-    ``load(split)`` gives the "train" and "val" splits (default: :func:`load_split`).
+    ``load(split)`` gives the "train" and "val" splits (default: :func:`load_split` with
+    ``cfg.split_scheme``).
     """
+    if load is None:
+        load = functools.partial(load_split, scheme=cfg.split_scheme)
     torch.set_num_threads(cfg.threads)
     torch.set_flush_denormal(True)
     torch.manual_seed(cfg.seed)

@@ -3,6 +3,8 @@ stages II-IV on a small generated sequence, with the node configuration."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -115,6 +117,33 @@ def test_benchmark_runs_the_node_defaults_unless_told_otherwise() -> None:
     assert bench.bench_config(p.parse_args([])) == GlamrConfig()
     got = bench.bench_config(p.parse_args(["--param", "infiller.method:=linear"]))
     assert got.infiller.method == "linear" and got.optimizer == GlamrConfig().optimizer
+
+
+def test_benchmark_weights_dir_selects_the_three_weight_files(tmp_path: Path) -> None:
+    import argparse
+    import hashlib
+
+    from glamr_core.bench import pipeline as bench
+
+    p = argparse.ArgumentParser()
+    bench.add_arguments(p)
+    (tmp_path / "infiller.pt").write_bytes(b"abc")
+    got = bench.bench_config(p.parse_args(["--weights-dir", str(tmp_path)]))
+    assert got.infiller.weights == str((tmp_path / "infiller.pt").resolve())
+    assert got.traj_pred.weights == str((tmp_path / "traj_causal.pt").resolve())
+    assert got.traj_pred.batch_weights == str((tmp_path / "trajectory.pt").resolve())
+    assert got.optimizer == GlamrConfig().optimizer
+    files = bench.weight_files(got)
+    assert files["infiller"]["sha256"] == hashlib.sha256(b"abc").hexdigest()
+    assert files["trajectory"]["sha256"] == "missing"
+    # a --param after it still wins; without it the product weights are named and hashed
+    got = bench.bench_config(p.parse_args(["--weights-dir", str(tmp_path),
+                                           "--param", "infiller.weights:=x.pt"]))  # fmt: skip
+    assert got.infiller.weights == "x.pt"
+    prod = bench.weight_files(GlamrConfig())
+    assert Path(prod["traj_causal"]["path"]).name == "traj_causal.pt"
+    assert prod["traj_causal"]["sha256"] == hashlib.sha256(
+        Path(prod["traj_causal"]["path"]).read_bytes()).hexdigest()  # fmt: skip
 
 
 def test_streaming_chain_runs_the_node_stage_classes(seq: SynthSequence) -> None:

@@ -31,7 +31,7 @@ def test_suite_definition() -> None:
 
 
 def test_suite_v2_is_v1_with_clip_choice_steering() -> None:
-    v1, v2 = (suite_specs(version=v) for v in SUITE_VERSIONS)
+    v1, v2 = (suite_specs(version=v) for v in SUITE_VERSIONS[:2])
     assert [s.name for s in v1] == [s.name for s in v2]
     for a, b in zip(v1, v2, strict=True):
         assert a.scene.steering == "rotate" and b.scene.steering == "choose"
