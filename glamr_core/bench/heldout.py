@@ -72,13 +72,30 @@ def summarise(rep: dict[str, Any]) -> list[dict[str, Any]]:
     return out
 
 
+def held_out_share(suite: str, names: list[str]) -> dict[str, float]:
+    """Per sequence of ``suite``: the share of the clips its people play that belong to a
+    held-out kind (glamr_core.corpus.HELD_OUT_KINDS; over the whole sequence, by clip count)."""
+    from glamr_core.corpus import HELD_OUT_KINDS, clip_tags
+    from glamr_core.synth.bags import read_sequence_bag
+    from glamr_core.synth.suite import default_suite_dir
+
+    out = {}
+    for n in names:
+        info = read_sequence_bag(default_suite_dir(suite) / n).info
+        clips = [c for p in info["people"] for c in p["clips"]]
+        out[n] = sum(HELD_OUT_KINDS.holds_out(clip_tags(c)) for c in clips) / max(len(clips), 1)
+    return out
+
+
 def table(cells: list[dict[str, Any]]) -> str:
-    lines = ["| weights | suite | sequence | baseline G-MPJPE | batch | causal | batch / baseline "
-             "| causal / batch |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines = ["| weights | suite | sequence | held-out clips | baseline G-MPJPE | batch | causal "
+             "| batch / baseline | causal / batch |", "|---|---|---|---|---|---|---|---|---|"]
     for c in cells:
         for r in c["summary"]:
             seq = f"**{r['sequence']}**" if r["sequence"] == "overall" else r["sequence"]
-            lines.append(f"| {c['weights']} | {c['suite']} | {seq} | {r['baseline']:.0f} | "
+            share = c.get("held_out_share", {}).get(r["sequence"])
+            sh = "" if share is None else f"{share:.0%}"
+            lines.append(f"| {c['weights']} | {c['suite']} | {seq} | {sh} | {r['baseline']:.0f} | "
                          f"{r['batch']:.0f} | {r['causal']:.0f} | "
                          f"{r['batch_over_baseline']:.2f}x | {r['causal_over_batch']:.2f}x |")
     return "\n".join(lines)
@@ -107,7 +124,9 @@ def main(argv: list[str] | None = None) -> int:
             cells.append({"weights": label, "suite": suite, "cell": str(out),
                           "command": rep["header"]["command"], "weight_files": rep["weights"],
                           "load_average_at_start": rep["load_average_at_start"],
-                          "summary": summarise(rep)})  # fmt: skip
+                          "summary": summarise(rep),
+                          "held_out_share": held_out_share(suite, rep["accuracy"]["sequences"])
+                          })  # fmt: skip
     t = table(cells)
     print(t)
     w = "; ".join(f"{c['weights']}: " + ", ".join(f"{k} {v['sha256'][:12]}" for k, v in
@@ -117,7 +136,9 @@ def main(argv: list[str] | None = None) -> int:
         "causal = StreamingChain, baseline = camera-frame + linear. Weight sha256 (first 12): "
         f"{w}. The product weights saw the held-out kinds in training, so their rows on "
         f"`{HELDOUT_SUITE}` are not a held-out measurement; the variant's are "
-        "(docs/corpus.md, docs/synthetic_benchmark.md).", "",
+        "(docs/corpus.md, docs/synthetic_benchmark.md). 'held-out clips': the share of the "
+        "clips the sequence's people play that are of a held-out kind (whole sequence, by "
+        "clip count): the variant nets never trained on those.", "",
         "Cells (each a `glamr bench-pipeline` report): " + "; ".join(
             f"`{c['command']}` (load {c['load_average_at_start'][0]:.0f})" for c in cells), "",
         t, ""])  # fmt: skip

@@ -12,12 +12,20 @@ Re-running the same command resumes from ``<out>/ckpt.pt``.
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from glamr_core.corpus import SPLIT_SCHEMES
-from glamr_core.errors import ModelError
+from glamr_core.errors import ConfigError, ModelError
 from glamr_core.paths import repo_root
-from glamr_core.training.train import MODELS, WEIGHT_FILES, TrainConfig, publish_weights, train
+from glamr_core.training.train import (
+    MODELS,
+    WEIGHT_FILES,
+    TrainConfig,
+    evaluate,
+    publish_weights,
+    train,
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -25,7 +33,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("model", choices=sorted(MODELS), help="which network to train")
     parser.add_argument("--steps", type=int, default=3000, help="optimiser steps (default 3000)")
     parser.add_argument("--batch", type=int, default=64, help="windows per step (default 64)")
-    parser.add_argument("--out", type=Path, required=True, help="output folder (resumes there)")
+    parser.add_argument("--out", type=Path, default=None, help="output folder (resumes there)")
     parser.add_argument("--lr", type=float, default=1e-3, help="peak learning rate")
     parser.add_argument(
         "--max-minutes",
@@ -63,6 +71,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="KL weight 0 before START, full at END (fractions of the schedule)",
     )
     parser.add_argument(
+        "--evaluate",
+        type=Path,
+        nargs="+",
+        default=None,
+        metavar="WEIGHTS",
+        help="do not train: print the validation metrics of these exported weight files on "
+        "--eval-split (--out is not used)",
+    )
+    parser.add_argument(
+        "--eval-split",
+        default="val",
+        help="--evaluate: the split of --split-scheme (val; heldout with --split-scheme kinds)",
+    )
+    parser.add_argument(
         "--split-scheme",
         choices=SPLIT_SCHEMES,
         default="file",
@@ -78,6 +100,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Train (prints one JSON line per log interval), or with --publish copy the weights."""
+    if args.evaluate:
+        cfg = TrainConfig(model=args.model, out=Path("."), split_scheme=args.split_scheme)
+        res = evaluate(cfg, args.evaluate, args.eval_split)
+        print(json.dumps({"model": args.model, "split": args.eval_split,
+                          "split_scheme": args.split_scheme, "metrics": res}, indent=1))
+        return 0
+    if args.out is None:
+        raise ConfigError("--out is required (the training's folder)")
     if args.publish:
         src = args.out / WEIGHT_FILES[args.model]
         if not src.is_file():

@@ -20,7 +20,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -326,6 +326,27 @@ def publish_weights(src: Path, dst: Path) -> Path:
 
         load_trajectory_net(dst)
     return dst
+
+
+def evaluate(cfg: TrainConfig, weights: Sequence[Path], split: str = "val",
+             load: Loader | None = None) -> dict[str, dict[str, float]]:  # fmt: skip
+    """Training's validation (the same fixed, unaugmented windows, seed and metrics) of
+    exported weight files of ``cfg.model`` on ``split`` of ``cfg.split_scheme`` (e.g. "val",
+    or "heldout" with the ``kinds`` scheme: the held-out kinds); per file, its metrics.
+    ``load(split)``: default :func:`load_split` with ``cfg.split_scheme``."""
+    ds = (load or functools.partial(load_split, scheme=cfg.split_scheme))(split)
+    # the task's training sampler is not used: a few clips keep its set-up cheap (the input
+    # normalisation it computes is replaced by the weights' own buffers)
+    task = make_task(cfg, lambda s: ds if s == "val" else ds.subset(range(min(len(ds), 40))))
+    out = {}
+    for w in weights:
+        blob = torch.load(w, map_location="cpu", weights_only=True)
+        state = {k: v.float() if v.is_floating_point() else v for k, v in
+                 blob["state_dict"].items()}  # fmt: skip
+        task.net.load_state_dict(state, strict=True)
+        task.net.eval()
+        out[str(w)] = task.validate()
+    return out
 
 
 def train(cfg: TrainConfig, load: Loader | None = None) -> Path:

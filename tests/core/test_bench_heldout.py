@@ -32,7 +32,7 @@ def test_summary_ratios_per_sequence_and_overall() -> None:
     assert s["overall"]["batch_over_baseline"] == pytest.approx(0.5)
     assert s["overall"]["causal_over_batch"] == pytest.approx(1.1)
     t = H.table([{"weights": "w", "suite": "s", "summary": list(s.values())}])
-    assert "| w | s | **overall** | 2000 | 1000 | 1100 | 0.50x | 1.10x |" in t
+    assert "| w | s | **overall** |  | 2000 | 1000 | 1100 | 0.50x | 1.10x |" in t
 
 
 def test_cells_name_the_weights_and_reuse_a_matching_report(tmp_path: Path) -> None:

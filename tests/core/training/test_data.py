@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from glamr_core import geometry as geo
@@ -23,7 +24,7 @@ from glamr_core.training.data import (
     mirror_root,
     occlusion_mask,
 )
-from glamr_core.training.train import TrainConfig, publish_weights, train
+from glamr_core.training.train import TrainConfig, evaluate, publish_weights, train
 from glamr_core.trajectory import load_trajectory_net
 from tests.core.training.synthetic import synthetic_dataset
 
@@ -130,3 +131,19 @@ def test_training_checkpoints_resumes_and_exports(tmp_path: Path) -> None:
         lines = [json.loads(x) for x in (out / "log.jsonl").read_text().splitlines()]
         steps = [x["step"] for x in lines if "loss" in x]
         assert steps == [1, 2, 3, 4, 5]
+
+
+def test_evaluate_reproduces_the_training_validation_of_exported_weights(tmp_path: Path) -> None:
+    def load(split: str):  # type: ignore[no-untyped-def]
+        return synthetic_dataset(split, n_clips=3, frames=160)
+
+    for model, key in (("infiller", "val_sse_prior_mean"), ("trajectory", "val_root_err_mm")):
+        cfg = TrainConfig(model=model, out=tmp_path / model, steps=3, batch=4, val_every=100,
+                          val_windows=8, seq_len=40, fp16_export=False)  # fmt: skip
+        path = train(cfg, load)
+        final = torch.load(path, weights_only=True)["meta"]["val"]
+        got = evaluate(cfg, [path], "val", load)[str(path)]
+        assert got[key] == pytest.approx(final[key], rel=1e-5)
+        # other windows (another split) give other figures
+        other = evaluate(cfg, [path], "test", load)[str(path)]
+        assert other[key] != pytest.approx(final[key], rel=1e-3)
