@@ -40,6 +40,11 @@ tracker_hmr:
     # Take the intrinsics from /camera/camera_info when it has arrived (else the default f =
     # sqrt(W^2 + H^2), centred).
     use_camera_info: true
+    # offline: seconds the first image waits for /camera/camera_info when that topic has a
+    # publisher and none has arrived yet (CameraInfo is a side input: without the wait, whether
+    # the first frame got the bag's intrinsics or the default depended on message timing, and that
+    # one frame moved the whole run's world frame).
+    camera_info_wait: 10.0
     # Measure the camera rotation between consecutive images from the background (corners tracked
     # outside the people's boxes, rotation-only RANSAC; glamr_core.perception.camera_motion) and
     # publish it on /glamr/camera_motion for stage IV's E_vo term.
@@ -438,6 +443,14 @@ optimizer:
       traj_w_rot: 1.0
       # E_traj translation weight w_t (paper: 0, camera-frame depth from HMR is too noisy).
       traj_w_trans: 0.0
+      # E_traj depth weight (an extension beyond the paper): the relative error ``(z_cam - z_hmr)
+      # / z_hmr`` of the root's depth seen through the camera against stage I's camera-frame root,
+      # squared, under a Geman-McClure kernel of scale ``depth_sigma``. The along-ray tie the
+      # paper's w_t = 0 leaves out (energy.res_depth).
+      traj_w_depth: 0.0
+      # Geman-McClure scale of the depth term (relative depth error; None = least squares). (-1:
+      # none)
+      depth_sigma: 0.3
       # Geman-McClure scale on each E_traj residual component (6D units); None = plain least
       # squares (the paper). 0.5 (about 30 deg) downweights stage I's front/back orientation flips
       # (docs/optimizer.md, "Why the defaults"). (-1: none)

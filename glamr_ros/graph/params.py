@@ -94,6 +94,11 @@ class TrackerNodeConfig:
     use_camera_info: bool = True
     """Take the intrinsics from /camera/camera_info when it has arrived (else the default
     f = sqrt(W^2 + H^2), centred)."""
+    camera_info_wait: float = 10.0
+    """offline: seconds the first image waits for /camera/camera_info when that topic has a
+    publisher and none has arrived yet (CameraInfo is a side input: without the wait, whether
+    the first frame got the bag's intrinsics or the default depended on message timing, and
+    that one frame moved the whole run's world frame)."""
     measure_camera_rotation: bool = True
     """Measure the camera rotation between consecutive images from the background (corners
     tracked outside the people's boxes, rotation-only RANSAC; glamr_core.perception.camera_motion)

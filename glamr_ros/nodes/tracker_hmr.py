@@ -9,12 +9,17 @@ observations): the camera rotation since the previous image from the background
 
 Both image topics are subscribed; whichever carries frames is used. The intrinsics are the
 latest CameraInfo (``use_camera_info``), else the documented default (f = sqrt(W^2 + H^2),
-principal point at the centre). ``frame_index`` counts the images this process received.
+principal point at the centre). Offline, the first image waits up to ``camera_info_wait`` s for
+a CameraInfo when /camera/camera_info has a publisher, so that a replay does not depend on
+which of the two topics' first messages was delivered first. ``frame_index`` counts the images
+this process received.
 Parameters: ``common`` + ``tracker_hmr`` of glamr_ros/config/glamr.yaml.
 """
 
 from __future__ import annotations
 
+import threading
+import time
 from typing import Any
 
 import numpy as np
@@ -48,6 +53,10 @@ class TrackerHmrNode(StageNode):
         self.stage = Stage1(self.params.section)
         self.use_camera_info = bool(self.params.extras.use_camera_info)
         self.intrinsics: CameraIntrinsics | None = None
+        self._info_cond = threading.Condition()
+        self.camera_info_wait = (
+            float(self.params.extras.camera_info_wait) if self.common.offline else 0.0
+        )
         self._make = msgconv.rclpy_factory()
         self._pub = self.create_publisher(PersonObservationArray, OUTPUT_TOPIC, self.out_qos)
         self.camera_motion = None
@@ -70,7 +79,19 @@ class TrackerHmrNode(StageNode):
             self.get_logger().error(f"rejected CameraInfo: {err}")
             return
         if k.fx > 0 and k.fy > 0 and k.width > 0 and k.height > 0:
-            self.intrinsics = k
+            with self._info_cond:
+                self.intrinsics = k
+                self._info_cond.notify_all()
+
+    def _wait_for_camera_info(self) -> None:
+        """Offline, before the first image: wait (bounded) for a CameraInfo that is on its way."""
+        if not self.use_camera_info or self.camera_info_wait <= 0:
+            return
+        end = time.monotonic() + self.camera_info_wait
+        with self._info_cond:
+            while (self.intrinsics is None and self.count_publishers(INFO_TOPIC) > 0
+                   and (left := end - time.monotonic()) > 0):  # fmt: skip
+                self._info_cond.wait(min(left, 0.1))
 
     def convert(self, topic: str, msg: Any) -> tuple[np.ndarray, int, str]:
         rgb = imageconv.colour_image(msg, topic == COMPRESSED_TOPIC, "rgb8")  # or rejected
@@ -80,6 +101,8 @@ class TrackerHmrNode(StageNode):
     def process(self, frame: tuple[np.ndarray, int, str]) -> list[FrameObservations]:
         rgb, stamp, frame_id = frame
         self._frame_id = frame_id
+        if self._index == 0 and self.intrinsics is None:
+            self._wait_for_camera_info()
         k = self.intrinsics
         if k is not None and (k.width, k.height) != (rgb.shape[1], rgb.shape[0]):
             k = None  # CameraInfo of another resolution: use the default
