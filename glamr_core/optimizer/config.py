@@ -35,6 +35,13 @@ class EnergyWeights:
     """E_traj rotation weight w_r on the 6D difference of camera-frame root orientations."""
     traj_w_trans: float = 0.0
     """E_traj translation weight w_t (paper: 0, camera-frame depth from HMR is too noisy)."""
+    traj_w_depth: float = 0.0
+    """E_traj depth weight (an extension beyond the paper): the relative error
+    ``(z_cam - z_hmr) / z_hmr`` of the root's depth seen through the camera against stage I's
+    camera-frame root, squared, under a Geman-McClure kernel of scale ``depth_sigma``. The
+    along-ray tie the paper's w_t = 0 leaves out (energy.res_depth)."""
+    depth_sigma: float | None = 0.3
+    """Geman-McClure scale of the depth term (relative depth error; None = least squares)."""
     traj_sigma: float | None = 0.5
     """Geman-McClure scale on each E_traj residual component (6D units); None = plain least
     squares (the paper). 0.5 (about 30 deg) downweights stage I's front/back orientation
@@ -136,6 +143,7 @@ class EnergyWeights:
             "lambda_pen",
             "traj_w_rot",
             "traj_w_trans",
+            "traj_w_depth",
             "fps_scale",
             "cam_w_up",
             "cam_w_rot_acc",
@@ -154,6 +162,10 @@ class EnergyWeights:
             raise ConfigError(f"EnergyWeights.w_psi must be 5 weights >= 0, got {self.w_psi}")
         if self.kp_sigma <= 0:
             raise ConfigError(f"EnergyWeights.kp_sigma must be > 0 pixels, got {self.kp_sigma}")
+        if self.depth_sigma is not None and self.depth_sigma <= 0:
+            raise ConfigError(
+                f"EnergyWeights.depth_sigma must be > 0 or None, got {self.depth_sigma}"
+            )
         if self.vo_sigma is not None and self.vo_sigma <= 0:
             raise ConfigError(f"EnergyWeights.vo_sigma must be > 0 or None, got {self.vo_sigma}")
         if self.trajectory_space not in ("egocentric", "global"):

@@ -108,6 +108,15 @@ def res_traj(Rs: Tensor, ts: Tensor, hmr_R: Tensor, hmr_p: Tensor) -> Tensor:
     return torch.cat([rot, trans], -1)
 
 
+def res_depth(Rs: Tensor, ts: Tensor, hmr_p: Tensor) -> Tensor:
+    """(..., 1): relative depth error of the root seen through the camera against stage I's
+    camera-frame root, ``(z_cam - z_hmr) / z_hmr`` (along the optical axis; the bearing is the
+    2D keypoints'). Slots: camera, root."""
+    y = _mv(_T(Rs[..., 0, :, :]), ts[..., 1, :] - ts[..., 0, :])
+    z1 = hmr_p[..., 2].clamp(min=0.05)
+    return ((y[..., 2] - z1) / z1)[..., None]
+
+
 def _ego_step(R0: Tensor, p0: Tensor, R1: Tensor, p1: Tensor) -> Tensor:
     h0, h1 = heading(R0), heading(R1)
     dxy = _rot2(-h0, p1[..., :2] - p0[..., :2])
@@ -381,6 +390,20 @@ def jac_traj(Rs: Tensor, ts: Tensor, hmr_R: Tensor, hmr_p: Tensor) -> tuple[Tens
     return raw, J
 
 
+def jac_depth(Rs: Tensor, ts: Tensor, hmr_p: Tensor) -> tuple[Tensor, Tensor]:
+    """Analytic residual (n, 1) and Jacobian (n, 1, 12) of :func:`res_depth`."""
+    Rc, tc, pr = Rs[:, 0], ts[:, 0], ts[:, 1]
+    RcT = Rc.transpose(-1, -2)
+    y = _mv(RcT, pr - tc)
+    z1 = hmr_p[:, 2].clamp(min=0.05)
+    raw = ((y[:, 2] - z1) / z1)[:, None]
+    J = torch.zeros(Rc.shape[0], 1, 12, dtype=Rs.dtype)
+    J[:, 0, 0:3] = _skew(y)[:, 2] / z1[:, None]
+    J[:, 0, 3:6] = -RcT[:, 2] / z1[:, None]
+    J[:, 0, 9:12] = RcT[:, 2] / z1[:, None]
+    return raw, J
+
+
 def jac_cam_up(Rs: Tensor, ts: Tensor) -> tuple[Tensor, Tensor]:
     """Analytic residual (n, 3) and Jacobian (n, 3, 6) of :func:`res_cam_up`."""
     R = Rs[:, 0]
@@ -521,6 +544,7 @@ def jac_anchor(Rs: Tensor, ts: Tensor, A: Tensor, a: Tensor) -> tuple[Tensor, Te
 ANALYTIC: dict[ResidualFn, Callable[..., tuple[Tensor, Tensor]]] = {
     res_2d: jac_2d,
     res_traj: jac_traj,
+    res_depth: jac_depth,
     res_cam_up: jac_cam_up,
     res_cam_acc: jac_cam_acc,
     res_cam_vel: jac_cam_vel,
@@ -825,6 +849,18 @@ def build_blocks(
             (w.hmr_R[pv, tv], w.hmr_p[pv, tv]),
             s.expand(pv.numel(), 9),
             cfg.traj_sigma,
+        )
+
+    if pv.numel() and cfg.lambda_traj > 0 and cfg.traj_w_depth > 0:
+        add(
+            "traj",
+            res_depth,
+            (True, False),
+            torch.stack([pv, pv], 1),
+            torch.stack([tv, tv], 1),
+            (w.hmr_p[pv, tv],),
+            torch.full((pv.numel(), 1), math.sqrt(cfg.lambda_traj * cfg.traj_w_depth), dtype=dt),
+            cfg.depth_sigma,
         )
 
     # E_reg

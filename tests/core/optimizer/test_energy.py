@@ -253,3 +253,30 @@ def test_autograd_gradients_are_finite() -> None:
     stats = solve_adam(w, EnergyWeights(), SolverConfig(method="adam", adam_iters=3))
     assert math.isfinite(stats.energy_final)
     assert torch.isfinite(w.cam_R).all() and torch.isfinite(w.root_p).all()
+
+
+def test_depth_term_hand_case_and_jacobian() -> None:
+    """E_traj's depth part: the root at world (5, 0, 0) is 5 m along the level camera's axis;
+    stage I said 4 m -> relative error 0.25, energy lambda_traj * w_d * GM(0.25; sigma)."""
+    w = one_person_window(T=1)
+    w.visible[:] = True
+    w.hmr_p[0, 0] = torch.tensor([0.0, 0.0, 4.0], dtype=torch.float64)
+    cfg = only(EnergyWeights(), lambda_traj=2.0)
+    cfg = EnergyWeights(**{**cfg.__dict__, "traj_w_rot": 0.0, "traj_w_depth": 3.0,
+                           "depth_sigma": None})  # fmt: skip
+    assert energy(w, cfg) == pytest.approx(2.0 * 3.0 * 0.25**2)
+    s = 0.3
+    cfg_r = EnergyWeights(**{**cfg.__dict__, "depth_sigma": s})
+    assert energy(w, cfg_r) == pytest.approx(6.0 * s * s * 0.0625 / (s * s + 0.0625))
+    w2 = random_window()
+    w2.hmr_p = w2.hmr_p + torch.tensor([0.0, 0.0, 6.0], dtype=torch.float64)
+    cfg2 = EnergyWeights(traj_w_depth=1.0)
+    blocks = [b for b in build_blocks(w2, cfg2) if b.fn.__name__ == "res_depth"]
+    assert blocks and blocks[0].n > 0
+    for b in blocks:
+        Rs, ts = b.gather(w2.cam_R, w2.cam_t, w2.root_R, w2.root_p)
+        ra, Ja = block_linearise(b, Rs, ts, analytic=True)
+        rf, Jf = block_linearise(b, Rs, ts, analytic=False)
+        assert torch.allclose(ra, rf, atol=1e-12)
+        assert torch.allclose(Ja, Jf, rtol=1e-5, atol=1e-6)
+    assert not any(b.fn.__name__ == "res_depth" for b in build_blocks(w2, EnergyWeights()))
