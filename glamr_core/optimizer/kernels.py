@@ -156,6 +156,25 @@ def k_traj(Rs: F, ts: F, hmr_R: F, hmr_p: F) -> tuple[F, Jac]:
     return raw, jac
 
 
+def k_depth(Rs: F, ts: F, hmr_p: F) -> tuple[F, Jac]:
+    """:func:`energy.res_depth` / :func:`energy.jac_depth`. Slots: camera, root."""
+    Rc, tc, pr = Rs[:, 0], ts[:, 0], ts[:, 1]
+    RcT = Rc.transpose(0, 2, 1)
+    y = (RcT @ (pr - tc)[:, :, None])[..., 0]
+    z1 = np.maximum(hmr_p[:, 2], 0.05)
+    raw = ((y[:, 2] - z1) / z1)[:, None]
+
+    def jac() -> F:
+        J = np.zeros((Rc.shape[0], 1, 12))
+        inv = (1.0 / z1)[:, None]
+        J[:, 0, 0:3] = _skew(y)[:, 2] * inv
+        J[:, 0, 3:6] = -RcT[:, 2] * inv
+        J[:, 0, 9:12] = RcT[:, 2] * inv
+        return J
+
+    return raw, jac
+
+
 def k_reg_ego(Rs: F, ts: F, psi: F) -> tuple[F, Jac]:
     """:func:`energy.res_reg_ego` / :func:`energy.jac_reg_ego`. Slots: root t-1, root t."""
     R0, p0, R1, p1 = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
@@ -345,6 +364,7 @@ def so3_exp(aa: F) -> F:
 KERNELS: dict[E.ResidualFn, Kernel] = {
     E.res_2d: k_2d,
     E.res_traj: k_traj,
+    E.res_depth: k_depth,
     E.res_reg_ego: k_reg_ego,
     E.res_reg_ego_start: k_reg_ego_start,
     E.res_gauge: k_gauge,

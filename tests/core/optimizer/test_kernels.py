@@ -37,7 +37,9 @@ def every_term_window(seed: int = 0) -> tuple[Window, EnergyWeights, float]:
     D = axis_angle_to_matrix(g.normal(0, 0.05, (T, 3)))
     w.camera_evidence = [(RelativeRotation(D[t]), CentreHold()) for t in range(T)]
     w.anchored[:2] = True
-    cfg = EnergyWeights(traj_w_trans=1.0, cam_w_rot_vel=1.0, cam_w_trans_vel=1.0)
+    w.hmr_p = w.hmr_p + torch.tensor([0.0, 0.0, 6.0], dtype=w.hmr_p.dtype)  # in front: depth term
+    cfg = EnergyWeights(traj_w_trans=1.0, traj_w_depth=1.0, cam_w_rot_vel=1.0,
+                        cam_w_trans_vel=1.0)  # fmt: skip
     return w, cfg, 1.0
 
 
