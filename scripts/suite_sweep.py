@@ -1,0 +1,47 @@
+"""Batch / causal G-MPJPE (learned stage III, node defaults + overrides) on synthetic-suite
+sequences, without the benchmark's other rows: a quick weight check (docs/optimizer.md, session 11).
+
+    python scripts/suite_sweep.py --frames 600 [--param optimizer.weights.lambda_2d:=10.0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from types import SimpleNamespace
+
+from glamr_core import evaluation as E
+from glamr_core.bench import pipeline as BP
+from glamr_core.config import GlamrConfig, apply_overrides
+from glamr_core.stages import StreamingChain, run_batch
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--suite", default="glamr-synth-v2")
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--only", nargs="+", default=["pan_1p", "pan_2p", "walk_1p", "walk_2p",
+                                                  "orbit_1p"])  # fmt: skip
+    ap.add_argument("--param", action="append", default=[])
+    ap.add_argument("--which", default="batch,causal", help="of baseline,batch,causal")
+    a = ap.parse_args()
+    cfg = apply_overrides(GlamrConfig(), a.param) if a.param else GlamrConfig()
+    seqs = BP._sequences(SimpleNamespace(suite=a.suite, suite_dir=None), a.only, a.frames)
+    res = {}
+    for label in a.which.split(","):
+        sc = []
+        for name, s in seqs:
+            if label == "batch":
+                fr = run_batch(s.observations, cfg).frames
+            elif label == "baseline":
+                fr = BP.baseline_linear(s)
+            else:
+                fr = StreamingChain(cfg).run(s.observations)
+            sc.append(E.score_sequence(name, [fr], s.ground_truth, 30.0, None))
+        res[label] = {"all": E.aggregate_suite(sc).to_dict()["g_mpjpe"],
+                      **{x.name: round(x.total.to_dict()["g_mpjpe"], 1) for x in sc}}  # fmt: skip
+    print(json.dumps({"param": a.param, "suite": a.suite, "frames": a.frames, **res}))
+
+
+if __name__ == "__main__":
+    main()
