@@ -20,9 +20,13 @@ so no consumer misses the first messages of any topic (:mod:`glamr_ros.graph.loc
 handshake). ``wait_subscribers`` additionally waits for N matched subscriptions on the frame
 topic (consumers that do not declare).
 
-``loop`` replays the same recorded bytes: header stamps (and /clock) repeat in every loop,
-they are not shifted. ``qos`` ``best_effort`` (live mode) publishes best-effort: a slow
-subscriber loses messages instead of slowing the player (not with lockstep).
+``loop`` replays the bag until stopped; with ``loop_restamp`` (the default) every pass's header
+stamps, log times and /clock continue after the previous pass's, one frame period later
+(offset = the pass's duration + one frame period), so a graph takes the passes as one long
+stream instead of dropping every later pass as duplicate stamps; ``loop_restamp`` false
+replays the recorded bytes untouched. ``qos`` ``best_effort`` (live mode) publishes
+best-effort: a slow subscriber loses messages instead of slowing the player (not with
+lockstep).
 
 Before publishing anything the bag is validated in one pass (BagError, exit 1): missing path,
 truncated or corrupt MCAP, empty bag, requested topic not in the bag, header stamps going
@@ -83,10 +87,10 @@ class PlayerConfig:
     """Seconds to play from the start offset; 0 plays to the end."""
     loop: bool = False
     """Play the bag again and again until stopped."""
-    loop_restamp: bool = False
+    loop_restamp: bool = True
     """With loop: each pass's header stamps (and log times, /clock) continue after the last
-    pass's, one frame period later, so a graph takes the looped bag as one long stream
-    (otherwise every pass repeats the same stamps)."""
+    pass's: offset by the pass's duration plus one frame period, so a graph takes the looped
+    bag as one long stream; false repeats the recorded stamps in every pass."""
     topics: tuple[str, ...] = ()
     """Topics to play (bag names, before remapping); empty plays all."""
     remap: tuple[str, ...] = ()
@@ -623,7 +627,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=1.0, help="1 real time, 0 fastest")
     parser.add_argument("--start-offset", type=float, default=0.0, help="seconds to skip")
     parser.add_argument("--duration", type=float, default=0.0, help="seconds to play (0: all)")
-    parser.add_argument("--loop", action="store_true", help="repeat until Ctrl-C")
+    parser.add_argument("--loop", action="store_true", help="repeat until Ctrl-C; each pass's "
+                        "stamps continue after the last pass's (the pass's duration + one frame "
+                        "period later) unless --no-loop-restamp")  # fmt: skip
+    parser.add_argument("--no-loop-restamp", action="store_true",
+                        help="with --loop: replay the recorded stamps in every pass")
     parser.add_argument("--topics", nargs="+", default=[], help="topics to play (default all)")
     parser.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="rename")
     parser.add_argument("--frame-topic", default=DEFAULT_FRAME_TOPIC, help="frames' topic")
@@ -653,6 +661,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         "start_offset": float(args.start_offset),
         "duration": float(args.duration),
         "loop": bool(args.loop),
+        "loop_restamp": not args.no_loop_restamp,
         "topics": list(args.topics) or [""],
         "remap": list(args.remap) or [""],
         "frame_topic": str(args.frame_topic),

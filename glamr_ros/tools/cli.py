@@ -44,6 +44,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench-camera-motion": ("glamr_core.bench.camera_motion", "image camera rotation + E_vo vs GT"),
     "export": ("glamr_core.export.cli", "export a run's motion: bvh, npz (AMASS), gltf, csv"),
     "run-many": ("glamr_ros.tools.run_many", "glamr run over many bags on Ray (resumable)"),
+    "soak": ("glamr_ros.tools.soak", "a long looped glamr run: RSS per node, Ctrl-C stop time"),
 }
 
 

@@ -252,8 +252,6 @@ def run_graph(
     overrides = _parse_params(args.param)
     for name in STAGE_INPUTS:  # the stamp gap that is a discontinuity (--max-gap)
         overrides.setdefault(name, {}).setdefault("max_gap_s", float(args.max_gap))
-    if overrides.get("bag_player", {}).get("loop"):  # one long stream, not repeated stamps
-        overrides["bag_player"].setdefault("loop_restamp", True)
     graph_d, play_d, largs = graph_description(
         info, out_bag, out / "run_state", args.composed, args.respawn, overrides
     )
