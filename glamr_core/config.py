@@ -467,9 +467,10 @@ def apply_overrides(cfg: GlamrConfig, overrides: dict[str, dict[str, Any]] | lis
         if node not in SECTIONS:
             if node in ignore:
                 continue
+            known = list(dict.fromkeys([*SECTIONS, *ignore]))  # each node named once
             raise ConfigError(
-                f"--param: unknown node {node!r}{_suggest(node, [*SECTIONS, *ignore])}; "
-                f"nodes with parameters: {', '.join([*SECTIONS, *ignore])}"
+                f"--param: unknown node {node!r}{_suggest(node, known)}; "
+                f"nodes with parameters: {', '.join(known)}"
             )
         skip = ignore.get(node, set())
         section = getattr(cfg, node)

@@ -1,5 +1,7 @@
 # GENERATED from the configuration dataclasses (glamr_core/config.py: GlamrConfig;
-# glamr_ros/graph/params.py: CommonConfig and each node's own settings) by
+# glamr_ros/graph/params.py: CommonConfig and each node's own settings;
+# glamr_ros/tools/bag_player.py: PlayerConfig; glamr_ros/tools/recorder.py:
+# RecorderConfig) by
 #   python -m glamr_ros.graph.params --write
 # Do not edit: change a field there instead (tests/ros/test_params.py checks this file).
 # Use it (or an edited copy) as `--ros-args --params-file FILE`, or override one value
@@ -560,3 +562,86 @@ optimizer:
     # paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM from both,
     # the lower final energy kept; docs/optimizer.md).
     batch_init: best
+
+bag_player:
+  ros__parameters:
+    # --- bag_player
+    # Bag directory (with metadata.yaml) or .mcap file (required).
+    bag: ''
+    # Playback speed factor: 1.0 real time, 2.0 twice as fast, 0 as fast as possible.
+    rate: 1.0
+    # Seconds to skip from the bag's first message.
+    start_offset: 0.0
+    # Seconds to play from the start offset; 0 plays to the end.
+    duration: 0.0
+    # Play the bag again and again until stopped.
+    loop: false
+    # With loop: each pass's header stamps (and log times, /clock) continue after the last pass's:
+    # offset by the pass's duration plus one frame period, so a graph takes the looped bag as one
+    # long stream; false repeats the recorded stamps in every pass.
+    loop_restamp: true
+    # Topics to play (bag names, before remapping); empty plays all.
+    topics: []
+    # Topic renames as '/from:=/to'.
+    remap: []
+    # Topic (bag name) whose messages are the frames counted and flow-controlled; if the bag lacks
+    # it, the first Image or CompressedImage topic is used.
+    frame_topic: /camera/image_raw
+    # Offline lockstep: wait for consumers' acks on /glamr/lockstep/ack.
+    lockstep: false
+    # Lockstep: most frames in flight (<= consumers' queue depth, 100).
+    lockstep_window: 4
+    # Lockstep: how many distinct consumers must ack each frame.
+    lockstep_consumers: 1
+    # Lockstep: seconds without room in the window before giving up (exit 1).
+    ack_timeout: 60.0
+    # Before playing, wait until the frame topic has this many matched subscriptions (0: lockstep
+    # waits for lockstep_consumers; set it when the consumers are a chain of stages of which only
+    # the first subscribes to the frame topic).
+    wait_subscribers: 0
+    # Before playing, wait for the ready declarations (/glamr/lockstep/ready) of this many
+    # consumers, then until every topic they declared has one matched subscription per declaring
+    # consumer; -1: lockstep_consumers with lockstep, else 0 (no handshake).
+    ready_consumers: -1
+    # QoS reliability of the played topics: 'reliable' (offline, nothing lost) or 'best_effort'
+    # (live mode: slow subscribers drop messages; not with lockstep).
+    qos: reliable
+    # Seconds to wait for subscribers before giving up (exit 1).
+    wait_timeout: 30.0
+    # Play a bag whose header stamps go backwards (warn instead of refusing).
+    allow_non_monotonic: false
+    # Publish /clock.
+    clock: true
+    # Play images in encodings glamr_core.imageconv cannot decode (refused by default).
+    any_encoding: false
+    # History depth of the reliable publishers.
+    qos_depth: 100
+
+recorder:
+  ros__parameters:
+    # --- recorder
+    # Output bag directory (must not exist; required).
+    out: ''
+    # Topics to record; empty records every topic discovered (less ROS internals).
+    topics: []
+    # Topic whose messages are the frames (counted, acked in lockstep).
+    frame_topic: /camera/image_raw
+    # Ack each frame on /glamr/lockstep/ack after writing it.
+    lockstep: false
+    # Log time of a message: 'receive' (node clock on arrival) or 'header' (its header stamp).
+    log_time: receive
+    # Stop when the player's done message is in and its counts are met.
+    stop_on_done: true
+    # After the done message: stop when nothing arrived for this many seconds.
+    idle_timeout: 3.0
+    # Stop after this many seconds without any message (0: never).
+    max_idle: 0.0
+    # Stop once this many frames are recorded (0: off).
+    expected_frames: 0
+    # Seconds between looks at the ROS graph for new topics.
+    discovery_period: 0.2
+    # Subscription history depth.
+    qos_depth: 100
+    # 'reliable' (offline: a shortfall against the player's counts is an error) or 'best_effort'
+    # (live: every topic subscribed best-effort, shortfalls counted as drops on /diagnostics).
+    qos: reliable

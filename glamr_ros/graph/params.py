@@ -23,7 +23,7 @@ import sys
 import textwrap
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, TypeVar
 
 import yaml
 
@@ -35,6 +35,7 @@ from glamr_core.errors import ConfigError
 PARAMS_FILE = Path(__file__).resolve().parents[1] / "config" / "glamr.yaml"
 NODES = cfgmod.SECTIONS
 """The stage nodes (each declares ``common`` + its extras + its GlamrConfig section)."""
+C = TypeVar("C")
 
 
 @dataclass(frozen=True)
@@ -201,22 +202,42 @@ def _check_unique(node: str) -> None:
             seen.add(s.name)
 
 
+def _declared(node: Any, group: list[ParamSpec]) -> dict[str, Any]:
+    """Declare each spec of ``group`` on ``node`` (default, description; any type may be
+    given: from_flat checks it, naming the parameter) and return ``{name: value}``."""
+    from rcl_interfaces.msg import ParameterDescriptor
+
+    vals: dict[str, Any] = {}
+    for s in group:
+        node.declare_parameter(
+            s.name, s.default,
+            ParameterDescriptor(description=s.description, dynamic_typing=True),
+        )  # fmt: skip
+        vals[s.name] = node.get_parameter(s.name).value
+    return vals
+
+
+def declare_config(node: Any, cls: type[C], where: str) -> C:
+    """Declare every field of dataclass ``cls`` on ``node`` as a ROS parameter and decode the
+    values into a ``cls`` (the bag player's and the recorder's parameters; the same mechanism
+    as the stage nodes'). A list of strings may hold '' entries (a ROS list cannot be empty
+    and typed at once): they are dropped."""
+    specs = cfgmod.specs(cls)
+    vals = _declared(node, specs)
+    for s in specs:
+        v = vals[s.name]
+        if v is None and s.default == []:  # an empty list in a parameter file
+            vals[s.name] = []
+        elif isinstance(v, list) and all(isinstance(x, str) for x in v):
+            vals[s.name] = [x for x in v if x]
+    return cfgmod.from_flat(cls, vals, where)
+
+
 def declare(node: Any, section: str) -> NodeParams:
     """Declare every parameter of stage node ``section`` on ``node`` and decode the values
     (ConfigError naming the parameter if one was given a wrong value)."""
-    from rcl_interfaces.msg import ParameterDescriptor
-
     _check_unique(section)
-    values: list[dict[str, Any]] = []
-    for _, group in node_specs(section):
-        vals: dict[str, Any] = {}
-        for s in group:
-            node.declare_parameter(
-                s.name, s.default,
-                ParameterDescriptor(description=s.description, dynamic_typing=True),
-            )  # fmt: skip
-            vals[s.name] = node.get_parameter(s.name).value
-        values.append(vals)
+    values = [_declared(node, group) for _, group in node_specs(section)]
     return NodeParams(
         common=cfgmod.from_flat(CommonConfig, values[0], f"{section}"),
         extras=cfgmod.from_flat(NODE_EXTRAS[section], values[1], f"{section}"),
@@ -270,11 +291,14 @@ def _yaml_value(v: Any) -> str:
 
 
 def params_yaml() -> str:
-    """glamr_ros/config/glamr.yaml: every stage node's parameters with their defaults and
-    descriptions, as a ROS 2 parameter file (nested maps = dotted names)."""
+    """glamr_ros/config/glamr.yaml: every stage node's parameters, then the bag player's and
+    the recorder's, with their defaults and descriptions, as a ROS 2 parameter file (nested
+    maps = dotted names)."""
     lines = [
         "# GENERATED from the configuration dataclasses (glamr_core/config.py: GlamrConfig;",
-        "# glamr_ros/graph/params.py: CommonConfig and each node's own settings) by",
+        "# glamr_ros/graph/params.py: CommonConfig and each node's own settings;",
+        "# glamr_ros/tools/bag_player.py: PlayerConfig; glamr_ros/tools/recorder.py:",
+        "# RecorderConfig) by",
         "#   python -m glamr_ros.graph.params --write",
         "# Do not edit: change a field there instead (tests/ros/test_params.py checks this file).",
         "# Use it (or an edited copy) as `--ros-args --params-file FILE`, or override one value",
@@ -282,9 +306,15 @@ def params_yaml() -> str:
         "# mean 'none' where the description says so.",
         "",
     ]
-    for node in NODES:
+    from glamr_ros.tools.bag_player import PlayerConfig
+    from glamr_ros.tools.recorder import RecorderConfig
+
+    tools = {"bag_player": PlayerConfig, "recorder": RecorderConfig}
+    groups = {n: node_specs(n) for n in NODES}
+    groups |= {n: [(n, cfgmod.specs(cls))] for n, cls in tools.items()}
+    for node, node_groups in groups.items():
         lines += [f"{node}:", "  ros__parameters:"]
-        for group, group_specs in node_specs(node):
+        for group, group_specs in node_groups:
             if not group_specs:
                 continue
             lines.append(f"    # --- {group}")

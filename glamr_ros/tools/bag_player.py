@@ -45,11 +45,10 @@ import struct
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -61,6 +60,7 @@ from glamr_core import bagio, imageconv
 from glamr_core.errors import BagError, ConfigError, EncodingError, GlamrError
 from glamr_ros.graph import lockstep
 from glamr_ros.graph.lockstep import QOS_DEPTH
+from glamr_ros.graph.params import declare_config
 from glamr_ros.graph.rosenv import FASTDDS_PROFILE
 from glamr_ros.graph.sigsafe import (
     STOP,
@@ -77,8 +77,8 @@ _IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 class PlayerConfig:
     """Parameters of the bag player (ROS parameters of the same names)."""
 
-    bag: str
-    """Bag directory (with metadata.yaml) or .mcap file."""
+    bag: str = ""
+    """Bag directory (with metadata.yaml) or .mcap file (required)."""
     rate: float = 1.0
     """Playback speed factor: 1.0 real time, 2.0 twice as fast, 0 as fast as possible."""
     start_offset: float = 0.0
@@ -128,8 +128,16 @@ class PlayerConfig:
     qos_depth: int = QOS_DEPTH
     """History depth of the reliable publishers."""
 
-    remap_pairs: dict[str, str] = field(default_factory=dict, compare=False)
-    """Parsed form of ``remap`` (filled by :meth:`validated`)."""
+    @property
+    def remap_pairs(self) -> dict[str, str]:
+        """``remap`` as ``{from: to}`` (ConfigError for an item that is not '/from:=/to')."""
+        pairs: dict[str, str] = {}
+        for item in self.remap:
+            src, sep, dst = item.partition(":=")
+            if not sep or not src or not dst:
+                raise ConfigError(f"remap {item!r} is not '/from:=/to'")
+            pairs[src] = dst
+        return pairs
 
     def validated(self) -> PlayerConfig:
         """Check value ranges; ConfigError with what to change."""
@@ -153,24 +161,10 @@ class PlayerConfig:
                 "lockstep needs qos 'reliable' (a best-effort frame may be lost and never "
                 "acked); use qos 'best_effort' without lockstep (live mode)"
             )
-        pairs: dict[str, str] = {}
-        for item in self.remap:
-            src, sep, dst = item.partition(":=")
-            if not sep or not src or not dst:
-                raise ConfigError(f"remap {item!r} is not '/from:=/to'")
-            pairs[src] = dst
-        object.__setattr__(self, "remap_pairs", pairs)
+        if not self.bag:
+            raise ConfigError("parameter 'bag' is empty: give the bag to play")
+        self.remap_pairs  # noqa: B018 (checks every remap item)
         return self
-
-
-_PARAMS: dict[str, Any] = {
-    name: f.default
-    for name, f in PlayerConfig.__dataclass_fields__.items()
-    if name not in ("remap_pairs",)
-}
-_PARAMS["bag"] = ""
-_PARAMS["topics"] = [""]
-_PARAMS["remap"] = [""]
 
 
 def _msg_class(msgtype: str) -> Any:
@@ -196,11 +190,7 @@ class BagPlayer(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("bag_player", **kwargs)
-        for name, default in _PARAMS.items():
-            self.declare_parameter(
-                name, default, ParameterDescriptor(description=field_doc(PlayerConfig, name))
-            )
-        self.config = self._read_config()
+        self.config = declare_config(self, PlayerConfig, "bag_player").validated()
         self.exit_code: int | None = None
         self.frames_in = 0
         self.counts: dict[str, int] = {}
@@ -220,37 +210,6 @@ class BagPlayer(Node):
         self._thread.start()
 
     # -- set-up -------------------------------------------------------------------------------
-    def _read_config(self) -> PlayerConfig:
-        def get(name: str) -> Any:
-            return self.get_parameter(name).value
-
-        cfg = PlayerConfig(
-            bag=str(get("bag")),
-            rate=float(get("rate")),
-            start_offset=float(get("start_offset")),
-            duration=float(get("duration")),
-            loop=bool(get("loop")),
-            loop_restamp=bool(get("loop_restamp")),
-            topics=tuple(t for t in get("topics") if t),
-            remap=tuple(r for r in get("remap") if r),
-            frame_topic=str(get("frame_topic")),
-            lockstep=bool(get("lockstep")),
-            lockstep_window=int(get("lockstep_window")),
-            lockstep_consumers=int(get("lockstep_consumers")),
-            ack_timeout=float(get("ack_timeout")),
-            wait_subscribers=int(get("wait_subscribers")),
-            ready_consumers=int(get("ready_consumers")),
-            qos=str(get("qos")),
-            wait_timeout=float(get("wait_timeout")),
-            allow_non_monotonic=bool(get("allow_non_monotonic")),
-            clock=bool(get("clock")),
-            any_encoding=bool(get("any_encoding")),
-            qos_depth=int(get("qos_depth")),
-        )
-        if not cfg.bag:
-            raise ConfigError("parameter 'bag' is empty: give the bag to play")
-        return cfg.validated()
-
     def _prepare(self) -> None:
         cfg = self.config
         reader = self._reader
@@ -563,14 +522,6 @@ class BagPlayer(Node):
         super().destroy_node()
 
 
-def field_doc(cls: type, name: str) -> str:
-    """The attribute docstring of dataclass ``cls``'s field ``name`` (a parameter description;
-    the same reader as the stage nodes' parameters: glamr_core.config.field_docs)."""
-    from glamr_core.config import field_docs
-
-    return field_docs(cls).get(name, name)
-
-
 def spin_until_exit(node: Node) -> int:
     """Spin ``node`` until it raises SystemExit (its exit code) or SIGINT / SIGTERM (130).
 
@@ -596,21 +547,25 @@ def spin_until_exit(node: Node) -> int:
     return 0
 
 
-def main(args: list[str] | None = None) -> int:
-    """Console entry point ``glamr_bag_player --ros-args -p bag:=BAG ...``."""
+def _run_node(params: dict[str, Any] | None, args: list[str] | None, lateness: bool) -> int:
+    """Run a BagPlayer with ``params`` (ROS parameter overrides) until it ends or a stop
+    signal; returns its exit code (130 on a stop signal). Shared by :func:`main` and
+    :func:`run`."""
+    from rclpy.parameter import Parameter
+
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
     enable_faulthandler()
     install_stop_handlers()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: BagPlayer | None = None
     try:
-        node = BagPlayer()
+        overrides = [Parameter(k, value=v) for k, v in (params or {}).items()]
+        node = BagPlayer(parameter_overrides=overrides)
         code = spin_until_exit(node)
         node.print_summary()
+        if lateness and node.late_max_s > 0:
+            print(f"max lateness {node.late_max_s * 1e3:.2f} ms", flush=True)
         return code
-    except GlamrError as err:
-        print(f"glamr_bag_player: error: {err}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:  # Ctrl-C before spinning
         return 130
     finally:
@@ -618,6 +573,15 @@ def main(args: list[str] | None = None) -> int:
         if node is not None:
             node.destroy_node()
         try_shutdown()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console entry point ``glamr_bag_player --ros-args -p bag:=BAG ...``."""
+    try:
+        return _run_node(None, args, lateness=False)
+    except GlamrError as err:
+        print(f"glamr_bag_player: error: {err}", file=sys.stderr)
+        return 1
 
 
 # -- glamr play -------------------------------------------------------------------------------
@@ -681,32 +645,11 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
 
 def run(args: argparse.Namespace) -> int:
     """``glamr play``: play the bag, print ``N frames in``; 1 on bad input."""
-    from rclpy.parameter import Parameter
-
-    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
     # Validate the bag before starting ROS (fast failure, no DDS participant for nothing).
     with bagio.BagReader(args.bag) as bag:
         if args.topics:
             bag.require_topics(args.topics)
-    enable_faulthandler()
-    install_stop_handlers()
-    rclpy.init(args=["--ros-args"], signal_handler_options=SignalHandlerOptions.NO)
-    node: BagPlayer | None = None
-    try:
-        params = [Parameter(k, value=v) for k, v in overrides_from_args(args).items()]
-        node = BagPlayer(parameter_overrides=params)
-        code = spin_until_exit(node)
-        node.print_summary()
-        if node.late_max_s > 0:
-            print(f"max lateness {node.late_max_s * 1e3:.2f} ms", flush=True)
-        return code
-    except KeyboardInterrupt:  # Ctrl-C before spinning
-        return 130
-    finally:
-        release_signal_handlers()
-        if node is not None:
-            node.destroy_node()
-        try_shutdown()
+    return _run_node(overrides_from_args(args), ["--ros-args"], lateness=True)
 
 
 if __name__ == "__main__":

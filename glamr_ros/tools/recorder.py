@@ -45,7 +45,6 @@ from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
@@ -57,6 +56,7 @@ from glamr_core import bagio
 from glamr_core.errors import BagError, ConfigError, GlamrError
 from glamr_ros.graph import lockstep
 from glamr_ros.graph.lockstep import QOS_DEPTH
+from glamr_ros.graph.params import declare_config
 from glamr_ros.graph.rosenv import FASTDDS_PROFILE
 from glamr_ros.graph.sigsafe import (
     enable_faulthandler,
@@ -64,7 +64,7 @@ from glamr_ros.graph.sigsafe import (
     release_signal_handlers,
     stop_signals_deferred,
 )
-from glamr_ros.tools.bag_player import _msg_class, field_doc, spin_until_exit
+from glamr_ros.tools.bag_player import _msg_class, spin_until_exit
 
 DISCOVERY_SETTLE_S = 1.5
 """A best-effort recorder publishes its final /diagnostics status no earlier than this many
@@ -86,8 +86,8 @@ INTERNAL_TOPICS = (
 class RecorderConfig:
     """Parameters of the recorder (ROS parameters of the same names)."""
 
-    out: str
-    """Output bag directory (must not exist)."""
+    out: str = ""
+    """Output bag directory (must not exist; required)."""
     topics: tuple[str, ...] = ()
     """Topics to record; empty records every topic discovered (less ROS internals)."""
     frame_topic: str = "/camera/image_raw"
@@ -131,14 +131,7 @@ class Recorder(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("recorder", **kwargs)
-        for name, f in RecorderConfig.__dataclass_fields__.items():
-            default = f.default if name not in ("out", "topics") else ""
-            if name == "topics":
-                default = [""]
-            self.declare_parameter(
-                name, default, ParameterDescriptor(description=field_doc(RecorderConfig, name))
-            )
-        self.config = self._read_config()
+        self.config = declare_config(self, RecorderConfig, "recorder").validated()
         self.writer = bagio.BagWriter(self.config.out)
         self.exit_code: int | None = None
         self.shortfall: dict[str, tuple[int, int]] = {}
@@ -165,25 +158,6 @@ class Recorder(Node):
         self.create_timer(0.05, self._check_stop)
         if self._diag_pub is not None:
             self.create_timer(1.0, self._publish_diagnostics)
-
-    def _read_config(self) -> RecorderConfig:
-        def get(name: str) -> Any:
-            return self.get_parameter(name).value
-
-        return RecorderConfig(
-            out=str(get("out")),
-            topics=tuple(t for t in get("topics") if t),
-            frame_topic=str(get("frame_topic")),
-            lockstep=bool(get("lockstep")),
-            log_time=str(get("log_time")),
-            stop_on_done=bool(get("stop_on_done")),
-            idle_timeout=float(get("idle_timeout")),
-            max_idle=float(get("max_idle")),
-            expected_frames=int(get("expected_frames")),
-            discovery_period=float(get("discovery_period")),
-            qos_depth=int(get("qos_depth")),
-            qos=str(get("qos")),
-        ).validated()
 
     # -- subscriptions ------------------------------------------------------------------------
     def _wanted(self, topic: str) -> bool:

@@ -5,6 +5,16 @@ process left behind, a finalised outputs bag and the loss reported.
 Bags are made from a small synthetic observation-level bag (stages II-IV, no detector: quick to
 start) or tiny image bags (tests/bag_helpers.py). Leftover processes are found by their command
 line, which holds the run's output folder (each node runs ``node_runner <out>/logs/...``).
+
+The fault matrix (issue 20): every case records one row from its real run (case, exit status,
+the last ``glamr`` line of its output, wall time against its bound, processes left, traceback,
+outputs bag finalised, the loss the summary reports). With ``GLAMR_FAULT_MATRIX=PREFIX`` set,
+the rows of the cases that ran are written to ``PREFIX.md`` / ``.json`` when the module ends
+(glamr_core.bench.report), e.g.::
+
+    GLAMR_FAULT_MATRIX=docs/results/fault_matrix python -m pytest tests/ros/test_faults.py
+
+(the slow cases run too unless deselected with ``-m "not slow"``, as scripts/test.sh does).
 """
 
 from __future__ import annotations
@@ -16,6 +26,7 @@ import struct
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +40,18 @@ from tests.core.synth.helpers import joints_fn, pool
 
 ROOT = Path(__file__).resolve().parents[2]
 OBS = "/glamr/observations"
+MATRIX_ENV = "GLAMR_FAULT_MATRIX"
+"""Report prefix the fault matrix of this module's run is written to (unset: not written)."""
+_MATRIX: list[dict[str, Any]] = []
+
+
+@pytest.fixture(scope="module", autouse=True)
+def fault_matrix() -> Iterator[list[dict[str, Any]]]:
+    """The rows recorded by this module's cases; written at the end where MATRIX_ENV is set."""
+    yield _MATRIX
+    prefix = os.environ.get(MATRIX_ENV)
+    if prefix and _MATRIX:
+        write_fault_matrix(Path(prefix), _MATRIX)
 
 
 def _synth_bag(path: Path, seconds: float = 2.0, people: int = 2) -> Path:
@@ -96,8 +119,10 @@ def _start(bag: Path, out: str, *extra: str, cwd: Path = ROOT) -> subprocess.Pop
                             text=True, start_new_session=True, env=env)  # fmt: skip
 
 
-def _run(bag: Path, out: Path | str, *extra: str, cwd: Path = ROOT, bound: float = 240.0
-         ) -> tuple[int, str, float]:  # fmt: skip
+def _run(bag: Path, out: Path | str, *extra: str, cwd: Path = ROOT, bound: float = 240.0,
+         case: str | None = None) -> tuple[int, str, float]:  # fmt: skip
+    """Run ``glamr run`` to its end (a hang past ``bound`` s fails the test); with ``case``,
+    record its fault-matrix row."""
     t0 = time.monotonic()
     proc = _start(bag, str(out), *extra, cwd=cwd)
     try:
@@ -105,8 +130,97 @@ def _run(bag: Path, out: Path | str, *extra: str, cwd: Path = ROOT, bound: float
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGKILL)
         text, _ = proc.communicate()
+        if case:
+            _record(case, None, text, time.monotonic() - t0, cwd / out, bound)
         pytest.fail(f"glamr run still running after {bound} s (a hang):\n{text[-3000:]}")
-    return proc.returncode, text, time.monotonic() - t0
+    wall = time.monotonic() - t0
+    if case:
+        _record(case, proc.returncode, text, wall, cwd / out, bound)
+    return proc.returncode, text, wall
+
+
+# -- the fault matrix --------------------------------------------------------------------------
+
+
+def _message(text: str, out: Path) -> str:
+    """The last line ``glamr`` printed about the run (its verdict), else the last line."""
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    mine = [ln for ln in lines if ln.startswith("glamr")]
+    line = (mine or lines or [""])[-1]
+    if "pytest-" in str(out.parent):
+        line = line.replace(str(out.parent), "TMP")
+    return line[:200]
+
+
+def _loss_reported(out: Path) -> str:
+    """What summary.json says was lost (and what the outputs bag misses)."""
+    path = out / "summary.json"
+    if not path.exists():
+        return "no summary.json"
+    s = json.loads(path.read_text())
+    lost = s["lost"]
+    text = f"{lost['frames']} of {lost['of']} lost"
+    if lost["frames"]:
+        text += f" ({lost['why'][:120]})"
+    if s["timings"].get("interrupted"):
+        text += f", interrupted by {s['timings'].get('signal')}"
+    if s["timings"].get("recording_losses"):
+        text += f", outputs bag short: {s['timings']['recording_losses']}"
+    return text + f"; {s['frames_out']} frames committed"
+
+
+def _record(case: str, rc: int | None, text: str, wall: float, out: Path, bound: float,
+            within: float = 15.0) -> list[str]:  # fmt: skip
+    """Add one fault-matrix row from a real run; returns the processes left after waiting
+    up to ``within`` s (the orphans)."""
+    left = _wait_no_leftovers(out, within)
+    finalised = "-"
+    if (out / "outputs").exists():
+        try:
+            finalised = f"yes ({sum(_readable(out / 'outputs').values())} messages)"
+        except Exception as err:  # reported in the matrix; the test asserts it
+            finalised = f"no: {err}"[:120]
+    _MATRIX.append({
+        "case": case, "exit_status": rc, "message": _message(text, out),
+        "time_s": round(wall, 1), "bound_s": bound, "hang": rc is None,
+        "orphans": len(left), "traceback": "Traceback" in text or "terminate called" in text,
+        "outputs_finalised": finalised, "loss_reported": _loss_reported(out),
+    })  # fmt: skip
+    return left
+
+
+def write_fault_matrix(prefix: Path, rows: list[dict[str, Any]]) -> None:
+    """The fault matrix as ``prefix``.md / .json (glamr_core.bench.report)."""
+    from glamr_core.bench.report import write_report
+
+    def cell(v: object) -> str:
+        return str(v).replace("|", "\\|")
+
+    lines = [
+        "Every case is a real `glamr run` (or a node graph) started by "
+        "tests/ros/test_faults.py; the rows are what those runs did.",
+        "",
+        "| case | exit status | message | time s (bound) | orphans | traceback | outputs bag "
+        "finalised | loss reported (summary.json) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {cell(r['case'])} | {'hang' if r['hang'] else r['exit_status']} | "
+            f"`{cell(r['message'])}` | {r['time_s']} ({r['bound_s']:g}) | {r['orphans']} | "
+            f"{'yes' if r['traceback'] else 'no'} | {cell(r['outputs_finalised'])} | "
+            f"{cell(r['loss_reported'])} |"
+        )
+    totals = {
+        "cases": len(rows), "hangs": sum(r["hang"] for r in rows),
+        "orphans": sum(r["orphans"] for r in rows),
+        "tracebacks": sum(r["traceback"] for r in rows),
+    }  # fmt: skip
+    lines += ["", ", ".join(f"{k}: {v}" for k, v in totals.items()) + "."]
+    write_report(prefix, "Fault matrix: glamr run under hostile input and signals (issue 20)",
+                 "\n".join(lines), {"rows": rows, "totals": totals},
+                 command=f"{MATRIX_ENV}={prefix} python -m pytest "
+                 "tests/ros/test_faults.py")  # fmt: skip
 
 
 def _no_traceback(text: str) -> None:
@@ -120,6 +234,16 @@ def _wait_playing(proc: subprocess.Popen[str], out: Path, timeout: float = 150.0
         assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
         assert time.monotonic() < deadline, "the player never started playing"
         time.sleep(0.1)
+
+
+def _playing_run(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[str], Path]:
+    """``glamr run`` of an 8 s, 240-frame one-person observation bag at rate 1, returned
+    once the player is playing."""
+    bag = _synth_bag(tmp_path / "seq", seconds=8.0, people=1)
+    out = tmp_path / "run"
+    proc = _start(bag, str(out), *extra, "--param", "bag_player.rate:=1.0")
+    _wait_playing(proc, out)
+    return proc, out
 
 
 def _readable(bag: Path) -> dict[str, int]:
@@ -136,7 +260,8 @@ def test_every_frame_rejected_ends_at_once_with_the_loss_and_exit_1(tmp_path: Pa
     the rejection, and the summary and the outputs bag are written."""
     bag = _rewrite(_synth_bag(tmp_path / "seq"), tmp_path / "bad", lambda i, d: d[:40])
     out = tmp_path / "run"
-    rc, text, wall = _run(bag, out, "--timeout", "200", bound=230)
+    rc, text, wall = _run(bag, out, "--timeout", "200", bound=230,
+                          case="every frame rejected in the graph (undecodable observations)")
     _no_traceback(text)
     assert rc == 1, text
     assert "60 of 60 frames lost" in text and "rejected by infiller" in text, text
@@ -176,7 +301,7 @@ def test_a_bag_with_no_usable_frame_is_refused_before_anything_starts(
 ) -> None:
     bag = _image_bag(tmp_path / "bag", 5, **fields)
     out = tmp_path / "run"
-    rc, text, wall = _run(bag, out, bound=60)
+    rc, text, wall = _run(bag, out, bound=60, case=f"no usable frame: {fields}")
     _no_traceback(text)
     assert rc == 1 and "none of the 5 frames checked" in text and message in text, text
     assert wall < 30 and not out.exists()
@@ -187,7 +312,8 @@ def test_garbage_metadata_is_blamed_on_metadata_not_on_the_mcap(tmp_path: Path) 
     for i, garbage in enumerate(["hello world\n", "rosbag2_bagfile_information: [unclosed\n",
                                  "rosbag2_bagfile_information: {version: 9}\n"]):  # fmt: skip
         (bag / "metadata.yaml").write_text(garbage)
-        rc, text, _ = _run(bag, tmp_path / f"run{i}", bound=60)
+        rc, text, _ = _run(bag, tmp_path / f"run{i}", bound=60,
+                           case=f"garbage metadata.yaml: {garbage.strip()!r}")
         _no_traceback(text)
         assert rc == 1 and "metadata.yaml" in text and "MCAP" not in text, text
 
@@ -198,7 +324,7 @@ def test_an_unwritable_out_is_one_line_and_exit_1(tmp_path: Path, where: str) ->
     (tmp_path / "f").write_text("x")
     out = {"a_file": tmp_path / "f", "under_a_file": tmp_path / "f" / "run",
            "proc": Path("/proc/glamr_run")}[where]  # fmt: skip
-    rc, text, _ = _run(bag, out, bound=60)
+    rc, text, _ = _run(bag, out, bound=60, case=f"unwritable --out: {where.replace('_', ' ')}")
     _no_traceback(text)
     lines = [ln for ln in text.splitlines() if "error" in ln]
     assert rc == 1 and len(lines) == 1 and str(out) in lines[0], text
@@ -218,7 +344,7 @@ def test_stamp_faults_are_counted_dropped_and_cut(tmp_path: Path) -> None:
 
     bag = _rewrite(_synth_bag(tmp_path / "seq", people=1), tmp_path / "stamps", change)
     out = tmp_path / "run"
-    rc, text, _ = _run(bag, out)
+    rc, text, _ = _run(bag, out, case="1-hour stamp jump + a duplicate stamp")
     _no_traceback(text)
     assert rc == 0, text
     s = json.loads((out / "summary.json").read_text())
@@ -240,7 +366,8 @@ def test_relative_out_from_another_folder_and_every_per_person_message_recorded(
     per-person REP-155 topics are in the outputs bag from their first message (as many as the
     optimizer published), and the summary reports no recording loss."""
     _synth_bag(tmp_path / "seq", people=2)
-    rc, text, _ = _run(Path("seq"), "rel/run", cwd=tmp_path)
+    rc, text, _ = _run(Path("seq"), "rel/run", cwd=tmp_path,
+                       case="relative --out and bag from another folder; per-person topics")
     _no_traceback(text)
     assert rc == 0, text
     out = tmp_path / "rel" / "run"
@@ -264,10 +391,7 @@ def test_a_signal_stops_every_node_and_finalises_the_outputs(
     """SIGTERM (kill, timeout, CI) stops the run like Ctrl-C: exit 143, no node left, the
     outputs bag finalised. A second Ctrl-C mid-run hurries the stop and does not claim the
     run was interrupted during start-up."""
-    bag = _synth_bag(tmp_path / "seq", seconds=8.0, people=1)
-    out = tmp_path / "run"
-    proc = _start(bag, str(out), "--param", "bag_player.rate:=1.0")
-    _wait_playing(proc, out)
+    proc, out = _playing_run(tmp_path)
     time.sleep(2.0)
     t0 = time.monotonic()
     os.kill(proc.pid, sig)
@@ -275,11 +399,14 @@ def test_a_signal_stops_every_node_and_finalises_the_outputs(
         time.sleep(0.3)
         os.kill(proc.pid, sig)
     text, _ = proc.communicate(timeout=60)
-    assert time.monotonic() - t0 < 30
+    wall = time.monotonic() - t0
+    name = "SIGTERM" if sig == signal.SIGTERM else "Ctrl-C twice"
+    left = _record(f"{name} to glamr run mid-run", proc.returncode, text, wall, out, 30, 5.0)
+    assert wall < 30
     _no_traceback(text)
     assert proc.returncode == 128 + sig, text
     assert "during start-up" not in text, text
-    assert _wait_no_leftovers(out, 5.0) == []
+    assert left == []
     assert (out / "summary.json").exists()
     _readable(out / "outputs")
 
@@ -287,15 +414,15 @@ def test_a_signal_stops_every_node_and_finalises_the_outputs(
 def test_nodes_die_with_a_killed_glamr_run_and_the_bag_is_finalised(tmp_path: Path) -> None:
     """SIGKILL of ``glamr run`` (no chance to stop anything): every node gets SIGTERM from the
     kernel (PR_SET_PDEATHSIG) and ends; the recorder finalises its bag."""
-    bag = _synth_bag(tmp_path / "seq", seconds=8.0, people=1)
-    out = tmp_path / "run"
-    proc = _start(bag, str(out), "--param", "bag_player.rate:=1.0")
-    _wait_playing(proc, out)
+    proc, out = _playing_run(tmp_path)
     assert _leftovers(out), "no node found by its command line"
     time.sleep(1.0)
+    t0 = time.monotonic()
     os.kill(proc.pid, signal.SIGKILL)
-    proc.communicate(timeout=30)
-    assert _wait_no_leftovers(out, 20.0) == []
+    text, _ = proc.communicate(timeout=30)
+    left = _record("SIGKILL to glamr run mid-run", proc.returncode, text,
+                   time.monotonic() - t0, out, 30, 20.0)  # fmt: skip
+    assert left == []
     counts = _readable(out / "outputs")
     assert counts.get("/glamr/observations", 0) > 0
 
@@ -321,7 +448,15 @@ def test_a_0x0_image_is_rejected_and_tracker_hmr_keeps_running(ros_graph: Any) -
         return [s.message for d in diag.messages for s in d.status
                 if s.name == "/tracker_hmr" and s.level == b"\x02"]  # fmt: skip
 
+    t0 = time.monotonic()
     g.wait_until(lambda: bool(rejected()), 60, "an ERROR diagnostic from tracker_hmr")
+    _MATRIX.append({
+        "case": "a 0x0 image to tracker_hmr (node graph, not glamr run)",
+        "exit_status": "node keeps running", "message": f"/diagnostics ERROR: {rejected()[0]}",
+        "time_s": round(time.monotonic() - t0, 1), "bound_s": 60, "hang": False,
+        "orphans": 0, "traceback": False, "outputs_finalised": "-",
+        "loss_reported": "counted as rejected on /diagnostics",
+    })  # fmt: skip
     assert "has no pixels" in rejected()[0], rejected()
     time.sleep(1.0)
     g.check_alive()
@@ -339,10 +474,125 @@ def test_a_looped_bag_runs_on_as_one_stream_and_ctrl_c_stops_it(tmp_path: Path) 
     t0 = time.monotonic()
     os.kill(proc.pid, signal.SIGINT)
     text, _ = proc.communicate(timeout=60)
-    assert time.monotonic() - t0 < 20, text
+    wall = time.monotonic() - t0
+    left = _record("looped bag (bag_player.loop), Ctrl-C after 20 s", proc.returncode, text,
+                   wall, out, 20, 5.0)  # fmt: skip
+    assert wall < 20, text
     _no_traceback(text)
     assert proc.returncode == 130, text
-    assert _wait_no_leftovers(out, 5.0) == []
+    assert left == []
     s = json.loads((out / "summary.json").read_text())
     assert s["frames_out"] > s["frames_in"] == 30, s["frames_out"]
     assert s["duplicate_frames"] == 0
+
+
+# -- more cases (issue 20's list and a few of our own) ------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("param", "message"),
+    [
+        ("optimizer.weights.lamda_vo:=0", "did you mean weights.lambda_vo"),
+        ("optimzer.causal.lag:=5", "did you mean optimizer"),
+        ("optimizer.causal.lag:=five", "optimizer.causal.lag"),
+        ("infiller.lag:=", "empty value"),
+        ("bag_player.rate:=fast", "bag_player.rate"),
+    ],
+    ids=["typo_name", "unknown_node", "wrong_type", "empty", "player_wrong_type"],
+)
+def test_a_bad_param_is_refused_before_anything_starts(
+    tmp_path: Path, param: str, message: str
+) -> None:
+    bag = _synth_bag(tmp_path / "seq", seconds=0.5, people=1)
+    out = tmp_path / "run"
+    rc, text, wall = _run(bag, out, "--param", param, bound=60, case=f"--param {param}")
+    _no_traceback(text)
+    assert rc == 1 and message in text, text
+    assert "optimizer, optimizer" not in text  # each node named once
+    assert wall < 30 and not out.exists()
+
+
+def test_a_truncated_mcap_is_one_line_and_exit_1(tmp_path: Path) -> None:
+    """The bag's MCAP file cut in half (a copy interrupted): refused before anything
+    starts, the message names the file."""
+    bag = _synth_bag(tmp_path / "seq", seconds=1.0, people=1)
+    mcap = next(bag.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    out = tmp_path / "run"
+    rc, text, wall = _run(bag, out, bound=60, case="MCAP file truncated to half")
+    _no_traceback(text)
+    assert rc == 1 and "the MCAP file is truncated" in text and str(bag) in text, text
+    assert wall < 30 and not out.exists()
+
+
+def test_two_thirds_of_the_frames_lost_exits_1_with_the_summary(tmp_path: Path) -> None:
+    """Two of every three observations undecodable: the run ends, the summary is written,
+    and the exit status is 1 (more than --max-loss lost), naming the loss."""
+    bag = _rewrite(_synth_bag(tmp_path / "seq"), tmp_path / "bad",
+                   lambda i, d: d if i % 3 == 0 else d[:40])  # fmt: skip
+    out = tmp_path / "run"
+    rc, text, _ = _run(bag, out, bound=240, case="two thirds of the frames undecodable")
+    _no_traceback(text)
+    assert rc == 1, text
+    assert "40 of 60 frames lost" in text and "rejected by infiller" in text, text
+    s = json.loads((out / "summary.json").read_text())
+    assert s["lost"]["frames"] == 40 and s["frames_out"] == 20
+    _readable(out / "outputs")
+
+
+def test_a_stage_node_that_dies_without_respawn_fails_the_run_and_leaves_nothing(
+    tmp_path: Path,
+) -> None:
+    """A crash (SIGKILL of the optimizer, no --respawn): glamr run stops the other nodes,
+    exits 1 naming the node, the outputs bag is finalised, no process is left."""
+    proc, out = _playing_run(tmp_path)
+    time.sleep(2.0)
+    t0 = time.monotonic()
+    os.kill(int((out / "run_state" / "optimizer.started").read_text()), signal.SIGKILL)
+    text, _ = proc.communicate(timeout=90)
+    wall = time.monotonic() - t0
+    left = _record("optimizer killed (SIGKILL) mid-run, no --respawn", proc.returncode, text,
+                   wall, out, 60)  # fmt: skip
+    _no_traceback(text)
+    assert proc.returncode == 1 and "optimizer" in text, text
+    assert wall < 60 and left == []
+    _readable(out / "outputs")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("node", "delay"),
+    [("infiller", 0.3), ("infiller", 3.0), ("infiller", 7.0), ("traj_pred", 3.0)],
+    ids=["first_stage_early", "first_stage_mid", "first_stage_late", "middle_stage_mid"],
+)
+def test_a_respawned_stage_node_receives_input_again(
+    tmp_path: Path, node: str, delay: float
+) -> None:
+    """Issue 20: "a respawned infiller received nothing after its restart". ``--respawn`` and
+    the node SIGKILLed ``delay`` s into an 8 s, 240-frame stream at rate 1: as the first
+    (acking) stage just after the start, mid-run and near the end, and as a middle stage.
+    The restarted process (a new pid in its start marker) takes frames in again (its own
+    /diagnostics count), the run ends with exit 0 and only the frames lost with the killed
+    process are missing."""
+    proc, out = _playing_run(tmp_path, "--respawn", "--max-loss", "1")
+    marker = out / "run_state" / f"{node}.started"
+    time.sleep(delay)
+    killed = int(marker.read_text())
+    t0 = time.monotonic()
+    os.kill(killed, signal.SIGKILL)
+    try:
+        text, _ = proc.communicate(timeout=300)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGINT)
+        text, _ = proc.communicate(timeout=60)
+    left = _record(f"{node} killed (SIGKILL) {delay:g} s into the stream, --respawn",
+                   proc.returncode, text, time.monotonic() - t0, out, 300)  # fmt: skip
+    _no_traceback(text)
+    assert proc.returncode == 0, text
+    assert left == []
+    assert int(marker.read_text()) != killed  # it was restarted
+    s = json.loads((out / "summary.json").read_text())
+    assert int(s["timings"]["stages"][node]["frames_in"]) > 0, s["timings"]["stages"][node]
+    missing = s["missing_frames"]
+    assert 0 < len(missing) < 60, missing
+    assert s["frames_out"] == 240 - len(missing) and s["duplicate_frames"] == 0

@@ -125,8 +125,9 @@ def test_player_waits_for_the_ready_consumers_and_names_them_on_timeout(
 def test_loop_replays_the_bag_with_the_same_stamps_until_the_recorder_has_enough(
     tmp_path: Path, env: dict[str, str]
 ) -> None:
-    """--loop with a 7-frame bag, recorder --expected-frames 17: 7 + 7 + 3 frames, stamps not
-    shifted (each loop repeats the recorded header stamps), then Ctrl-C stops the player.
+    """--loop --no-loop-restamp with a 7-frame bag, recorder --expected-frames 17: 7 + 7 + 3
+    frames, stamps not shifted (each loop repeats the recorded header stamps), then Ctrl-C
+    stops the player.
 
     (Log time = receive time here: with --log-time header the loops' messages would share log
     times and a reader, which orders by log time, would interleave them.)"""
@@ -137,7 +138,8 @@ def test_loop_replays_the_bag_with_the_same_stamps_until_the_recorder_has_enough
         ),
         env,
     )  # fmt: skip
-    play = _start(_glamr("play", str(tmp_path / "in"), "--lockstep", "--rate", "0", "--loop"), env)
+    play = _start(_glamr("play", str(tmp_path / "in"), "--lockstep", "--rate", "0", "--loop",
+                         "--no-loop-restamp"), env)  # fmt: skip
     code, rec_out, err = _finish(rec, 60)
     assert code == 0, (rec_out, err)
     assert "17 frames out" in rec_out
@@ -148,6 +150,36 @@ def test_loop_replays_the_bag_with_the_same_stamps_until_the_recorder_has_enough
     with bagio.BagReader(tmp_path / "out") as bag:
         got = [bagio.header_stamp_ns(bytes(m.data)) for m in bag.messages([IMAGE_TOPIC])]
     assert got == stamps + stamps + stamps[:3]
+
+
+def test_loop_continues_the_stamps_by_default_one_frame_period_after_each_pass(
+    tmp_path: Path, env: dict[str, str]
+) -> None:
+    """--loop (loop_restamp on by default): every pass's header stamps, log times and /clock
+    continue after the last pass's, offset by the pass's duration plus one frame period, so
+    the 17 frames of 7 + 7 + 3 are one evenly spaced stream, recorded with header log times."""
+    stamps = write_image_bag(tmp_path / "in", 7, fps=10.0, height=16, width=16)
+    rec = _start(
+        _glamr(
+            "record", "--out", str(tmp_path / "out"), "--lockstep", "--expected-frames", "17",
+            "--log-time", "header",
+        ),
+        env,
+    )  # fmt: skip
+    play = _start(_glamr("play", str(tmp_path / "in"), "--lockstep", "--rate", "0", "--loop"), env)
+    code, rec_out, err = _finish(rec, 60)
+    assert code == 0, (rec_out, err)
+    play.send_signal(signal.SIGINT)
+    code, out, err = _finish(play, 30)
+    assert code == 130, (out, err)
+    period = stamps[1] - stamps[0]
+    offset = stamps[-1] - stamps[0] + period
+    with bagio.BagReader(tmp_path / "out") as bag:
+        msgs = list(bag.messages([IMAGE_TOPIC]))
+    got = [bagio.header_stamp_ns(bytes(m.data)) for m in msgs]
+    assert got == stamps + [s + offset for s in stamps] + [s + 2 * offset for s in stamps[:3]]
+    assert got == [stamps[0] + i * period for i in range(17)]
+    assert [m.stamp_ns for m in msgs] == got  # log time = header stamp, restamped too
 
 
 def test_best_effort_player_and_recorder_count_drops_on_diagnostics(
