@@ -616,6 +616,19 @@ bag_player:
     any_encoding: false
     # History depth of the reliable publishers.
     qos_depth: 100
+    # Offline pacing (empty: off): a topic whose messages' header stamps are the frames the graph
+    # has finished (glamr run: /humans/global_poses); at most pace_window frames are sent beyond
+    # the newest stamp seen there, so a later stage slower than the first (which alone acks,
+    # lockstep) cannot pile up an unbounded input queue (memory grew without bound).
+    pace_topic: ''
+    # Pacing: the message type of pace_topic (its first field is a std_msgs/Header).
+    pace_type: glamr_msgs/msg/HumanPoseArray
+    # Pacing: most frames sent beyond the newest finished one; more than the graph's total lag in
+    # input frames plus lockstep_window, or the stream cannot finish.
+    pace_window: 150
+    # Pacing: seconds without progress on pace_topic after which the next frame is sent anyway (a
+    # graph that finishes nothing, every frame rejected, must not stall the run).
+    pace_timeout: 10.0
 
 recorder:
   ros__parameters:

@@ -127,6 +127,19 @@ class PlayerConfig:
     """Play images in encodings glamr_core.imageconv cannot decode (refused by default)."""
     qos_depth: int = QOS_DEPTH
     """History depth of the reliable publishers."""
+    pace_topic: str = ""
+    """Offline pacing (empty: off): a topic whose messages' header stamps are the frames the
+    graph has finished (glamr run: /humans/global_poses); at most pace_window frames are sent
+    beyond the newest stamp seen there, so a later stage slower than the first (which alone
+    acks, lockstep) cannot pile up an unbounded input queue (memory grew without bound)."""
+    pace_type: str = "glamr_msgs/msg/HumanPoseArray"
+    """Pacing: the message type of pace_topic (its first field is a std_msgs/Header)."""
+    pace_window: int = 150
+    """Pacing: most frames sent beyond the newest finished one; more than the graph's total
+    lag in input frames plus lockstep_window, or the stream cannot finish."""
+    pace_timeout: float = 10.0
+    """Pacing: seconds without progress on pace_topic after which the next frame is sent
+    anyway (a graph that finishes nothing, every frame rejected, must not stall the run)."""
 
     @property
     def remap_pairs(self) -> dict[str, str]:
@@ -152,6 +165,8 @@ class PlayerConfig:
             )
         if self.lockstep_consumers < 1:
             raise ConfigError("lockstep_consumers must be >= 1")
+        if self.pace_topic and (self.pace_window < 1 or self.pace_timeout <= 0):
+            raise ConfigError("pace_window must be >= 1 and pace_timeout > 0")
         if self.ready_consumers < -1 or self.wait_subscribers < 0:
             raise ConfigError("ready_consumers must be >= -1 and wait_subscribers >= 0")
         if self.qos not in lockstep.QOS_KINDS:
@@ -258,6 +273,12 @@ class BagPlayer(Node):
                 )
             self.window = lockstep.FlowWindow(cfg.lockstep_window, cfg.lockstep_consumers)
             self.create_subscription(Header, lockstep.ACK_TOPIC, self._on_ack, lockstep.ack_qos())
+        self.pace: lockstep.FlowWindow | None = None
+        self.pace_timeouts = 0
+        if cfg.pace_topic and self.frame_topic is not None:
+            self.pace = lockstep.FlowWindow(cfg.pace_window, 1)
+            self.create_subscription(_msg_class(cfg.pace_type), cfg.pace_topic, self._on_pace,
+                                     lockstep.data_qos(cfg.qos_depth), raw=True)  # fmt: skip
 
     def _inspect(self, msg: bagio.BagMessage) -> None:
         """Refuse images the GLAMR consumers cannot decode (see glamr_core.imageconv)."""
@@ -283,6 +304,32 @@ class BagPlayer(Node):
         consumer, topics = lockstep.decode_ready(msg.data)
         with self._ready_lock:
             self._ready[consumer] = topics
+
+    def _on_pace(self, data: bytes) -> None:
+        assert self.pace is not None
+        self.pace.ack("pace", bagio.header_stamp_ns(data))
+
+    def _wait_pace(self) -> None:
+        """Pacing: wait for room (fewer than pace_window frames beyond the newest finished),
+        at most pace_timeout s without progress."""
+        assert self.pace is not None
+        deadline = time.monotonic() + self.config.pace_timeout
+        before = self.pace.in_flight
+        while not self.pace.wait_room(0.1):
+            if self._stop.is_set():
+                return
+            now_in = self.pace.in_flight
+            if now_in < before:  # progress: wait on
+                before, deadline = now_in, time.monotonic() + self.config.pace_timeout
+            elif time.monotonic() > deadline:
+                self.pace_timeouts += 1
+                if self.pace_timeouts == 1:
+                    self.get_logger().warning(
+                        f"pacing: nothing finished on {self.config.pace_topic} for "
+                        f"{self.config.pace_timeout:g} s with {now_in} frames in flight; "
+                        "sending on"
+                    )
+                return
 
     def _on_ack(self, msg: Any) -> None:
         assert self.window is not None
@@ -434,6 +481,8 @@ class BagPlayer(Node):
                 msg = msg._replace(stamp_ns=msg.stamp_ns + offset, data=self._shifted(msg, offset))
             is_frame = msg.topic == self.frame_topic
             frames += int(is_frame)
+            if is_frame and self.pace is not None:
+                self._wait_pace()
             if is_frame and self.window is not None:
                 self._wait_window(self.window.wait_room)
                 if self._stop.is_set():
@@ -448,6 +497,8 @@ class BagPlayer(Node):
                 self._clock_pub.publish(_time_msg(msg.stamp_ns))
             if is_frame and self.window is not None:
                 self.window.sent(bagio.header_stamp_ns(msg.data))
+            if is_frame and self.pace is not None:
+                self.pace.sent(bagio.header_stamp_ns(msg.data))
             data = msg.data if isinstance(msg.data, bytes) else bytes(msg.data)
             pub = self._pubs[msg.topic]
             pub.publish(data)
@@ -458,6 +509,8 @@ class BagPlayer(Node):
             # Stamps repeat in the next loop: let the consumers finish this one first.
             self._wait_window(self.window.wait_drained)
             self.window.reset()
+        if self.pace is not None and cfg.loop and not cfg.loop_restamp:
+            self.pace.reset()  # the next pass's stamps repeat this one's
         return first, last, frames
 
     def _shifted(self, msg: bagio.BagMessage, offset: int) -> bytes | memoryview:
@@ -615,6 +668,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-non-monotonic", action="store_true", help="warn, do not refuse")
     parser.add_argument("--no-clock", action="store_true", help="do not publish /clock")
     parser.add_argument("--any-encoding", action="store_true", help="play unsupported images")
+    parser.add_argument("--pace-topic", default="", help="send at most --pace-window frames "
+                        "beyond the newest header stamp seen on this topic (glamr run: "
+                        "/humans/global_poses)")  # fmt: skip
+    parser.add_argument("--pace-type", default=PlayerConfig.pace_type, help="its message type")
+    parser.add_argument("--pace-window", type=int, default=PlayerConfig.pace_window,
+                        help="pacing: frames beyond the newest finished (default %(default)s)")
+    parser.add_argument("--pace-timeout", type=float, default=PlayerConfig.pace_timeout,
+                        help="pacing: s without progress before sending on (default "
+                        "%(default)s)")  # fmt: skip
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -640,6 +702,10 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         "allow_non_monotonic": bool(args.allow_non_monotonic),
         "clock": not args.no_clock,
         "any_encoding": bool(args.any_encoding),
+        "pace_topic": str(args.pace_topic),
+        "pace_type": str(args.pace_type),
+        "pace_window": int(args.pace_window),
+        "pace_timeout": float(args.pace_timeout),
     }
 
 

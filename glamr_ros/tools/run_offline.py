@@ -151,6 +151,9 @@ def graph_description(
             n.setdefault("parameters", {}).update(overrides[n["name"]])
     recorder = next(n for n in graph_nodes if n["name"] == "recorder")
     recorder["parameters"]["max_idle"] = 0.0  # glamr run stops it
+    # pace the player on the committed frames too: a stage slower than the (acking) first
+    # one would otherwise queue without bound (seen in the 30-minute soak: stage IV)
+    player.setdefault("parameters", {}).setdefault("pace_topic", HUMANS_TOPIC)
     graph = dict(data, nodes=graph_nodes, mode="composed" if composed else "processes")
     play = dict(data, nodes=[player], mode="processes")
     args = {

@@ -267,6 +267,8 @@ def _check_outputs(run_dir: Path) -> dict[str, Any]:
             res[k] = s.get(k)
         res["missing_frames"] = len(s.get("missing_frames", []))
         res["interrupted"] = s.get("timings", {}).get("interrupted")
+        stages = s.get("timings", {}).get("stages", {})  # each stage's last /diagnostics
+        res["queue_depth_at_end"] = {n: v.get("queue_depth") for n, v in stages.items()}
     return res
 
 
@@ -366,6 +368,10 @@ def verdicts(res: dict[str, Any], args: argparse.Namespace) -> list[str]:
     return missed
 
 
+def _queues(q: dict[str, Any] | None) -> str:
+    return ", ".join(f"{n} {v}" for n, v in (q or {}).items()) or "-"
+
+
 def _s(v: float | None) -> str:
     return "-" if v is None else f"{v:.2f} s"
 
@@ -401,6 +407,8 @@ def _body(res: dict[str, Any], args: argparse.Namespace, missed: list[str]) -> s
         f"{_s(res.get('nodes_stop_s'))}; glamr run then reads the outputs bag and writes "
         f"summary.json) | <= {args.max_stop:g} s |",
         f"| orphans | {len(res['orphans'])} | 0 |",
+        f"| input queue per stage at the end (last /diagnostics) | "
+        f"{_queues(res.get('queue_depth_at_end'))} | bounded |",
         f"| outputs bag finalised and readable | {res.get('outputs_readable')} "
         f"({res.get('outputs_messages', 0)} messages) | yes |",
         f"| summary.json written | {res.get('summary_written')} | yes |",

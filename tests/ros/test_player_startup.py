@@ -273,3 +273,30 @@ def test_done_message_reaches_a_consumer_that_subscribes_to_it_late(
     assert code == 0, err
     lcode, lout, lerr = _finish(listener, 60)
     assert lcode == 0 and "done" in lout, lout + lerr
+
+
+def test_pacing_holds_the_player_pace_window_frames_ahead_of_the_finished_ones(
+    tmp_path: Path, env: dict[str, str]
+) -> None:
+    """--pace-topic with nothing ever finished there: 3 frames go out at once, then each
+    further frame waits --pace-timeout (1.5 s) for progress before it is sent anyway, with one
+    warning; all 7 frames arrive."""
+    import time
+
+    write_image_bag(tmp_path / "in", 7, fps=10.0, height=16, width=16)
+    rec = _start(_glamr("record", "--out", str(tmp_path / "out"), "--expected-frames", "7"), env)
+    t0 = time.monotonic()
+    play = _start(
+        _glamr("play", str(tmp_path / "in"), "--rate", "0", "--wait-subscribers", "1",
+               "--pace-topic", "/glamr/finished", "--pace-type", "std_msgs/msg/Header",
+               "--pace-window", "3", "--pace-timeout", "1.5"),
+        env,
+    )  # fmt: skip
+    code, out, err = _finish(play, 120)
+    wall = time.monotonic() - t0
+    assert code == 0, (out, err)
+    assert "7 frames in" in out
+    assert err.count("pacing: nothing finished on /glamr/finished") == 1, err
+    assert wall > 4 * 1.5, wall  # frames 4..7 each waited the timeout
+    code, rec_out, rec_err = _finish(rec, 60)
+    assert code == 0 and "7 frames out" in rec_out, (rec_out, rec_err)
