@@ -127,6 +127,10 @@ class CommittedFrame:
     people: list[CommittedPerson]
 
 
+STATS_KEPT = 1000
+"""How many solves' statistics a CausalOptimizer keeps (``stats``, the newest)."""
+
+
 class CausalOptimizer:
     """Fixed-lag stage IV smoother with explicit bounded state.
 
@@ -153,7 +157,9 @@ class CausalOptimizer:
         self.gauge_id: str | None = None
         self.gauge_frame = -1
         self.world_frame0 = -1
-        self.stats: list[SolveStats] = []
+        # the last solves' statistics (bounded: a live stream solves every stride frames for
+        # as long as it runs)
+        self.stats: deque[SolveStats] = deque(maxlen=STATS_KEPT)
 
     # ------------------------------------------------------------------ initialisation
     def _visible(self, fr: _Frame, ids: list[str]

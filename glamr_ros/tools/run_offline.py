@@ -586,6 +586,9 @@ def run(args: argparse.Namespace) -> int:
                 print(f"\nglamr run: interrupted ({signals.name or 'SIGINT'}) during start-up",
                       file=sys.stderr)  # fmt: skip
                 timings = {"interrupted": True, "signal": signals.name or "SIGINT"}
+        if timings.get("interrupted"):  # the graph is down; what follows reads the outputs
+            print("glamr run: the graph has stopped; summarising the committed frames (Ctrl-C "
+                  "again to skip)", file=sys.stderr, flush=True)  # fmt: skip
         try:
             frames = read_result_bag(out / "outputs")
         except BagError as err:

@@ -184,3 +184,21 @@ def test_bad_inputs_raise_errors_that_say_what_to_do() -> None:
     seq.persons[0].ego = seq.persons[0].ego[:3]
     with pytest.raises(InputDataError, match="PersonSeries 'p0'"):
         solve_batch(seq)
+
+
+def test_the_causal_optimizer_keeps_a_bounded_number_of_solve_stats(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A live stream solves every stride frames for as long as it runs: the statistics kept
+    are the newest STATS_KEPT (a list grew without bound)."""
+    from glamr_core.optimizer import causal
+
+    monkeypatch.setattr(causal, "STATS_KEPT", 3)
+    seq, _ = make_scene(T=60, n_people=1)
+    opt = CausalOptimizer(seq.intrinsics, CausalConfig())
+    solves = 0
+    for t in range(seq.num_frames):
+        before = list(opt.stats)
+        opt.step(t, t, frame_inputs(seq, t))
+        solves += list(opt.stats) != before
+    assert solves > 3 and len(opt.stats) == 3
