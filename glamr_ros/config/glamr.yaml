@@ -30,6 +30,11 @@ tracker_hmr:
     end_idle_timeout: 3.0
     # offline: exit (status 0) once the stream has ended and the stage is flushed.
     exit_on_end: true
+    # offline: seconds without input, once every publisher the input topics had is gone, after
+    # which the stage ends its stream although no end was announced (an upstream that died without
+    # saying so; also when no frame ever came). glamr run --respawn raises it, so that a restarted
+    # upstream has time to come back.
+    upstream_gone_s: 20.0
     # Folder for the node's start marker; a node that finds its marker there is a restart and
     # rejoins the lockstep run (empty: off).
     run_dir: ''
@@ -251,6 +256,11 @@ infiller:
     end_idle_timeout: 3.0
     # offline: exit (status 0) once the stream has ended and the stage is flushed.
     exit_on_end: true
+    # offline: seconds without input, once every publisher the input topics had is gone, after
+    # which the stage ends its stream although no end was announced (an upstream that died without
+    # saying so; also when no frame ever came). glamr run --respawn raises it, so that a restarted
+    # upstream has time to come back.
+    upstream_gone_s: 20.0
     # Folder for the node's start marker; a node that finds its marker there is a restart and
     # rejoins the lockstep run (empty: off).
     run_dir: ''
@@ -292,6 +302,11 @@ traj_pred:
     end_idle_timeout: 3.0
     # offline: exit (status 0) once the stream has ended and the stage is flushed.
     exit_on_end: true
+    # offline: seconds without input, once every publisher the input topics had is gone, after
+    # which the stage ends its stream although no end was announced (an upstream that died without
+    # saying so; also when no frame ever came). glamr run --respawn raises it, so that a restarted
+    # upstream has time to come back.
+    upstream_gone_s: 20.0
     # Folder for the node's start marker; a node that finds its marker there is a restart and
     # rejoins the lockstep run (empty: off).
     run_dir: ''
@@ -340,6 +355,11 @@ optimizer:
     end_idle_timeout: 3.0
     # offline: exit (status 0) once the stream has ended and the stage is flushed.
     exit_on_end: true
+    # offline: seconds without input, once every publisher the input topics had is gone, after
+    # which the stage ends its stream although no end was announced (an upstream that died without
+    # saying so; also when no frame ever came). glamr run --respawn raises it, so that a restarted
+    # upstream has time to come back.
+    upstream_gone_s: 20.0
     # Folder for the node's start marker; a node that finds its marker there is a restart and
     # rejoins the lockstep run (empty: off).
     run_dir: ''

@@ -62,6 +62,11 @@ class CommonConfig:
     seconds, even if frames are missing."""
     exit_on_end: bool = True
     """offline: exit (status 0) once the stream has ended and the stage is flushed."""
+    upstream_gone_s: float = 20.0
+    """offline: seconds without input, once every publisher the input topics had is gone,
+    after which the stage ends its stream although no end was announced (an upstream that died
+    without saying so; also when no frame ever came). glamr run --respawn raises it, so that a
+    restarted upstream has time to come back."""
     run_dir: str = ""
     """Folder for the node's start marker; a node that finds its marker there is a restart and
     rejoins the lockstep run (empty: off)."""

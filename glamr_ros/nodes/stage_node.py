@@ -60,9 +60,6 @@ flush (transient local), like the player's done message."""
 LAST_INDEX = "#last_frame_index"
 """Key suffix in a stage's end message: ``{topic + LAST_INDEX: frame index of its last output}``
 (downstream flushes once it has that frame: robust to counts from a restarted upstream)."""
-UPSTREAM_GONE_S = 20.0
-"""Offline: seconds without input, once every publisher the input topics had is gone, after
-which a stage ends its stream although no end was announced (also when no frame ever came)."""
 _NOT_OUTPUTS = ("/rosout", "/parameter_events", "/diagnostics", STREAM_END_TOPIC,
                 lockstep.ACK_TOPIC, lockstep.READY_TOPIC)  # fmt: skip
 MAX_ACK_SEC = 2**31 - 1
@@ -412,7 +409,7 @@ class StageNode(Node):
             pubs = sum(self.count_publishers(t) for t in self.input_topics)
             self._had_upstream = self._had_upstream or pubs > 0
             gone = self.common.offline and self._had_upstream and pubs == 0
-            if not (gone and time.monotonic() - self._last_input > UPSTREAM_GONE_S):
+            if not (gone and time.monotonic() - self._last_input > self.common.upstream_gone_s):
                 return
             self._promised = {t: 0 for t in self.input_topics}
             self._promised_last = None

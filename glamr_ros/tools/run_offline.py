@@ -52,6 +52,10 @@ IMAGE_TOPICS = ("/camera/image_raw/compressed", "/camera/image_raw")
 OBS_TOPIC = "/glamr/observations"
 CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
 HUMANS_TOPIC = "/humans/global_poses"
+RESPAWN_UPSTREAM_GONE_S = 300.0
+"""With --respawn: how long a stage waits for an upstream that is gone (being restarted) before
+it ends its stream; the default 20 s was shorter than a restart on a loaded machine (a torch
+node's start-up took 29 s under load 25), so the restarted node's outputs reached nobody."""
 DEFAULT_MAX_LOSS = 0.05
 """Share of the input frames that may be lost before ``glamr run`` exits 1."""
 STAGE_INPUTS = {
@@ -70,7 +74,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--composed", action="store_true", help="all nodes in one process")
     parser.add_argument("--param", action="append", default=[], metavar="NODE.NAME:=VALUE",
                         help="set a node parameter, e.g. infiller.method:=linear")  # fmt: skip
-    parser.add_argument("--respawn", action="store_true", help="restart stage nodes that die")
+    parser.add_argument("--respawn", action="store_true", help="restart stage nodes that die "
+                        "(their downstream then waits up to common upstream_gone_s "
+                        f"{RESPAWN_UPSTREAM_GONE_S:g} s for them)")  # fmt: skip
+    parser.add_argument("--respawn-delay", type=float, default=1.0, metavar="S",
+                        help="with --respawn: seconds before a restart (default %(default)g)")
     parser.add_argument("--no-video", action="store_true", help="skip the overlay video")
     parser.add_argument("--timeout", type=float, default=3600.0, help="give up after s")
     parser.add_argument("--max-loss", type=float, default=DEFAULT_MAX_LOSS, metavar="SHARE",
@@ -137,7 +145,7 @@ def check_params(overrides: dict[str, dict[str, Any]]) -> config.GlamrConfig:
 
 def graph_description(
     info: BagInfo, out_bag: Path, run_dir: Path, composed: bool, respawn: bool,
-    overrides: dict[str, dict[str, Any]],
+    overrides: dict[str, dict[str, Any]], respawn_delay: float = 1.0,
 ) -> tuple[dict[str, Any], dict[str, Any], dict[str, str]]:  # fmt: skip
     """(stage graph + recorder, player alone, launch arguments) from glamr_graph.yaml."""
     data = yaml.safe_load(GRAPH_FILE.read_text())
@@ -149,6 +157,8 @@ def graph_description(
     for n in [*graph_nodes, player]:
         if n["name"] in overrides:
             n.setdefault("parameters", {}).update(overrides[n["name"]])
+        if n["name"] in STAGE_INPUTS:
+            n["respawn_delay"] = respawn_delay
     recorder = next(n for n in graph_nodes if n["name"] == "recorder")
     recorder["parameters"]["max_idle"] = 0.0  # glamr run stops it
     # pace the player on the committed frames too: a stage slower than the (acking) first
@@ -255,8 +265,11 @@ def run_graph(
     overrides = _parse_params(args.param)
     for name in STAGE_INPUTS:  # the stamp gap that is a discontinuity (--max-gap)
         overrides.setdefault(name, {}).setdefault("max_gap_s", float(args.max_gap))
+        if args.respawn:  # a restarted upstream must find its downstream still there
+            overrides[name].setdefault("upstream_gone_s", RESPAWN_UPSTREAM_GONE_S)
     graph_d, play_d, largs = graph_description(
-        info, out_bag, out / "run_state", args.composed, args.respawn, overrides
+        info, out_bag, out / "run_state", args.composed, args.respawn, overrides,
+        float(getattr(args, "respawn_delay", 1.0)),
     )
     echo = None if args.quiet else sys.stderr
     log_dir = out / "logs"

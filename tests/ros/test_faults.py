@@ -505,11 +505,11 @@ def test_a_bad_param_is_refused_before_anything_starts(
 ) -> None:
     bag = _synth_bag(tmp_path / "seq", seconds=0.5, people=1)
     out = tmp_path / "run"
-    rc, text, wall = _run(bag, out, "--param", param, bound=60, case=f"--param {param}")
+    rc, text, wall = _run(bag, out, "--param", param, bound=90, case=f"--param {param}")
     _no_traceback(text)
     assert rc == 1 and message in text, text
     assert "optimizer, optimizer" not in text  # each node named once
-    assert wall < 30 and not out.exists()
+    assert wall < 60 and not out.exists()  # the Python start-up alone took 30 s under load 25
 
 
 def test_a_truncated_mcap_is_one_line_and_exit_1(tmp_path: Path) -> None:
@@ -519,10 +519,10 @@ def test_a_truncated_mcap_is_one_line_and_exit_1(tmp_path: Path) -> None:
     mcap = next(bag.glob("*.mcap"))
     mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
     out = tmp_path / "run"
-    rc, text, wall = _run(bag, out, bound=60, case="MCAP file truncated to half")
+    rc, text, wall = _run(bag, out, bound=90, case="MCAP file truncated to half")
     _no_traceback(text)
     assert rc == 1 and "the MCAP file is truncated" in text and str(bag) in text, text
-    assert wall < 30 and not out.exists()
+    assert wall < 60 and not out.exists()
 
 
 def test_two_thirds_of_the_frames_lost_exits_1_with_the_summary(tmp_path: Path) -> None:
@@ -561,20 +561,26 @@ def test_a_stage_node_that_dies_without_respawn_fails_the_run_and_leaves_nothing
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("node", "delay"),
-    [("infiller", 0.3), ("infiller", 3.0), ("infiller", 7.0), ("traj_pred", 3.0)],
-    ids=["first_stage_early", "first_stage_mid", "first_stage_late", "middle_stage_mid"],
-)
+    ("node", "delay", "restart_s"),
+    [("infiller", 0.3, 1.0), ("infiller", 3.0, 1.0), ("infiller", 7.0, 1.0),
+     ("traj_pred", 3.0, 1.0), ("infiller", 3.0, 25.0), ("traj_pred", 3.0, 25.0)],
+    ids=["first_stage_early", "first_stage_mid", "first_stage_late", "middle_stage_mid",
+         "first_stage_slow_restart", "middle_stage_slow_restart"],
+)  # fmt: skip
 def test_a_respawned_stage_node_receives_input_again(
-    tmp_path: Path, node: str, delay: float
+    tmp_path: Path, node: str, delay: float, restart_s: float
 ) -> None:
     """Issue 20: "a respawned infiller received nothing after its restart". ``--respawn`` and
     the node SIGKILLed ``delay`` s into an 8 s, 240-frame stream at rate 1: as the first
     (acking) stage just after the start, mid-run and near the end, and as a middle stage.
     The restarted process (a new pid in its start marker) takes frames in again (its own
     /diagnostics count), the run ends with exit 0 and only the frames lost with the killed
-    process are missing."""
-    proc, out = _playing_run(tmp_path, "--respawn", "--max-loss", "1")
+    process are missing. The cause seen: a restart slower than the downstream's 20 s
+    "upstream gone" fallback (a torch node's start-up on a loaded machine) ended the
+    downstream's stream first, so the restarted node's outputs reached only the recorder;
+    ``restart_s`` 25 (--respawn-delay) makes every restart that slow."""
+    proc, out = _playing_run(tmp_path, "--respawn", "--respawn-delay", str(restart_s),
+                             "--max-loss", "1")  # fmt: skip
     marker = out / "run_state" / f"{node}.started"
     time.sleep(delay)
     killed = int(marker.read_text())
@@ -585,7 +591,8 @@ def test_a_respawned_stage_node_receives_input_again(
     except subprocess.TimeoutExpired:
         os.killpg(proc.pid, signal.SIGINT)
         text, _ = proc.communicate(timeout=60)
-    left = _record(f"{node} killed (SIGKILL) {delay:g} s into the stream, --respawn",
+    left = _record(f"{node} killed (SIGKILL) {delay:g} s into the stream, --respawn "
+                   f"(restart after {restart_s:g} s)",
                    proc.returncode, text, time.monotonic() - t0, out, 300)  # fmt: skip
     _no_traceback(text)
     assert proc.returncode == 0, text
