@@ -209,6 +209,9 @@ def growth(samples: Samples, warmup: float, until: float) -> list[dict[str, Any]
             continue
         t_ref, ref = after[0]
         t_end, end = after[-1]
+        tenth = max(1, len(after) // 10)  # the allocators' sawtooth: medians of tenths
+        first = float(np.median([kb for _, kb in after[:tenth]]))
+        last = float(np.median([kb for _, kb in after[-tenth:]]))
         slope = None
         if len(after) >= 3 and after[-1][0] > after[0][0]:
             ts = np.array([t for t, _ in after])
@@ -220,6 +223,7 @@ def growth(samples: Samples, warmup: float, until: float) -> list[dict[str, Any]
             "t_end_s": t_end, "rss_end_mb": end / 1024.0,
             "rss_peak_mb": max(kb for _, kb in after) / 1024.0,
             "growth_pct": 100.0 * (end - ref) / ref, "slope_mb_per_10min": slope,
+            "growth_median_pct": 100.0 * (last - first) / first,
             "samples": len(after),
         })  # fmt: skip
     order = {RUN_NAME: -1}
@@ -384,15 +388,16 @@ def _body(res: dict[str, Any], args: argparse.Namespace, missed: list[str]) -> s
         f"after {args.warmup:g} s of playing; end RSS at the last sample before the SIGINT.",
         "",
         "| process | RSS at first sample MB | RSS after warm-up MB | RSS at end MB | peak MB | "
-        "growth % | slope MB / 10 min | restarts |",
-        "|---|---|---|---|---|---|---|---|",
+        "growth % | growth of the medians of the first and last tenth % | slope MB / 10 min | "
+        "restarts |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res["processes"]:
         slope = "" if r["slope_mb_per_10min"] is None else f"{r['slope_mb_per_10min']:+.2f}"
         lines.append(
             f"| {r['name']} | {r['rss_first_mb']:.1f} | {r['rss_ref_mb']:.1f} | "
             f"{r['rss_end_mb']:.1f} | {r['rss_peak_mb']:.1f} | {r['growth_pct']:+.2f} | "
-            f"{slope} | {r['restarts']} |"
+            f"{r['growth_median_pct']:+.2f} | {slope} | {r['restarts']} |"
         )
     stop = res.get("stop_s")
     lines += [
