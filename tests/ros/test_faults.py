@@ -575,7 +575,8 @@ def test_a_respawned_stage_node_receives_input_again(
     (acking) stage just after the start, mid-run and near the end, and as a middle stage.
     The restarted process (a new pid in its start marker) takes frames in again (its own
     /diagnostics count), the run ends with exit 0 and only the frames lost with the killed
-    process are missing. The cause seen: a restart slower than the downstream's 20 s
+    process are missing (a middle stage: what its upstream published while it was down; the
+    stream still reaches its end). The cause seen: a restart slower than the downstream's 20 s
     "upstream gone" fallback (a torch node's start-up on a loaded machine) ended the
     downstream's stream first, so the restarted node's outputs reached only the recorder;
     ``restart_s`` 25 (--respawn-delay) makes every restart that slow."""
@@ -601,5 +602,8 @@ def test_a_respawned_stage_node_receives_input_again(
     s = json.loads((out / "summary.json").read_text())
     assert int(s["timings"]["stages"][node]["frames_in"]) > 0, s["timings"]["stages"][node]
     missing = s["missing_frames"]
-    assert 0 < len(missing) < 60, missing
+    if node == "infiller":  # the first stage: the player waits for its rejoin
+        assert 0 < len(missing) < 60, missing
+    else:  # a middle stage misses what its upstream sent while it was down, not the rest
+        assert 0 < len(missing) < 240 and 239 not in missing, missing
     assert s["frames_out"] == 240 - len(missing) and s["duplicate_frames"] == 0
