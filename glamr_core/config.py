@@ -33,8 +33,8 @@ import yaml
 
 from glamr_core.errors import ConfigError
 from glamr_core.fielddoc import field_docs
-from glamr_core.optimizer.batch import BatchInit
 from glamr_core.optimizer.config import (
+    BatchInit,
     CausalConfig,
     EnergyWeights,
     SolverConfig,
@@ -423,9 +423,10 @@ def apply_overrides(cfg: GlamrConfig, overrides: dict[str, dict[str, Any]] | lis
         if node not in SECTIONS:
             if node in ignore:
                 continue
+            known = list(dict.fromkeys([*SECTIONS, *ignore]))  # each node named once
             raise ConfigError(
-                f"--param: unknown node {node!r}{_suggest(node, [*SECTIONS, *ignore])}; "
-                f"nodes with parameters: {', '.join([*SECTIONS, *ignore])}"
+                f"--param: unknown node {node!r}{_suggest(node, known)}; "
+                f"nodes with parameters: {', '.join(known)}"
             )
         skip = ignore.get(node, set())
         section = getattr(cfg, node)

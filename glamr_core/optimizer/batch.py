@@ -9,7 +9,6 @@ special case "one window, nothing frozen".
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
@@ -18,7 +17,7 @@ import torch
 from glamr_core.errors import InputDataError
 from glamr_core.geometry import project_to_so3
 from glamr_core.optimizer.causal import CausalOptimizer, CommittedFrame, PersonFrameInput
-from glamr_core.optimizer.config import CausalConfig, EnergyWeights, SolverConfig
+from glamr_core.optimizer.config import BatchInit, CausalConfig, EnergyWeights, SolverConfig
 from glamr_core.optimizer.evidence import FrameEvidence, absolute_pose, relative_rotation
 from glamr_core.optimizer.init import (
     DEFAULT_T_WORLD_CAM,
@@ -187,7 +186,6 @@ def fill_window(
         w.spheres[i, wa:wb] = torch.from_numpy(s.spheres_local[ka:kb]).to(dt)
 
 
-BatchInit = Literal["paper", "causal", "best"]
 """How :func:`solve_batch` starts LM: ``"paper"`` = :func:`initialise` (the paper's appendix),
 ``"causal"`` = :func:`initialise_causal`, ``"best"`` = LM from both, the lower final energy
 wins (the energy is the same function for both, so no ground truth is involved)."""

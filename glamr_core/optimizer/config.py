@@ -14,6 +14,9 @@ from typing import Literal
 
 from glamr_core.errors import ConfigError
 
+BatchInit = Literal["paper", "causal", "best"]
+"""Where the batch reference's LM starts (see glamr_core.optimizer.batch.initialise)."""
+
 
 @dataclass(frozen=True)
 class EnergyWeights:

@@ -30,7 +30,6 @@ import numpy as np
 import numpy.typing as npt
 
 from glamr_core.errors import ConfigError, InputDataError
-from glamr_core.keypoints import COCO17_NAMES
 from glamr_core.types import FloatArray, KeypointFormat
 
 # name -> "module:attribute" (a factory taking the Stage1Config) or the factory
@@ -91,6 +90,8 @@ _OPENPOSE18_FROM_COCO17 = (0, -1, 6, 8, 10, 5, 7, 9, 12, 14, 16, 11, 13, 15, 2, 
 def keypoints_in_format(kp: PersonKeypoints, fmt: KeypointFormat) -> FloatArray:
     """(17, 3) COCO-17 or (18, 3) OpenPose-18 rows u, v px, confidence x score (the message's
     keypoints). OpenPose's neck is the shoulder midpoint with the smaller of their confidences."""
+    from glamr_core.keypoints import COCO17_NAMES  # here: keypoints loads torch, the seams not
+
     idx = kp.index(COCO17_NAMES)
     conf = kp.confidence[idx] * kp.score
     c = np.concatenate([kp.uv[idx], conf[:, None]], axis=1)

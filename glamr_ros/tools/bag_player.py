@@ -20,9 +20,13 @@ so no consumer misses the first messages of any topic (:mod:`glamr_ros.graph.loc
 handshake). ``wait_subscribers`` additionally waits for N matched subscriptions on the frame
 topic (consumers that do not declare).
 
-``loop`` replays the same recorded bytes: header stamps (and /clock) repeat in every loop,
-they are not shifted. ``qos`` ``best_effort`` (live mode) publishes best-effort: a slow
-subscriber loses messages instead of slowing the player (not with lockstep).
+``loop`` replays the bag until stopped; with ``loop_restamp`` (the default) every pass's header
+stamps, log times and /clock continue after the previous pass's, one frame period later
+(offset = the pass's duration + one frame period), so a graph takes the passes as one long
+stream instead of dropping every later pass as duplicate stamps; ``loop_restamp`` false
+replays the recorded bytes untouched. ``qos`` ``best_effort`` (live mode) publishes
+best-effort: a slow subscriber loses messages instead of slowing the player (not with
+lockstep).
 
 Before publishing anything the bag is validated in one pass (BagError, exit 1): missing path,
 truncated or corrupt MCAP, empty bag, requested topic not in the bag, header stamps going
@@ -41,11 +45,10 @@ import struct
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -57,6 +60,7 @@ from glamr_core import bagio, imageconv
 from glamr_core.errors import BagError, ConfigError, EncodingError, GlamrError
 from glamr_ros.graph import lockstep
 from glamr_ros.graph.lockstep import QOS_DEPTH
+from glamr_ros.graph.params import declare_config
 from glamr_ros.graph.rosenv import FASTDDS_PROFILE
 from glamr_ros.graph.sigsafe import (
     STOP,
@@ -73,8 +77,8 @@ _IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 class PlayerConfig:
     """Parameters of the bag player (ROS parameters of the same names)."""
 
-    bag: str
-    """Bag directory (with metadata.yaml) or .mcap file."""
+    bag: str = ""
+    """Bag directory (with metadata.yaml) or .mcap file (required)."""
     rate: float = 1.0
     """Playback speed factor: 1.0 real time, 2.0 twice as fast, 0 as fast as possible."""
     start_offset: float = 0.0
@@ -83,10 +87,10 @@ class PlayerConfig:
     """Seconds to play from the start offset; 0 plays to the end."""
     loop: bool = False
     """Play the bag again and again until stopped."""
-    loop_restamp: bool = False
+    loop_restamp: bool = True
     """With loop: each pass's header stamps (and log times, /clock) continue after the last
-    pass's, one frame period later, so a graph takes the looped bag as one long stream
-    (otherwise every pass repeats the same stamps)."""
+    pass's: offset by the pass's duration plus one frame period, so a graph takes the looped
+    bag as one long stream; false repeats the recorded stamps in every pass."""
     topics: tuple[str, ...] = ()
     """Topics to play (bag names, before remapping); empty plays all."""
     remap: tuple[str, ...] = ()
@@ -123,9 +127,30 @@ class PlayerConfig:
     """Play images in encodings glamr_core.imageconv cannot decode (refused by default)."""
     qos_depth: int = QOS_DEPTH
     """History depth of the reliable publishers."""
+    pace_topic: str = ""
+    """Offline pacing (empty: off): a topic whose messages' header stamps are the frames the
+    graph has finished (glamr run: /humans/global_poses); at most pace_window frames are sent
+    beyond the newest stamp seen there, so a later stage slower than the first (which alone
+    acks, lockstep) cannot pile up an unbounded input queue (memory grew without bound)."""
+    pace_type: str = "glamr_msgs/msg/HumanPoseArray"
+    """Pacing: the message type of pace_topic (its first field is a std_msgs/Header)."""
+    pace_window: int = 150
+    """Pacing: most frames sent beyond the newest finished one; more than the graph's total
+    lag in input frames plus lockstep_window, or the stream cannot finish."""
+    pace_timeout: float = 10.0
+    """Pacing: seconds without progress on pace_topic after which the next frame is sent
+    anyway (a graph that finishes nothing, every frame rejected, must not stall the run)."""
 
-    remap_pairs: dict[str, str] = field(default_factory=dict, compare=False)
-    """Parsed form of ``remap`` (filled by :meth:`validated`)."""
+    @property
+    def remap_pairs(self) -> dict[str, str]:
+        """``remap`` as ``{from: to}`` (ConfigError for an item that is not '/from:=/to')."""
+        pairs: dict[str, str] = {}
+        for item in self.remap:
+            src, sep, dst = item.partition(":=")
+            if not sep or not src or not dst:
+                raise ConfigError(f"remap {item!r} is not '/from:=/to'")
+            pairs[src] = dst
+        return pairs
 
     def validated(self) -> PlayerConfig:
         """Check value ranges; ConfigError with what to change."""
@@ -140,6 +165,8 @@ class PlayerConfig:
             )
         if self.lockstep_consumers < 1:
             raise ConfigError("lockstep_consumers must be >= 1")
+        if self.pace_topic and (self.pace_window < 1 or self.pace_timeout <= 0):
+            raise ConfigError("pace_window must be >= 1 and pace_timeout > 0")
         if self.ready_consumers < -1 or self.wait_subscribers < 0:
             raise ConfigError("ready_consumers must be >= -1 and wait_subscribers >= 0")
         if self.qos not in lockstep.QOS_KINDS:
@@ -149,24 +176,10 @@ class PlayerConfig:
                 "lockstep needs qos 'reliable' (a best-effort frame may be lost and never "
                 "acked); use qos 'best_effort' without lockstep (live mode)"
             )
-        pairs: dict[str, str] = {}
-        for item in self.remap:
-            src, sep, dst = item.partition(":=")
-            if not sep or not src or not dst:
-                raise ConfigError(f"remap {item!r} is not '/from:=/to'")
-            pairs[src] = dst
-        object.__setattr__(self, "remap_pairs", pairs)
+        if not self.bag:
+            raise ConfigError("parameter 'bag' is empty: give the bag to play")
+        self.remap_pairs  # noqa: B018 (checks every remap item)
         return self
-
-
-_PARAMS: dict[str, Any] = {
-    name: f.default
-    for name, f in PlayerConfig.__dataclass_fields__.items()
-    if name not in ("remap_pairs",)
-}
-_PARAMS["bag"] = ""
-_PARAMS["topics"] = [""]
-_PARAMS["remap"] = [""]
 
 
 def _msg_class(msgtype: str) -> Any:
@@ -192,11 +205,7 @@ class BagPlayer(Node):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("bag_player", **kwargs)
-        for name, default in _PARAMS.items():
-            self.declare_parameter(
-                name, default, ParameterDescriptor(description=field_doc(PlayerConfig, name))
-            )
-        self.config = self._read_config()
+        self.config = declare_config(self, PlayerConfig, "bag_player").validated()
         self.exit_code: int | None = None
         self.frames_in = 0
         self.counts: dict[str, int] = {}
@@ -216,37 +225,6 @@ class BagPlayer(Node):
         self._thread.start()
 
     # -- set-up -------------------------------------------------------------------------------
-    def _read_config(self) -> PlayerConfig:
-        def get(name: str) -> Any:
-            return self.get_parameter(name).value
-
-        cfg = PlayerConfig(
-            bag=str(get("bag")),
-            rate=float(get("rate")),
-            start_offset=float(get("start_offset")),
-            duration=float(get("duration")),
-            loop=bool(get("loop")),
-            loop_restamp=bool(get("loop_restamp")),
-            topics=tuple(t for t in get("topics") if t),
-            remap=tuple(r for r in get("remap") if r),
-            frame_topic=str(get("frame_topic")),
-            lockstep=bool(get("lockstep")),
-            lockstep_window=int(get("lockstep_window")),
-            lockstep_consumers=int(get("lockstep_consumers")),
-            ack_timeout=float(get("ack_timeout")),
-            wait_subscribers=int(get("wait_subscribers")),
-            ready_consumers=int(get("ready_consumers")),
-            qos=str(get("qos")),
-            wait_timeout=float(get("wait_timeout")),
-            allow_non_monotonic=bool(get("allow_non_monotonic")),
-            clock=bool(get("clock")),
-            any_encoding=bool(get("any_encoding")),
-            qos_depth=int(get("qos_depth")),
-        )
-        if not cfg.bag:
-            raise ConfigError("parameter 'bag' is empty: give the bag to play")
-        return cfg.validated()
-
     def _prepare(self) -> None:
         cfg = self.config
         reader = self._reader
@@ -295,6 +273,12 @@ class BagPlayer(Node):
                 )
             self.window = lockstep.FlowWindow(cfg.lockstep_window, cfg.lockstep_consumers)
             self.create_subscription(Header, lockstep.ACK_TOPIC, self._on_ack, lockstep.ack_qos())
+        self.pace: lockstep.FlowWindow | None = None
+        self.pace_timeouts = 0
+        if cfg.pace_topic and self.frame_topic is not None:
+            self.pace = lockstep.FlowWindow(cfg.pace_window, 1)
+            self.create_subscription(_msg_class(cfg.pace_type), cfg.pace_topic, self._on_pace,
+                                     lockstep.data_qos(cfg.qos_depth), raw=True)  # fmt: skip
 
     def _inspect(self, msg: bagio.BagMessage) -> None:
         """Refuse images the GLAMR consumers cannot decode (see glamr_core.imageconv)."""
@@ -320,6 +304,32 @@ class BagPlayer(Node):
         consumer, topics = lockstep.decode_ready(msg.data)
         with self._ready_lock:
             self._ready[consumer] = topics
+
+    def _on_pace(self, data: bytes) -> None:
+        assert self.pace is not None
+        self.pace.ack("pace", bagio.header_stamp_ns(data))
+
+    def _wait_pace(self) -> None:
+        """Pacing: wait for room (fewer than pace_window frames beyond the newest finished),
+        at most pace_timeout s without progress."""
+        assert self.pace is not None
+        deadline = time.monotonic() + self.config.pace_timeout
+        before = self.pace.in_flight
+        while not self.pace.wait_room(0.1):
+            if self._stop.is_set():
+                return
+            now_in = self.pace.in_flight
+            if now_in < before:  # progress: wait on
+                before, deadline = now_in, time.monotonic() + self.config.pace_timeout
+            elif time.monotonic() > deadline:
+                self.pace_timeouts += 1
+                if self.pace_timeouts == 1:
+                    self.get_logger().warning(
+                        f"pacing: nothing finished on {self.config.pace_topic} for "
+                        f"{self.config.pace_timeout:g} s with {now_in} frames in flight; "
+                        "sending on"
+                    )
+                return
 
     def _on_ack(self, msg: Any) -> None:
         assert self.window is not None
@@ -471,6 +481,8 @@ class BagPlayer(Node):
                 msg = msg._replace(stamp_ns=msg.stamp_ns + offset, data=self._shifted(msg, offset))
             is_frame = msg.topic == self.frame_topic
             frames += int(is_frame)
+            if is_frame and self.pace is not None:
+                self._wait_pace()
             if is_frame and self.window is not None:
                 self._wait_window(self.window.wait_room)
                 if self._stop.is_set():
@@ -485,6 +497,8 @@ class BagPlayer(Node):
                 self._clock_pub.publish(_time_msg(msg.stamp_ns))
             if is_frame and self.window is not None:
                 self.window.sent(bagio.header_stamp_ns(msg.data))
+            if is_frame and self.pace is not None:
+                self.pace.sent(bagio.header_stamp_ns(msg.data))
             data = msg.data if isinstance(msg.data, bytes) else bytes(msg.data)
             pub = self._pubs[msg.topic]
             pub.publish(data)
@@ -495,6 +509,8 @@ class BagPlayer(Node):
             # Stamps repeat in the next loop: let the consumers finish this one first.
             self._wait_window(self.window.wait_drained)
             self.window.reset()
+        if self.pace is not None and cfg.loop and not cfg.loop_restamp:
+            self.pace.reset()  # the next pass's stamps repeat this one's
         return first, last, frames
 
     def _shifted(self, msg: bagio.BagMessage, offset: int) -> bytes | memoryview:
@@ -559,14 +575,6 @@ class BagPlayer(Node):
         super().destroy_node()
 
 
-def field_doc(cls: type, name: str) -> str:
-    """The attribute docstring of dataclass ``cls``'s field ``name`` (a parameter description;
-    the same reader as the stage nodes' parameters: glamr_core.fielddoc.field_docs)."""
-    from glamr_core.fielddoc import field_docs
-
-    return field_docs(cls).get(name, name)
-
-
 def spin_until_exit(node: Node) -> int:
     """Spin ``node`` until it raises SystemExit (its exit code) or SIGINT / SIGTERM (130).
 
@@ -592,21 +600,25 @@ def spin_until_exit(node: Node) -> int:
     return 0
 
 
-def main(args: list[str] | None = None) -> int:
-    """Console entry point ``glamr_bag_player --ros-args -p bag:=BAG ...``."""
+def _run_node(params: dict[str, Any] | None, args: list[str] | None, lateness: bool) -> int:
+    """Run a BagPlayer with ``params`` (ROS parameter overrides) until it ends or a stop
+    signal; returns its exit code (130 on a stop signal). Shared by :func:`main` and
+    :func:`run`."""
+    from rclpy.parameter import Parameter
+
     os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
     enable_faulthandler()
     install_stop_handlers()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     node: BagPlayer | None = None
     try:
-        node = BagPlayer()
+        overrides = [Parameter(k, value=v) for k, v in (params or {}).items()]
+        node = BagPlayer(parameter_overrides=overrides)
         code = spin_until_exit(node)
         node.print_summary()
+        if lateness and node.late_max_s > 0:
+            print(f"max lateness {node.late_max_s * 1e3:.2f} ms", flush=True)
         return code
-    except GlamrError as err:
-        print(f"glamr_bag_player: error: {err}", file=sys.stderr)
-        return 1
     except KeyboardInterrupt:  # Ctrl-C before spinning
         return 130
     finally:
@@ -616,6 +628,15 @@ def main(args: list[str] | None = None) -> int:
         try_shutdown()
 
 
+def main(args: list[str] | None = None) -> int:
+    """Console entry point ``glamr_bag_player --ros-args -p bag:=BAG ...``."""
+    try:
+        return _run_node(None, args, lateness=False)
+    except GlamrError as err:
+        print(f"glamr_bag_player: error: {err}", file=sys.stderr)
+        return 1
+
+
 # -- glamr play -------------------------------------------------------------------------------
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``glamr play``."""
@@ -623,7 +644,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate", type=float, default=1.0, help="1 real time, 0 fastest")
     parser.add_argument("--start-offset", type=float, default=0.0, help="seconds to skip")
     parser.add_argument("--duration", type=float, default=0.0, help="seconds to play (0: all)")
-    parser.add_argument("--loop", action="store_true", help="repeat until Ctrl-C")
+    parser.add_argument("--loop", action="store_true", help="repeat until Ctrl-C; each pass's "
+                        "stamps continue after the last pass's (the pass's duration + one frame "
+                        "period later) unless --no-loop-restamp")  # fmt: skip
+    parser.add_argument("--no-loop-restamp", action="store_true",
+                        help="with --loop: replay the recorded stamps in every pass")
     parser.add_argument("--topics", nargs="+", default=[], help="topics to play (default all)")
     parser.add_argument("--remap", nargs="+", default=[], metavar="FROM:=TO", help="rename")
     parser.add_argument("--frame-topic", default=DEFAULT_FRAME_TOPIC, help="frames' topic")
@@ -643,6 +668,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--allow-non-monotonic", action="store_true", help="warn, do not refuse")
     parser.add_argument("--no-clock", action="store_true", help="do not publish /clock")
     parser.add_argument("--any-encoding", action="store_true", help="play unsupported images")
+    parser.add_argument("--pace-topic", default="", help="send at most --pace-window frames "
+                        "beyond the newest header stamp seen on this topic (glamr run: "
+                        "/humans/global_poses)")  # fmt: skip
+    parser.add_argument("--pace-type", default=PlayerConfig.pace_type, help="its message type")
+    parser.add_argument("--pace-window", type=int, default=PlayerConfig.pace_window,
+                        help="pacing: frames beyond the newest finished (default %(default)s)")
+    parser.add_argument("--pace-timeout", type=float, default=PlayerConfig.pace_timeout,
+                        help="pacing: s without progress before sending on (default "
+                        "%(default)s)")  # fmt: skip
 
 
 def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
@@ -653,6 +687,7 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         "start_offset": float(args.start_offset),
         "duration": float(args.duration),
         "loop": bool(args.loop),
+        "loop_restamp": not args.no_loop_restamp,
         "topics": list(args.topics) or [""],
         "remap": list(args.remap) or [""],
         "frame_topic": str(args.frame_topic),
@@ -667,37 +702,20 @@ def overrides_from_args(args: argparse.Namespace) -> dict[str, Any]:
         "allow_non_monotonic": bool(args.allow_non_monotonic),
         "clock": not args.no_clock,
         "any_encoding": bool(args.any_encoding),
+        "pace_topic": str(args.pace_topic),
+        "pace_type": str(args.pace_type),
+        "pace_window": int(args.pace_window),
+        "pace_timeout": float(args.pace_timeout),
     }
 
 
 def run(args: argparse.Namespace) -> int:
     """``glamr play``: play the bag, print ``N frames in``; 1 on bad input."""
-    from rclpy.parameter import Parameter
-
-    os.environ.setdefault("FASTRTPS_DEFAULT_PROFILES_FILE", str(FASTDDS_PROFILE))
     # Validate the bag before starting ROS (fast failure, no DDS participant for nothing).
     with bagio.BagReader(args.bag) as bag:
         if args.topics:
             bag.require_topics(args.topics)
-    enable_faulthandler()
-    install_stop_handlers()
-    rclpy.init(args=["--ros-args"], signal_handler_options=SignalHandlerOptions.NO)
-    node: BagPlayer | None = None
-    try:
-        params = [Parameter(k, value=v) for k, v in overrides_from_args(args).items()]
-        node = BagPlayer(parameter_overrides=params)
-        code = spin_until_exit(node)
-        node.print_summary()
-        if node.late_max_s > 0:
-            print(f"max lateness {node.late_max_s * 1e3:.2f} ms", flush=True)
-        return code
-    except KeyboardInterrupt:  # Ctrl-C before spinning
-        return 130
-    finally:
-        release_signal_handlers()
-        if node is not None:
-            node.destroy_node()
-        try_shutdown()
+    return _run_node(overrides_from_args(args), ["--ros-args"], lateness=True)
 
 
 if __name__ == "__main__":

@@ -125,8 +125,9 @@ def test_player_waits_for_the_ready_consumers_and_names_them_on_timeout(
 def test_loop_replays_the_bag_with_the_same_stamps_until_the_recorder_has_enough(
     tmp_path: Path, env: dict[str, str]
 ) -> None:
-    """--loop with a 7-frame bag, recorder --expected-frames 17: 7 + 7 + 3 frames, stamps not
-    shifted (each loop repeats the recorded header stamps), then Ctrl-C stops the player.
+    """--loop --no-loop-restamp with a 7-frame bag, recorder --expected-frames 17: 7 + 7 + 3
+    frames, stamps not shifted (each loop repeats the recorded header stamps), then Ctrl-C
+    stops the player.
 
     (Log time = receive time here: with --log-time header the loops' messages would share log
     times and a reader, which orders by log time, would interleave them.)"""
@@ -137,7 +138,8 @@ def test_loop_replays_the_bag_with_the_same_stamps_until_the_recorder_has_enough
         ),
         env,
     )  # fmt: skip
-    play = _start(_glamr("play", str(tmp_path / "in"), "--lockstep", "--rate", "0", "--loop"), env)
+    play = _start(_glamr("play", str(tmp_path / "in"), "--lockstep", "--rate", "0", "--loop",
+                         "--no-loop-restamp"), env)  # fmt: skip
     code, rec_out, err = _finish(rec, 60)
     assert code == 0, (rec_out, err)
     assert "17 frames out" in rec_out
@@ -148,6 +150,36 @@ def test_loop_replays_the_bag_with_the_same_stamps_until_the_recorder_has_enough
     with bagio.BagReader(tmp_path / "out") as bag:
         got = [bagio.header_stamp_ns(bytes(m.data)) for m in bag.messages([IMAGE_TOPIC])]
     assert got == stamps + stamps + stamps[:3]
+
+
+def test_loop_continues_the_stamps_by_default_one_frame_period_after_each_pass(
+    tmp_path: Path, env: dict[str, str]
+) -> None:
+    """--loop (loop_restamp on by default): every pass's header stamps, log times and /clock
+    continue after the last pass's, offset by the pass's duration plus one frame period, so
+    the 17 frames of 7 + 7 + 3 are one evenly spaced stream, recorded with header log times."""
+    stamps = write_image_bag(tmp_path / "in", 7, fps=10.0, height=16, width=16)
+    rec = _start(
+        _glamr(
+            "record", "--out", str(tmp_path / "out"), "--lockstep", "--expected-frames", "17",
+            "--log-time", "header",
+        ),
+        env,
+    )  # fmt: skip
+    play = _start(_glamr("play", str(tmp_path / "in"), "--lockstep", "--rate", "0", "--loop"), env)
+    code, rec_out, err = _finish(rec, 60)
+    assert code == 0, (rec_out, err)
+    play.send_signal(signal.SIGINT)
+    code, out, err = _finish(play, 30)
+    assert code == 130, (out, err)
+    period = stamps[1] - stamps[0]
+    offset = stamps[-1] - stamps[0] + period
+    with bagio.BagReader(tmp_path / "out") as bag:
+        msgs = list(bag.messages([IMAGE_TOPIC]))
+    got = [bagio.header_stamp_ns(bytes(m.data)) for m in msgs]
+    assert got == stamps + [s + offset for s in stamps] + [s + 2 * offset for s in stamps[:3]]
+    assert got == [stamps[0] + i * period for i in range(17)]
+    assert [m.stamp_ns for m in msgs] == got  # log time = header stamp, restamped too
 
 
 def test_best_effort_player_and_recorder_count_drops_on_diagnostics(
@@ -241,3 +273,30 @@ def test_done_message_reaches_a_consumer_that_subscribes_to_it_late(
     assert code == 0, err
     lcode, lout, lerr = _finish(listener, 60)
     assert lcode == 0 and "done" in lout, lout + lerr
+
+
+def test_pacing_holds_the_player_pace_window_frames_ahead_of_the_finished_ones(
+    tmp_path: Path, env: dict[str, str]
+) -> None:
+    """--pace-topic with nothing ever finished there: 3 frames go out at once, then each
+    further frame waits --pace-timeout (1.5 s) for progress before it is sent anyway, with one
+    warning; all 7 frames arrive."""
+    import time
+
+    write_image_bag(tmp_path / "in", 7, fps=10.0, height=16, width=16)
+    rec = _start(_glamr("record", "--out", str(tmp_path / "out"), "--expected-frames", "7"), env)
+    t0 = time.monotonic()
+    play = _start(
+        _glamr("play", str(tmp_path / "in"), "--rate", "0", "--wait-subscribers", "1",
+               "--pace-topic", "/glamr/finished", "--pace-type", "std_msgs/msg/Header",
+               "--pace-window", "3", "--pace-timeout", "1.5"),
+        env,
+    )  # fmt: skip
+    code, out, err = _finish(play, 120)
+    wall = time.monotonic() - t0
+    assert code == 0, (out, err)
+    assert "7 frames in" in out
+    assert err.count("pacing: nothing finished on /glamr/finished") == 1, err
+    assert wall > 4 * 1.5, wall  # frames 4..7 each waited the timeout
+    code, rec_out, rec_err = _finish(rec, 60)
+    assert code == 0 and "7 frames out" in rec_out, (rec_out, rec_err)
