@@ -38,23 +38,27 @@ from glamr_ros.graph.sigsafe import (
 )
 
 EXECUTOR_ENV = "GLAMR_EXECUTOR"
-"""Environment variable: ``wait_set`` gives single-node processes rclpy's SingleThreadedExecutor
-instead of the default events executor (:func:`single_executor`)."""
+"""Environment variable: ``events`` gives single-node processes rclpy's EventsExecutor instead
+of the default SingleThreadedExecutor (:func:`single_executor`)."""
 
 
 def single_executor() -> Any:
-    """The executor of a process that spins its nodes on one thread: rclpy's EventsExecutor
+    """The executor of a process that spins its nodes on one thread: rclpy's
+    SingleThreadedExecutor by default; ``GLAMR_EXECUTOR=events`` gives rclpy's EventsExecutor
     (rclpy.experimental), which keeps its wait set in C++ and dispatches each ready callback
     from an event queue. The SingleThreadedExecutor rebuilds its wait set in Python on every
     wait: measured on this machine 106 us of CPU per message received by a node with 15
     subscriptions and 2 timers, against 12 us with the events executor
-    (docs/streaming_speed.md). ``GLAMR_EXECUTOR=wait_set`` (or an rclpy without it) gives the
-    SingleThreadedExecutor."""
+    (docs/streaming_speed.md). It is not the default: the stop signal's KeyboardInterrupt
+    (glamr_ros.graph.sigsafe), raised inside a callback such as a stage's end-of-stream timer,
+    is logged by the EventsExecutor as a FATAL "Exception in 'timers' callback" with a stack
+    in the node logs (seen on every demo run's infiller, traj_pred, optimizer and player),
+    while the SingleThreadedExecutor lets it reach node_runner's clean stop."""
     import os
 
     from rclpy.executors import SingleThreadedExecutor
 
-    if os.environ.get(EXECUTOR_ENV, "events") != "wait_set":
+    if os.environ.get(EXECUTOR_ENV, "wait_set") == "events":
         try:
             from rclpy.experimental.events_executor import EventsExecutor
         except ImportError:

@@ -100,6 +100,12 @@ def test_observation_bag_through_nodes_equals_in_process_chain(tmp_path: Path) -
     keys = {v.key for d in diag for s in d.status for v in s.values}
     assert {"rate_hz", "latency_ms_median", "queue_depth", "drops", "rejected"} <= keys
     assert (out / "top_down.png").stat().st_size > 1000
+    # a clean end: no node logged a traceback or a FATAL while the run stopped it (the events
+    # executor logged the stop signal's KeyboardInterrupt inside a timer callback so)
+    for log in sorted((out / "logs").rglob("*.log")):
+        text = log.read_text(errors="replace")
+        for bad in ("Traceback", "FATAL", "raise KeyboardInterrupt"):
+            assert bad not in text, f"{log.name}: {bad}"
 
 
 def _traj_messages(seconds: float = 3.0) -> list[Any]:
