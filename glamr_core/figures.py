@@ -172,11 +172,12 @@ Stage1Record = tuple[list[FrameObservations], dict[int, CameraDelta | None]]
 """Stage I's observations and its camera measurements by stamp."""
 
 
-def stage1_from_bag(path: Any) -> Stage1Record | None:
+def stage1_from_bag(path: Any, start_offset_s: float = 0.0) -> Stage1Record | None:
     """Stage I's observations and camera measurements recorded in a bag (a ``glamr run``
-    outputs bag, or an observation-level bag); None when it has no /glamr/observations.
-    Messages that do not decode (a corrupt input, which the stages rejected and counted) are
-    left out: these figures describe what was usable."""
+    outputs bag, or an observation-level bag), from ``start_offset_s`` s of log time after its
+    start; None when it has no /glamr/observations. Messages that do not decode (a corrupt
+    input, which the stages rejected and counted) are left out: these figures describe what
+    was usable."""
     from glamr_core import bagio, msgconv
     from glamr_core.errors import GlamrError
 
@@ -184,14 +185,14 @@ def stage1_from_bag(path: Any) -> Stage1Record | None:
         if "/glamr/observations" not in r.topics:
             return None
         obs = []
-        for m in r.messages(["/glamr/observations"]):
+        for m in r.messages(["/glamr/observations"], start_offset_s):
             try:
                 obs.append(msgconv.msg_to_observations(r.deserialize(m)))
             except GlamrError:
                 continue
         deltas: dict[int, CameraDelta | None] = {}
         if "/glamr/camera_motion" in r.topics:
-            for m in r.messages(["/glamr/camera_motion"]):
+            for m in r.messages(["/glamr/camera_motion"], start_offset_s):
                 try:
                     msg = r.deserialize(m)
                     deltas[msgconv.stamp_ns_of(msg)] = msgconv.msg_to_camera_delta(msg)
@@ -200,13 +201,17 @@ def stage1_from_bag(path: Any) -> Stage1Record | None:
     return obs, deltas
 
 
-def figures_from_bags(frames: Sequence[FrameWorldPoses], bags: Sequence[Any]) -> dict[str, Any]:
+def figures_from_bags(
+    frames: Sequence[FrameWorldPoses], bags: Sequence[Any], start_offset_s: float = 0.0
+) -> dict[str, Any]:
     """:func:`world_figures` with stage I's output from the first of ``bags`` that has it
-    (without any: the camera and ground figures only)."""
+    (without any: the camera and ground figures only); ``start_offset_s`` skips the first
+    seconds of the first bag (``frames`` then cover only the rest of it)."""
     from pathlib import Path
 
-    for b in bags:
-        if Path(b).exists() and (got := stage1_from_bag(b)) is not None:
+    for i, b in enumerate(bags):
+        skip = start_offset_s if i == 0 else 0.0
+        if Path(b).exists() and (got := stage1_from_bag(b, skip)) is not None:
             obs, deltas = got
             return world_figures(frames, obs, deltas or None)
     return world_figures(frames, [], None)

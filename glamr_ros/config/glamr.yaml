@@ -389,6 +389,11 @@ optimizer:
     publish_markers: true
     # Publish /humans/bodies/tracked, /humans/bodies/<id>/roi and /skeleton2d (REP-155).
     publish_rep155: true
+    # A person's /humans/bodies/<id>/ publishers (roi, skeleton2d, joint_states, each holding a
+    # transient-local history) are destroyed once the person has been absent from the outputs for
+    # this many seconds of image time (and 2 s of wall time since their last message); they come
+    # back if the id does. Without it a long run keeps every person ever seen (0: never).
+    person_topic_retire_s: 10.0
     # Use the robot's /tf and /tf_static as camera evidence (AbsolutePose, E_abs): when they
     # connect ``fixed_frame`` to the images' frame_id at the first frame, every output is in
     # ``fixed_frame`` and the camera's own TF is not republished (REP-105); otherwise the outputs
@@ -698,6 +703,10 @@ recorder:
     discovery_period: 0.2
     # Subscription history depth.
     qos_depth: 100
+    # A per-person topic (/humans/bodies/<id>/...) without any publisher for this many seconds is
+    # unsubscribed (stage IV retires a person's publishers after the person left; its messages are
+    # in the bag; it is subscribed again if it comes back). 0: never.
+    person_topic_idle_s: 10.0
     # 'reliable' (offline: a shortfall against the player's counts is an error) or 'best_effort'
     # (live: every topic subscribed best-effort, shortfalls counted as drops on /diagnostics).
     qos: reliable

@@ -130,6 +130,11 @@ class OptimizerNodeConfig:
     """Publish /glamr/markers (skeleton MarkerArray)."""
     publish_rep155: bool = True
     """Publish /humans/bodies/tracked, /humans/bodies/<id>/roi and /skeleton2d (REP-155)."""
+    person_topic_retire_s: float = 10.0
+    """A person's /humans/bodies/<id>/ publishers (roi, skeleton2d, joint_states, each holding a
+    transient-local history) are destroyed once the person has been absent from the outputs for
+    this many seconds of image time (and 2 s of wall time since their last message); they come
+    back if the id does. Without it a long run keeps every person ever seen (0: never)."""
     use_tf: bool = True
     """Use the robot's /tf and /tf_static as camera evidence (AbsolutePose, E_abs): when they
     connect ``fixed_frame`` to the images' frame_id at the first frame, every output is in
@@ -160,6 +165,9 @@ class OptimizerNodeConfig:
                               f"{self.body_tf_parent!r}")  # fmt: skip
         if self.tf_wait < 0:
             raise ConfigError(f"optimizer.tf_wait must be >= 0, got {self.tf_wait}")
+        if not self.person_topic_retire_s >= 0:
+            raise ConfigError("optimizer.person_topic_retire_s must be >= 0, got "
+                              f"{self.person_topic_retire_s}")  # fmt: skip
 
 
 @dataclass(frozen=True)

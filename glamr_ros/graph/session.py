@@ -44,18 +44,22 @@ RELIABLE = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 class Collector(Generic[M]):
-    """Messages of one topic received by the observer, in arrival order."""
+    """Messages of one topic received by the observer, in arrival order (or, with ``keep``,
+    what ``keep`` makes of each: a long run keeps a stamp, not every message)."""
 
-    def __init__(self, graph: RosGraph, topic: str) -> None:
+    def __init__(self, graph: RosGraph, topic: str, keep: Callable[[Any], Any] | None = None
+                 ) -> None:  # fmt: skip
         self.graph = graph
         self.topic = topic
         self.messages: list[M] = []
         self.arrival: list[float] = []  # time.monotonic() of each message
+        self._keep = keep
         self._cond = threading.Condition()
 
     def _on_msg(self, msg: M) -> None:
+        kept = msg if self._keep is None else self._keep(msg)
         with self._cond:
-            self.messages.append(msg)
+            self.messages.append(kept)
             self.arrival.append(time.monotonic())
             self._cond.notify_all()
 
@@ -316,10 +320,14 @@ class RosGraph:
 
     # -- messages ------------------------------------------------------------------------------
 
-    def subscribe(self, topic: str, msg_type: type[M], qos: QoSProfile = RELIABLE) -> Collector[M]:
-        """Start collecting ``topic`` now; read ``collector.messages`` or ``wait_for(n)``."""
-        collector: Collector[M] = Collector(self, topic)
-        self.node.create_subscription(msg_type, topic, collector._on_msg, qos)
+    def subscribe(
+        self, topic: str, msg_type: type[M], qos: QoSProfile = RELIABLE, *,
+        keep: Callable[[Any], Any] | None = None, raw: bool = False,
+    ) -> Collector[M]:  # fmt: skip
+        """Start collecting ``topic`` now; read ``collector.messages`` or ``wait_for(n)``.
+        ``keep``: store ``keep(msg)`` instead of each message; ``raw``: messages as CDR bytes."""
+        collector: Collector[M] = Collector(self, topic, keep)
+        self.node.create_subscription(msg_type, topic, collector._on_msg, qos, raw=raw)
         return collector
 
     def collect(

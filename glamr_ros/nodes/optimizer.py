@@ -106,6 +106,10 @@ class OptimizerNode(StageNode):
         self._tracked = self.create_publisher(IdsList, TRACKED_TOPIC, q)
         self._body_pubs: dict[str, tuple[Any, Any]] = {}
         self._joint_pubs: dict[str, Any] = {}
+        # per person: (stamp ns, monotonic s) of the last message on its topics, for retiring
+        self._person_seen: dict[str, tuple[int, float]] = {}
+        self._retire_ns = int(v.person_topic_retire_s * 1e9)
+        self.retired_people = 0
         # observations of frames in flight, for REP-155 (stage IV keeps them in its payloads)
         self._obs: dict[int, tuple[str, CameraIntrinsics, list[PersonObservation]]] = {}
         # measured camera rotations by image stamp (E_vo), filled in the executor thread
@@ -303,12 +307,38 @@ class OptimizerNode(StageNode):
                     self.send(self._joints(h.track_id), msgconv.joint_state_msg(
                         h, s, msgconv.body_frame_id(h.track_id), mk))  # fmt: skip
             self.send(self._humans, msgconv.humans_to_msg(f, wf, mk))
+            now = time.monotonic()
+            for pid in {o.track_id for o in obs if o.visible} | {h.track_id for h in f.humans}:
+                self._person_seen[pid] = (s, now)
         for k in [k for k in self._obs if outputs and k < outputs[-1].frame_index]:
             del self._obs[k]  # frames that never came out (a gap): do not keep them
+        if outputs:
+            self._retire_people(outputs[-1].stamp_ns)
+
+    def _retire_people(self, stamp_ns: int) -> None:
+        """Destroy the /humans/bodies/<id>/ publishers of people gone for
+        ``person_topic_retire_s`` of image time (and 2 s of wall time: the recorder has long
+        matched them), and forget their body_<id> TF frames; a returning id gets new ones. A
+        stamp jump backwards (a looped or restarted stream) counts as gone for nobody."""
+        if self._retire_ns <= 0:
+            return
+        now = time.monotonic()
+        gone = [pid for pid, (s, t) in self._person_seen.items()
+                if stamp_ns - s > self._retire_ns and now - t > 2.0]  # fmt: skip
+        for pid in gone:
+            del self._person_seen[pid]
+            for pub in (*self._body_pubs.pop(pid, ()), self._joint_pubs.pop(pid, None)):
+                if pub is not None:
+                    self.destroy_publisher(pub)
+            body = msgconv.body_frame_id(pid)
+            self._own = {o for o in self._own if o[1] != body}
+            self.retired_people += 1
 
     def status_values(self) -> dict[str, str]:
         return {"lag": str(self.stage.lag), "window_frames": str(self.stage.state_size()),
                 "gaps": str(len(self.stage.gaps)),
+                "person_topics_open": str(len(self._person_seen)),
+                "person_topics_retired": str(self.retired_people),
                 "camera_motion_frames": str(self.stage.camera_deltas),
                 "camera_motion_bridged": str(self.stage.bridged),
                 "camera_centre_held_frames": str(self.stage.centre_holds),

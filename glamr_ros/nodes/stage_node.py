@@ -86,6 +86,15 @@ def _raw_stamp(data: bytes, cls: Any) -> int | None:
         return None
 
 
+def _per_person_key(topic: str) -> str | None:
+    """``/humans/bodies/*/roi`` for ``/humans/bodies/<id>/roi`` (one CPU account for everyone's
+    topic of a kind: /diagnostics must not grow with every person seen), else None."""
+    parts = topic.split("/")
+    if len(parts) == 5 and parts[1] == "humans" and parts[2] == "bodies":
+        return f"/humans/bodies/*/{parts[4]}"
+    return None
+
+
 class StageNode(Node):
     """Base class of the stage nodes (module docstring).
 
@@ -258,9 +267,10 @@ class StageNode(Node):
         thread CPU time to ``publish:<topic>``."""
         t0 = time.thread_time()
         pub.publish(msg)
-        key = "publish:" + pub.topic_name
+        topic = pub.topic_name
+        key = "publish:" + (_per_person_key(topic) or topic)
         with self._stats_lock:
-            self.out_counts[pub.topic_name] = self.out_counts.get(pub.topic_name, 0) + 1
+            self.out_counts[topic] = self.out_counts.get(topic, 0) + 1
             self.cpu_s[key] = self.cpu_s.get(key, 0.0) + time.thread_time() - t0
 
     def count_out(self, topic: str, n: int = 1) -> None:

@@ -66,6 +66,9 @@ from glamr_ros.graph.sigsafe import (
 )
 from glamr_ros.tools.bag_player import _msg_class, spin_until_exit
 
+PERSON_TOPIC_PREFIX = "/humans/bodies/"
+"""Topics that come and go with the people (REP-155's per-body topics; /humans/bodies/tracked
+keeps its publisher for the whole run)."""
 DISCOVERY_SETTLE_S = 1.5
 """A best-effort recorder publishes its final /diagnostics status no earlier than this many
 seconds after it started, so that subscribers started around the same time are matched."""
@@ -108,6 +111,10 @@ class RecorderConfig:
     """Seconds between looks at the ROS graph for new topics."""
     qos_depth: int = QOS_DEPTH
     """Subscription history depth."""
+    person_topic_idle_s: float = 10.0
+    """A per-person topic (/humans/bodies/<id>/...) without any publisher for this many seconds
+    is unsubscribed (stage IV retires a person's publishers after the person left; its messages
+    are in the bag; it is subscribed again if it comes back). 0: never."""
     qos: str = "reliable"
     """'reliable' (offline: a shortfall against the player's counts is an error) or
     'best_effort' (live: every topic subscribed best-effort, shortfalls counted as drops on
@@ -119,6 +126,8 @@ class RecorderConfig:
             raise ConfigError("parameter 'out' is empty: give the bag directory to write")
         if self.log_time not in ("receive", "header"):
             raise ConfigError(f"log_time must be 'receive' or 'header', got {self.log_time!r}")
+        if self.person_topic_idle_s < 0:
+            raise ConfigError("person_topic_idle_s must be >= 0")
         if self.qos_depth < 1 or self.discovery_period <= 0:
             raise ConfigError("qos_depth must be >= 1 and discovery_period > 0")
         if self.qos not in lockstep.QOS_KINDS:
@@ -137,6 +146,9 @@ class Recorder(Node):
         self.shortfall: dict[str, tuple[int, int]] = {}
         self.dropped: dict[str, int] = {}
         self._subs: dict[str, Any] = {}
+        self._idle_since: dict[str, float] = {}  # per-person topics without a publisher
+        self.retired_topics = 0
+        self._idle_checked = 0.0
         self._header: dict[str, bool] = {}
         self._done: dict[str, int] | None = None
         self._last_msg = time.monotonic()
@@ -166,6 +178,7 @@ class Recorder(Node):
         return topic not in INTERNAL_TOPICS
 
     def _discover(self) -> None:
+        self._retire_idle()
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or not self._wanted(topic):
                 continue
@@ -187,6 +200,27 @@ class Recorder(Node):
                 p.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in pubs
             )
             self._subscribe(topic, msgtype, best_effort, latched)
+
+    def _retire_idle(self) -> None:
+        """Unsubscribe from a per-person topic (PERSON_TOPIC_PREFIX) that has had no publisher
+        for ``person_topic_idle_s`` (stage IV retires a person's publishers some seconds after
+        the person left): a long run would otherwise hold a subscription for everyone ever seen.
+        Its messages are in the bag; if the topic comes back it is subscribed again."""
+        now = time.monotonic()
+        idle_s = self.config.person_topic_idle_s
+        if idle_s <= 0 or now - self._idle_checked < min(1.0, idle_s):
+            return
+        self._idle_checked = now
+        for topic in [t for t in self._subs if t.startswith(PERSON_TOPIC_PREFIX)]:
+            if self.count_publishers(topic) > 0:
+                self._idle_since.pop(topic, None)
+            elif now - self._idle_since.setdefault(topic, now) > idle_s:
+                self.destroy_subscription(self._subs.pop(topic))
+                del self._idle_since[topic]
+                self.retired_topics += 1
+                self.get_logger().info(f"stopped recording {topic}: no publisher for "
+                                       f"{idle_s:g} s ({self.writer.counts.get(topic, 0)} "
+                                       "messages recorded)")  # fmt: skip
 
     def _subscribe(
         self, topic: str, msgtype: str, best_effort: bool, latched: bool = False

@@ -57,6 +57,10 @@ RESPAWN_UPSTREAM_GONE_S = 300.0
 it ends its stream; the default 20 s was shorter than a restart on a loaded machine (a torch
 node's start-up took 29 s under load 25), so the restarted node's outputs reached nobody."""
 DEFAULT_MAX_LOSS = 0.05
+INTERRUPT_SUMMARY_FRAMES = 300
+"""After an interrupt: the per-frame figures cover the last this many committed frames. Reading
+and scoring cost about 20 ms per frame (10 people, the 2-core machine), so a 30-minute run
+summarised in full would take minutes after Ctrl-C; the counts still cover every frame."""
 """Share of the input frames that may be lost before ``glamr run`` exits 1."""
 STAGE_INPUTS = {
     "tracker_hmr": None,  # filled with the image topic
@@ -87,6 +91,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--max-gap", type=float, default=preflight.MAX_GAP_S, metavar="S",
                         help="a header stamp step larger than this (s) is a discontinuity: "
                         "tracks are cut there (default %(default)g)")  # fmt: skip
+    parser.add_argument("--interrupt-summary-frames", type=int, default=INTERRUPT_SUMMARY_FRAMES,
+                        metavar="N", help="after Ctrl-C / SIGTERM, the figures, top_down.png and "
+                        "overlay video cover the last N committed frames (all counts cover every "
+                        "frame), so the run still ends in seconds; 0: all frames "
+                        "(default %(default)d)")  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar / node output")
 
 
@@ -301,7 +310,8 @@ def run_graph(
         g.start()
         assert g.launch is not None
         signals.launches[-1] = g.launch
-        humans = g.subscribe(HUMANS_TOPIC, HumanPoseArray)
+        # the committed frames' stamps only (a long run must not keep every message)
+        humans = g.subscribe(HUMANS_TOPIC, HumanPoseArray, keep=bagio.header_stamp_ns, raw=True)
         g.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         if getattr(args, "latency", False):
             from glamr_ros.tools.bag_player import _msg_class
@@ -340,8 +350,9 @@ def run_graph(
         progress.show(len(humans.messages), force=True)
         timings["processing_s"] = time.monotonic() - t_play
         arrivals = list(humans.arrival)
+        timings["committed_stamps"] = list(humans.messages)
         if inputs:
-            stamps = [msgconv.stamp_ns_of(m) for m in humans.messages]
+            stamps = list(humans.messages)
             timings["latency_s"] = [
                 a - inputs[s] for s, a in zip(stamps, arrivals, strict=True) if s in inputs
             ]
@@ -415,7 +426,8 @@ def _intrinsics(bag: Path, info: BagInfo) -> CameraIntrinsics | None:
     return None
 
 
-def _images(info: BagInfo) -> Any:
+def _images(info: BagInfo, span: tuple[int, int] | None = None) -> Any:
+    """The input images as (stamp_ns, BGR), or only those stamped within ``span``."""
     topic = info.image_topic
     if topic is None:
         return None
@@ -424,6 +436,8 @@ def _images(info: BagInfo) -> Any:
     def gen() -> Any:
         with bagio.BagReader(info.path) as r:
             for m in r.messages([topic]):
+                if span is not None and not span[0] <= bagio.header_stamp_ns(m.data) <= span[1]:
+                    continue
                 msg = r.deserialize(m)
                 if topic.endswith("compressed"):
                     img = imageconv.compressed_to_array(msg, "bgr8")
@@ -448,13 +462,16 @@ def gt_camera_rotations(path: Path) -> dict[int, np.ndarray]:
 
 
 def summarise(
-    info: BagInfo, frames: list[FrameWorldPoses], timings: dict[str, Any], method: str
-) -> dict[str, Any]:
-    """The summary JSON (see the module docstring)."""
+    info: BagInfo, frames: list[FrameWorldPoses], timings: dict[str, Any], method: str,
+    window: dict[str, Any] | None = None, committed_stamps: list[int] | None = None,
+) -> dict[str, Any]:  # fmt: skip
+    """The summary JSON (see the module docstring). ``frames``: every committed frame, or with
+    ``window`` (:func:`summary_window`) only the last ones; the counts then come from
+    ``committed_stamps`` (every committed frame's stamp) and the window's total."""
     from glamr_core.report import camera_rotation_errors
 
     idx = [f.frame_index for f in frames]
-    stamps = {f.stamp_ns for f in frames}
+    stamps = {f.stamp_ns for f in frames} if committed_stamps is None else set(committed_stamps)
     missing = [i for i, s in enumerate(info.stamps) if s not in stamps]
     people: dict[str, dict[str, int]] = {}
     for f in frames:
@@ -469,9 +486,13 @@ def summarise(
         "people": people, "bag_duration_s": info.duration_s, "timings": timings,
         "input_check": info.check.as_dict(), "lost": _loss(info, missing, timings),
     }  # fmt: skip
+    if window is not None:  # counts over every frame, the per-frame figures over the window
+        s["frames_out"] = window["of"]
+        s["committed"] = window["of"] - len(frames) + s["committed"]
+        s["figures_over"] = window
     proc = timings.get("processing_s")
     if proc:
-        s["throughput_fps"] = len(frames) / proc
+        s["throughput_fps"] = s["frames_out"] / proc
         s["real_time_factor"] = info.duration_s / proc if info.duration_s else None
     gt = gt_camera_rotations(info.path)
     common = [f for f in frames if f.stamp_ns in gt]
@@ -503,7 +524,7 @@ def _loss(info: BagInfo, missing: list[int], timings: dict[str, Any]) -> dict[st
     twice) have no committed output, and why, from the stages' last /diagnostics."""
     missing_stamps = {info.stamps[i] for i in missing}
     of = max(info.check.unique_stamps, 1)
-    why = []
+    why = [f"the run failed: {timings['error']}"] if timings.get("error") else []
     for name, vals in timings.get("stages", {}).items():
         for key in ("rejected", "drops"):
             if vals.get(key, "0") not in ("0", ""):
@@ -526,7 +547,10 @@ def write_reports(
     intr = _intrinsics(info.path, info)
     if video and intr is not None:
         fps = len(info.stamps) / max(info.duration_s, 1e-9) if info.duration_s else 10.0
-        p = write_overlay_video(frames, intr, _images(info), out / "overlay.mp4", fps)
+        span = None  # a summary window: the video covers its frames' stamps only
+        if "figures_over" in summary and frames:
+            span = (min(f.stamp_ns for f in frames), max(f.stamp_ns for f in frames))
+        p = write_overlay_video(frames, intr, _images(info, span), out / "overlay.mp4", fps)
         summary["video"] = str(p) if p else None
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
 
@@ -544,6 +568,34 @@ def _prepare_out(out: Path) -> None:
         probe.unlink()
     except OSError as err:
         raise GraphError(f"cannot write the output folder {out}: {err.strerror or err}") from err
+
+
+WINDOW_STAGE1_MARGIN_S = 30.0
+"""With a summary window: stage I's messages are read from this many seconds (log time) before
+the window's first committed frame, since they were recorded up to the graph's lag earlier."""
+
+
+def summary_window(out_bag: Path, n: int) -> dict[str, Any] | None:
+    """Where the last ``n`` committed frames of ``out_bag`` start: ``{"frames", "of",
+    "start_offset_s", "why"}`` (None when ``n`` is 0 or the bag cannot be read: then all
+    frames are summarised). Only the message log times are read, no message is decoded."""
+    if n <= 0:
+        return None
+    try:
+        with bagio.BagReader(out_bag) as r:
+            if HUMANS_TOPIC not in r.topics:
+                return None
+            log = [m.stamp_ns for m in r.messages([HUMANS_TOPIC])]
+            start_ns = r.start_ns
+    except BagError:
+        return None
+    if len(log) <= n:
+        return {"frames": len(log), "of": len(log), "start_offset_s": 0.0, "why": "all frames"}
+    return {"frames": n, "of": len(log),
+            "start_offset_s": max(0.0, (log[-n] - start_ns) / 1e9 - 1e-3),
+            "why": f"interrupted: the per-frame figures, top_down.png and the overlay video "
+                   f"cover the last {n} of {len(log)} committed frames "
+                   "(glamr run --interrupt-summary-frames 0: all)"}  # fmt: skip
 
 
 def recording_losses(out_bag: Path, promised: dict[str, int]) -> dict[str, list[int]]:
@@ -583,6 +635,9 @@ def run(args: argparse.Namespace) -> int:
     if problem and not (allow_backwards and "backwards" in problem):
         raise GraphError(f"{args.bag}: {problem}")
     _prepare_out(out)
+    window: dict[str, Any] | None = None
+    committed_stamps: list[int] | None = None
+    failure: GraphError | None = None
     if args.batch:
         from glamr_core.synth.bags import write_result_bag
 
@@ -599,12 +654,27 @@ def run(args: argparse.Namespace) -> int:
                 print(f"\nglamr run: interrupted ({signals.name or 'SIGINT'}) during start-up",
                       file=sys.stderr)  # fmt: skip
                 timings = {"interrupted": True, "signal": signals.name or "SIGINT"}
+            except GraphError as err:  # e.g. a node died: summarise what was committed, then fail
+                if not (out / "outputs" / "metadata.yaml").exists():
+                    raise
+                failure = err
+                timings = {"error": str(err).splitlines()[0] if str(err) else repr(err)}
+                print(f"glamr run: error: {err}\nglamr run: summarising the committed frames",
+                      file=sys.stderr)  # fmt: skip
         if timings.get("interrupted"):  # the graph is down; what follows reads the outputs
             print("glamr run: the graph has stopped; summarising the committed frames (Ctrl-C "
                   "again to skip)", file=sys.stderr, flush=True)  # fmt: skip
+        committed_stamps = timings.pop("committed_stamps", None)
+        if timings.get("interrupted"):
+            window = summary_window(out / "outputs", args.interrupt_summary_frames)
         try:
-            frames = read_result_bag(out / "outputs")
+            frames = read_result_bag(out / "outputs",
+                                     start_offset_s=window["start_offset_s"] if window else 0.0)
+            if window is not None:
+                window["frames"] = len(frames)
         except BagError as err:
+            if failure is not None:
+                raise failure from err
             if timings.get("interrupted"):
                 print(f"glamr run: interrupted before any output; logs in {out / 'logs'}",
                       file=sys.stderr)  # fmt: skip
@@ -615,10 +685,16 @@ def run(args: argparse.Namespace) -> int:
         method = "causal graph" + (" (composed)" if args.composed else "")
         timings["recording_losses"] = recording_losses(out / "outputs",
                                                        timings.get("stage_ends", {}))  # fmt: skip
-    summary = summarise(info, frames, timings, method)
+    skip = 0.0
+    if window is not None and window["frames"] < window["of"]:
+        summary = summarise(info, frames, timings, method, window, committed_stamps)
+        # stage I's messages of the window's frames were recorded up to a lag earlier
+        skip = max(0.0, window["start_offset_s"] - WINDOW_STAGE1_MARGIN_S)
+    else:
+        summary = summarise(info, frames, timings, method)
     from glamr_core.figures import figures_from_bags, figures_line
 
-    summary["world"] = figures_from_bags(frames, [out / "outputs", info.path])
+    summary["world"] = figures_from_bags(frames, [out / "outputs", info.path], skip)
     summary["configuration"] = config.describe_text(cfg)
     write_reports(info, out, frames, summary, not args.no_video)
     print(f"glamr run: {summary['frames_in']} frames in, {summary['frames_out']} committed out, "
@@ -634,6 +710,10 @@ def run(args: argparse.Namespace) -> int:
         print("glamr run: interrupted; the outputs above are the frames committed until then",
               file=sys.stderr)  # fmt: skip
         return signals.exit_status
+    if failure is not None:
+        print(f"glamr run: the run failed ({timings['error']}); the outputs above are the frames "
+              f"committed until then; summary in {out / 'summary.json'}", file=sys.stderr)
+        return 1
     lost = summary["lost"]
     if lost["share"] > args.max_loss:
         print(f"glamr run: error: {lost['frames']} of {lost['of']} frames lost "

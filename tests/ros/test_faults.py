@@ -468,7 +468,8 @@ def test_a_looped_bag_runs_on_as_one_stream_and_ctrl_c_stops_it(tmp_path: Path) 
     it within seconds, no node left."""
     bag = _synth_bag(tmp_path / "seq", seconds=1.0, people=1)
     out = tmp_path / "run"
-    proc = _start(bag, str(out), "--param", "bag_player.loop:=true", "--max-loss", "1")
+    proc = _start(bag, str(out), "--param", "bag_player.loop:=true", "--max-loss", "1",
+                  "--interrupt-summary-frames", "10")  # fmt: skip
     _wait_playing(proc, out)
     time.sleep(20.0)
     t0 = time.monotonic()
@@ -484,6 +485,53 @@ def test_a_looped_bag_runs_on_as_one_stream_and_ctrl_c_stops_it(tmp_path: Path) 
     s = json.loads((out / "summary.json").read_text())
     assert s["frames_out"] > s["frames_in"] == 30, s["frames_out"]
     assert s["duplicate_frames"] == 0
+    # the counts cover every committed frame, the per-frame figures the last 10 (a long run
+    # interrupted must not spend minutes summarising)
+    assert s["frames_out"] == _readable(out / "outputs")["/humans/global_poses"]
+    w = s["figures_over"]
+    assert w["of"] == s["frames_out"] and 10 <= w["frames"] <= 12, w
+    assert max(p["frames"] for p in s["people"].values()) <= w["frames"], s["people"]
+    assert s["world"]["reprojection_px"]["median"] is not None, s["world"]
+
+
+def _drop_person_after(frame: int, keep: int = 1) -> Any:
+    """A ``_rewrite`` change: from observation ``frame`` on, only the first ``keep`` people."""
+    store = bagio.typestore()
+
+    def change(i: int, data: bytes) -> bytes:
+        if i < frame:
+            return data
+        msg = store.deserialize_cdr(data, "glamr_msgs/msg/PersonObservationArray")
+        msg.people = msg.people[:keep]
+        return bytes(store.serialize_cdr(msg, "glamr_msgs/msg/PersonObservationArray"))
+
+    return change
+
+
+def test_a_person_who_left_has_their_topics_retired_and_nothing_is_lost(tmp_path: Path) -> None:
+    """A long run must not keep every person ever seen: once a person has been gone for
+    ``optimizer.person_topic_retire_s`` of image time, stage IV destroys their
+    /humans/bodies/<id>/ publishers and the recorder, ``recorder.person_topic_idle_s`` later,
+    its subscriptions; every message they published is still in the outputs bag."""
+    src = _synth_bag(tmp_path / "seq", seconds=6.0, people=2)
+    bag = _rewrite(src, tmp_path / "leaves", _drop_person_after(30))
+    out = tmp_path / "run"
+    rc, text, _ = _run(bag, out, "--param", "optimizer.person_topic_retire_s:=0.5",
+                       "--param", "recorder.person_topic_idle_s:=0.5", bound=240,
+                       case="a person leaves mid-run (topics retired)")  # fmt: skip
+    _no_traceback(text)
+    assert rc == 0, text
+    s = json.loads((out / "summary.json").read_text())
+    assert s["timings"]["recording_losses"] == {}, s["timings"]["recording_losses"]
+    with bagio.BagReader(out / "outputs") as r:
+        diag = [r.deserialize(m) for m in r.messages(["/diagnostics"])]
+    vals = [{kv.key: kv.value for kv in st.values} for d in diag for st in d.status
+            if st.name.lstrip("/") == "optimizer"]  # fmt: skip
+    assert int(vals[-1]["person_topics_retired"]) == 1, vals[-1]
+    assert int(vals[-1]["person_topics_open"]) == 1, vals[-1]
+    log = (out / "logs" / "graph" / "recorder.log").read_text()
+    gone = [ln for ln in log.splitlines() if "stopped recording /humans/bodies/" in ln]
+    assert len(gone) == 3, gone  # roi, skeleton2d, joint_states of the one who left
 
 
 # -- more cases (issue 20's list and a few of our own) ------------------------------------------
@@ -544,7 +592,8 @@ def test_a_stage_node_that_dies_without_respawn_fails_the_run_and_leaves_nothing
     tmp_path: Path,
 ) -> None:
     """A crash (SIGKILL of the optimizer, no --respawn): glamr run stops the other nodes,
-    exits 1 naming the node, the outputs bag is finalised, no process is left."""
+    exits 1 naming the node, the outputs bag is finalised, no process is left, and the
+    summary of the frames committed before the crash is written, naming the failure."""
     proc, out = _playing_run(tmp_path)
     time.sleep(2.0)
     t0 = time.monotonic()
@@ -556,7 +605,11 @@ def test_a_stage_node_that_dies_without_respawn_fails_the_run_and_leaves_nothing
     _no_traceback(text)
     assert proc.returncode == 1 and "optimizer" in text, text
     assert wall < 60 and left == []
-    _readable(out / "outputs")
+    counts = _readable(out / "outputs")
+    s = json.loads((out / "summary.json").read_text())
+    assert "optimizer" in s["timings"]["error"], s["timings"]
+    assert s["frames_out"] == counts.get("/humans/global_poses", 0) < s["frames_in"]
+    assert s["lost"]["share"] > 0 and "the run failed" in s["lost"]["why"], s["lost"]
 
 
 @pytest.mark.slow
