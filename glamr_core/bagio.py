@@ -33,6 +33,7 @@ with a message that says what to do.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import struct
 import sys
@@ -462,6 +463,18 @@ class _Writer(Writer):  # type: ignore[misc]
         **Writer.STORAGE_PLUGINS,
         StoragePlugin.MCAP: _CrcMcapWriter,
     }
+
+
+@contextlib.contextmanager
+def opened(bag: str | Path | BagReader) -> Iterator[BagReader]:
+    """``bag`` as an open :class:`BagReader`: a path is opened (and closed after the block), an
+    open reader is used as it is (and left open). Opening parses every topic's metadata (about
+    4 ms per topic with rosbags), so code that reads one bag several times can open it once."""
+    if isinstance(bag, BagReader):
+        yield bag
+        return
+    with BagReader(bag) as r:
+        yield r
 
 
 class BagWriter:

@@ -172,20 +172,23 @@ Stage1Record = tuple[list[FrameObservations], dict[int, CameraDelta | None]]
 """Stage I's observations and its camera measurements by stamp."""
 
 
-def stage1_from_bag(path: Any, start_offset_s: float = 0.0) -> Stage1Record | None:
+def stage1_from_bag(path: Any, start_offset_s: float = 0.0, min_stamp_ns: int | None = None
+                    ) -> Stage1Record | None:  # fmt: skip
     """Stage I's observations and camera measurements recorded in a bag (a ``glamr run``
     outputs bag, or an observation-level bag), from ``start_offset_s`` s of log time after its
     start; None when it has no /glamr/observations. Messages that do not decode (a corrupt
     input, which the stages rejected and counted) are left out: these figures describe what
-    was usable."""
+    was usable. ``min_stamp_ns``: messages stamped earlier are skipped undecoded."""
     from glamr_core import bagio, msgconv
     from glamr_core.errors import GlamrError
 
-    with bagio.BagReader(path) as r:
+    with bagio.opened(path) as r:
         if "/glamr/observations" not in r.topics:
             return None
         obs = []
         for m in r.messages(["/glamr/observations"], start_offset_s):
+            if min_stamp_ns is not None and bagio.header_stamp_ns(m.data) < min_stamp_ns:
+                continue
             try:
                 obs.append(msgconv.msg_to_observations(r.deserialize(m)))
             except GlamrError:
@@ -193,6 +196,8 @@ def stage1_from_bag(path: Any, start_offset_s: float = 0.0) -> Stage1Record | No
         deltas: dict[int, CameraDelta | None] = {}
         if "/glamr/camera_motion" in r.topics:
             for m in r.messages(["/glamr/camera_motion"], start_offset_s):
+                if min_stamp_ns is not None and bagio.header_stamp_ns(m.data) < min_stamp_ns:
+                    continue
                 try:
                     msg = r.deserialize(m)
                     deltas[msgconv.stamp_ns_of(msg)] = msgconv.msg_to_camera_delta(msg)
@@ -206,12 +211,18 @@ def figures_from_bags(
 ) -> dict[str, Any]:
     """:func:`world_figures` with stage I's output from the first of ``bags`` that has it
     (without any: the camera and ground figures only); ``start_offset_s`` skips the first
-    seconds of the first bag (``frames`` then cover only the rest of it)."""
+    seconds of the first bag (``frames`` then cover only the rest of it; stage I's messages
+    stamped before the first of ``frames`` are then skipped)."""
     from pathlib import Path
 
+    from glamr_core.bagio import BagReader
+
+    since = min((f.stamp_ns for f in frames), default=None) if start_offset_s > 0 else None
     for i, b in enumerate(bags):
         skip = start_offset_s if i == 0 else 0.0
-        if Path(b).exists() and (got := stage1_from_bag(b, skip)) is not None:
+        if not isinstance(b, BagReader) and not Path(b).exists():
+            continue
+        if (got := stage1_from_bag(b, skip, since)) is not None:
             obs, deltas = got
             return world_figures(frames, obs, deltas or None)
     return world_figures(frames, [], None)

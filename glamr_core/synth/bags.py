@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from glamr_core import msgconv
-from glamr_core.bagio import BagReader, BagWriter
+from glamr_core.bagio import BagReader, BagWriter, opened
 from glamr_core.errors import BagError
 from glamr_core.odometry import OdometryDrift, RobotTfWriter
 from glamr_core.synth.scene import STAMP_BASE_NS, SynthSequence
@@ -201,7 +201,7 @@ def write_result_bag(frames: list[FrameWorldPoses], path: str | Path) -> Path:
 
 
 def read_result_bag(
-    path: str | Path,
+    path: str | Path | BagReader,
     humans_topic: str = TOPIC_RESULT_HUMANS,
     camera_topic: str | None = TOPIC_RESULT_CAMERA,
     start_offset_s: float = 0.0,
@@ -209,6 +209,6 @@ def read_result_bag(
     """Read a result bag's world poses (camera pose matched by stamp; all-NaN where the bag
     has none), from ``start_offset_s`` s of log time after its start. Raises BagError when
     ``humans_topic`` is missing."""
-    with BagReader(path) as bag:
+    with opened(path) as bag:
         cam = camera_topic if camera_topic and camera_topic in bag.topics else None
         return read_poses(bag, humans_topic, cam, start_offset_s)

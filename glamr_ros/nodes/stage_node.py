@@ -42,6 +42,7 @@ import os
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -84,6 +85,28 @@ def _raw_stamp(data: bytes, cls: Any) -> int | None:
         return bagio.header_stamp_ns(data)
     except GlamrError:
         return None
+
+
+def _malloc_trim() -> Callable[[], None]:
+    """glibc's ``malloc_trim(0)`` (a no-op elsewhere): hands the heap's free pages back to the
+    kernel. Stage IV allocates and frees tens of MB per window solve from two threads; without
+    it glibc keeps the fragmented free memory, and the optimizer's RSS climbed by 10-18 % over
+    a six-minute soak (a high-water mark, not a leak: the same frames in one process held
+    steady). Called once per /diagnostics period."""
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6")
+        trim = libc.malloc_trim
+    except (OSError, AttributeError):
+        return lambda: None
+    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
+
+    def call() -> None:
+        trim(0)
+
+    return call
 
 
 def _per_person_key(topic: str) -> str | None:
@@ -190,6 +213,7 @@ class StageNode(Node):
         self.create_subscription(String, lockstep.DONE_TOPIC, self._on_end, lockstep.done_qos())
         self.create_subscription(String, STREAM_END_TOPIC, self._on_end, _end_sub_qos())
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._trim = _malloc_trim()
         self.create_timer(c.diagnostics_period, self._publish_diagnostics)
         self.create_timer(0.1, self._check_end)
         self.restarted = self._mark_start()
@@ -533,6 +557,7 @@ class StageNode(Node):
 
     # -- diagnostics ---------------------------------------------------------------------------
     def _publish_diagnostics(self) -> None:
+        self._trim()
         now = time.monotonic()
         with self._stats_lock:
             dt = max(now - self._window_t, 1e-6)

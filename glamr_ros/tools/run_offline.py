@@ -342,6 +342,7 @@ def run_graph(
         except KeyboardInterrupt:
             # Ctrl-C / SIGTERM: stop the graph cleanly and keep what was committed (run()
             # reports it); a second one hurries the stop
+            _warm_summary_imports()
             timings["interrupted"] = True
             timings["signal"] = signals.name or "SIGINT"
             print(f"\nglamr run: interrupted ({signals.name or 'SIGINT'}); stopping the graph "
@@ -370,6 +371,23 @@ def run_graph(
     timings["graph_exit_status"] = rc
     timings["first_output_s"] = arrivals[0] - t_play if arrivals else None
     return timings
+
+
+def _warm_summary_imports() -> None:
+    """Import what the summary needs (matplotlib, the figures) in a thread while the graph
+    stops after an interrupt: about a second of the time to the end, at no cost."""
+
+    def imports() -> None:
+        import importlib
+
+        for name in ("glamr_core.synth.bags", "glamr_core.figures", "glamr_core.report",
+                     "matplotlib.pyplot"):  # fmt: skip
+            with contextlib.suppress(Exception):
+                if name == "matplotlib.pyplot":
+                    importlib.import_module("matplotlib").use("Agg")
+                importlib.import_module(name)
+
+    threading.Thread(target=imports, name="summary-imports", daemon=True).start()
 
 
 def _follow(
@@ -575,14 +593,14 @@ WINDOW_STAGE1_MARGIN_S = 30.0
 the window's first committed frame, since they were recorded up to the graph's lag earlier."""
 
 
-def summary_window(out_bag: Path, n: int) -> dict[str, Any] | None:
+def summary_window(out_bag: Path | bagio.BagReader, n: int) -> dict[str, Any] | None:
     """Where the last ``n`` committed frames of ``out_bag`` start: ``{"frames", "of",
     "start_offset_s", "why"}`` (None when ``n`` is 0 or the bag cannot be read: then all
     frames are summarised). Only the message log times are read, no message is decoded."""
     if n <= 0:
         return None
     try:
-        with bagio.BagReader(out_bag) as r:
+        with bagio.opened(out_bag) as r:
             if HUMANS_TOPIC not in r.topics:
                 return None
             log = [m.stamp_ns for m in r.messages([HUMANS_TOPIC])]
@@ -598,13 +616,14 @@ def summary_window(out_bag: Path, n: int) -> dict[str, Any] | None:
                    "(glamr run --interrupt-summary-frames 0: all)"}  # fmt: skip
 
 
-def recording_losses(out_bag: Path, promised: dict[str, int]) -> dict[str, list[int]]:
+def recording_losses(out_bag: Path | bagio.BagReader, promised: dict[str, int]
+                     ) -> dict[str, list[int]]:  # fmt: skip
     """``{topic: [recorded, published]}`` for every topic the stages announced at their end
     (/glamr/stream_end) of which the outputs bag holds fewer messages."""
     from glamr_ros.nodes.stage_node import LAST_INDEX
 
     try:
-        with bagio.BagReader(out_bag) as r:
+        with bagio.opened(out_bag) as r:
             have = {t: i.msgcount for t, i in r.topics.items()}
     except BagError:
         have = {}
@@ -617,6 +636,11 @@ def recording_losses(out_bag: Path, promised: dict[str, int]) -> dict[str, list[
 
 def run(args: argparse.Namespace) -> int:
     """``glamr run``: run the graph (or the batch reference), write the outputs."""
+    with contextlib.ExitStack() as stack:  # the outputs bag, opened once for the summary
+        return _run(args, stack)
+
+
+def _run(args: argparse.Namespace, stack: contextlib.ExitStack) -> int:
     from glamr_core.synth.bags import read_result_bag
 
     cfg = check_params(config.parse_overrides(args.param))  # before anything starts
@@ -638,6 +662,7 @@ def run(args: argparse.Namespace) -> int:
     window: dict[str, Any] | None = None
     committed_stamps: list[int] | None = None
     failure: GraphError | None = None
+    outputs: Path | bagio.BagReader = out / "outputs"
     if args.batch:
         from glamr_core.synth.bags import write_result_bag
 
@@ -665,10 +690,12 @@ def run(args: argparse.Namespace) -> int:
             print("glamr run: the graph has stopped; summarising the committed frames (Ctrl-C "
                   "again to skip)", file=sys.stderr, flush=True)  # fmt: skip
         committed_stamps = timings.pop("committed_stamps", None)
+        with contextlib.suppress(BagError):  # else each read below raises the reason
+            outputs = stack.enter_context(bagio.BagReader(out / "outputs"))
         if timings.get("interrupted"):
-            window = summary_window(out / "outputs", args.interrupt_summary_frames)
+            window = summary_window(outputs, args.interrupt_summary_frames)
         try:
-            frames = read_result_bag(out / "outputs",
+            frames = read_result_bag(outputs,
                                      start_offset_s=window["start_offset_s"] if window else 0.0)
             if window is not None:
                 window["frames"] = len(frames)
@@ -683,8 +710,7 @@ def run(args: argparse.Namespace) -> int:
                 raise
             frames = []  # the graph ended without committing any frame: reported below
         method = "causal graph" + (" (composed)" if args.composed else "")
-        timings["recording_losses"] = recording_losses(out / "outputs",
-                                                       timings.get("stage_ends", {}))  # fmt: skip
+        timings["recording_losses"] = recording_losses(outputs, timings.get("stage_ends", {}))
     skip = 0.0
     if window is not None and window["frames"] < window["of"]:
         summary = summarise(info, frames, timings, method, window, committed_stamps)
@@ -694,7 +720,7 @@ def run(args: argparse.Namespace) -> int:
         summary = summarise(info, frames, timings, method)
     from glamr_core.figures import figures_from_bags, figures_line
 
-    summary["world"] = figures_from_bags(frames, [out / "outputs", info.path], skip)
+    summary["world"] = figures_from_bags(frames, [outputs, info.path], skip)
     summary["configuration"] = config.describe_text(cfg)
     write_reports(info, out, frames, summary, not args.no_video)
     print(f"glamr run: {summary['frames_in']} frames in, {summary['frames_out']} committed out, "

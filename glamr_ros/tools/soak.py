@@ -317,10 +317,16 @@ def soak(args: argparse.Namespace) -> dict[str, Any]:
         nodes = {pid for name, pids in samples.pids.items() if name != RUN_NAME for pid in pids}
         os.killpg(proc.pid, signal.SIGINT)
         t_nodes_gone: float | None = None
+        gone: dict[int, float] = {}  # node pid -> seconds after the SIGINT it was gone
         while proc.poll() is None and time.monotonic() - t_sig < args.stop_limit:
+            for p in nodes - gone.keys():
+                if not alive(p):
+                    gone[p] = time.monotonic() - t_sig
             if t_nodes_gone is None and not any(alive(p) for p in nodes):
                 t_nodes_gone = time.monotonic()
             time.sleep(0.05)
+        res["node_stop_s"] = {name: max((gone.get(p, -1.0) for p in pids), default=-1.0)
+                              for name, pids in samples.pids.items() if name != RUN_NAME}
         if proc.poll() is None:
             res["killed"] = True
             os.killpg(proc.pid, signal.SIGKILL)
@@ -411,6 +417,9 @@ def _body(res: dict[str, Any], args: argparse.Namespace, missed: list[str]) -> s
         f"{res['run_stop_s']:.2f} s, exit status {res['exit_status']}; every node gone after "
         f"{_s(res.get('nodes_stop_s'))}; glamr run then reads the outputs bag and writes "
         f"summary.json) | <= {args.max_stop:g} s |",
+        "| each node gone after the SIGINT | " + ", ".join(
+            f"{n} {t:.1f} s" if t >= 0 else f"{n} -"
+            for n, t in sorted(res.get("node_stop_s", {}).items(), key=lambda x: x[1])) + " | |",
         f"| orphans | {len(res['orphans'])} | 0 |",
         f"| input queue per stage at the end (last /diagnostics) | "
         f"{_queues(res.get('queue_depth_at_end'))} | bounded |",

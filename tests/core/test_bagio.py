@@ -188,3 +188,18 @@ def test_flipped_pixel_bytes_fail_the_chunk_crc(tmp_path: Path) -> None:
     # the mcap library validates the same CRC
     with mcap_file.open("rb") as f:
         assert len(list(make_reader(f, validate_crcs=True).iter_messages())) == 10
+
+
+def test_opened_opens_a_path_once_and_leaves_an_open_reader_open(tmp_path: Path) -> None:
+    """bagio.opened: a path is opened and closed after the block; an open BagReader is used as
+    it is and stays open (the summary of a long run opens its outputs bag once)."""
+    path = tmp_path / "bag"
+    write_image_bag(path, 3, height=8, width=8)
+    with bagio.opened(path) as r:
+        assert r._reader.is_open and r.topics[IMAGE_TOPIC].msgcount == 3
+    assert not r._reader.is_open
+    with bagio.BagReader(path) as mine:
+        with bagio.opened(mine) as same:
+            assert same is mine
+        assert mine._reader.is_open
+        assert sum(1 for _ in mine.messages([IMAGE_TOPIC])) == 3
