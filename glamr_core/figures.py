@@ -13,6 +13,7 @@ summary.json, ``world`` section), nothing ROS:
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -179,30 +180,38 @@ def stage1_from_bag(path: Any, start_offset_s: float = 0.0, min_stamp_ns: int | 
     start; None when it has no /glamr/observations. Messages that do not decode (a corrupt
     input, which the stages rejected and counted) are left out: these figures describe what
     was usable. ``min_stamp_ns``: messages stamped earlier are skipped undecoded."""
-    from glamr_core import bagio, msgconv
+    from glamr_core import bagio
     from glamr_core.errors import GlamrError
 
     with bagio.opened(path) as r:
         if "/glamr/observations" not in r.topics:
             return None
-        obs = []
-        for m in r.messages(["/glamr/observations"], start_offset_s):
-            if min_stamp_ns is not None and bagio.header_stamp_ns(m.data) < min_stamp_ns:
-                continue
-            try:
-                obs.append(msgconv.msg_to_observations(r.deserialize(m)))
-            except GlamrError:
-                continue
-        deltas: dict[int, CameraDelta | None] = {}
-        if "/glamr/camera_motion" in r.topics:
-            for m in r.messages(["/glamr/camera_motion"], start_offset_s):
-                if min_stamp_ns is not None and bagio.header_stamp_ns(m.data) < min_stamp_ns:
-                    continue
-                try:
-                    msg = r.deserialize(m)
-                    deltas[msgconv.stamp_ns_of(msg)] = msgconv.msg_to_camera_delta(msg)
-                except GlamrError:
-                    continue
+
+        def decoded(topic: str) -> list[Any]:
+            out = []
+            for m in r.messages([topic], start_offset_s) if topic in r.topics else ():
+                if min_stamp_ns is None or bagio.header_stamp_ns(m.data) >= min_stamp_ns:
+                    with contextlib.suppress(GlamrError):
+                        out.append(r.deserialize(m))
+            return out
+
+        return stage1_from_msgs(decoded("/glamr/observations"), decoded("/glamr/camera_motion"))
+
+
+def stage1_from_msgs(obs_msgs: Sequence[Any], camera_motion_msgs: Sequence[Any]) -> Stage1Record:
+    """:data:`Stage1Record` from PersonObservationArray and CameraMotion messages; messages
+    that do not convert are left out (see :func:`stage1_from_bag`)."""
+    from glamr_core import msgconv
+    from glamr_core.errors import GlamrError
+
+    obs = []
+    for msg in obs_msgs:
+        with contextlib.suppress(GlamrError):
+            obs.append(msgconv.msg_to_observations(msg))
+    deltas: dict[int, CameraDelta | None] = {}
+    for msg in camera_motion_msgs:
+        with contextlib.suppress(GlamrError):
+            deltas[msgconv.stamp_ns_of(msg)] = msgconv.msg_to_camera_delta(msg)
     return obs, deltas
 
 

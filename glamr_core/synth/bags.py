@@ -18,6 +18,7 @@ No images: the sequences test stages II-IV (and the metrics), not stage I.
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -135,7 +136,13 @@ def read_poses(
             cam_msgs.append(msg)
         else:
             humans.append(msg)
-    mats = msgconv.pose_stamped_to_matrices(cam_msgs)
+    return world_poses_from_msgs(humans, cam_msgs)
+
+
+def world_poses_from_msgs(humans: Sequence[Any], cam_msgs: Sequence[Any]) -> list[FrameWorldPoses]:
+    """HumanPoseArray messages with the PoseStamped messages of the same header stamps ->
+    FrameWorldPoses in the order of ``humans`` (all-NaN ``T_world_cam`` without a pose)."""
+    mats = msgconv.pose_stamped_to_matrices(list(cam_msgs))
     cams = {msgconv.stamp_ns_of(c): mats[i] for i, c in enumerate(cam_msgs)}
     out = []
     for h in humans:

@@ -35,6 +35,7 @@ import json
 import sys
 import threading
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -52,6 +53,7 @@ IMAGE_TOPICS = ("/camera/image_raw/compressed", "/camera/image_raw")
 OBS_TOPIC = "/glamr/observations"
 CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
 HUMANS_TOPIC = "/humans/global_poses"
+CAMERA_TOPIC = "/glamr/camera_pose"
 RESPAWN_UPSTREAM_GONE_S = 300.0
 """With --respawn: how long a stage waits for an upstream that is gone (being restarted) before
 it ends its stream; the default 20 s was shorter than a restart on a loaded machine (a torch
@@ -304,6 +306,7 @@ def run_graph(
     inputs: dict[int, float] = {}
     arrivals: list[float] = []
     player: Any = None
+    humans: Any = None
     signals.can_raise = True
     try:
         signals.launches.append(g)
@@ -312,6 +315,7 @@ def run_graph(
         signals.launches[-1] = g.launch
         # the committed frames' stamps only (a long run must not keep every message)
         humans = g.subscribe(HUMANS_TOPIC, HumanPoseArray, keep=bagio.header_stamp_ns, raw=True)
+        timings["tails"] = _keep_tails(g, info, int(getattr(args, "interrupt_summary_frames", 0)))
         g.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
         if getattr(args, "latency", False):
             from glamr_ros.tools.bag_player import _msg_class
@@ -351,7 +355,6 @@ def run_graph(
         progress.show(len(humans.messages), force=True)
         timings["processing_s"] = time.monotonic() - t_play
         arrivals = list(humans.arrival)
-        timings["committed_stamps"] = list(humans.messages)
         if inputs:
             stamps = list(humans.messages)
             timings["latency_s"] = [
@@ -364,6 +367,8 @@ def run_graph(
         if player is not None:
             player.stop("run finished")
         rc = g.stop()
+    if humans is not None:  # after the stop: what the graph committed while stopping counts
+        timings["committed_stamps"] = list(humans.messages)
     if echo is not None:
         for name in [p.name for p in g.launch.processes] if g.launch else []:
             for line in g.lines(name)[-3:]:
@@ -371,6 +376,62 @@ def run_graph(
     timings["graph_exit_status"] = rc
     timings["first_output_s"] = arrivals[0] - t_play if arrivals else None
     return timings
+
+
+TAIL_MARGIN = 400
+"""Stage I's messages kept beyond the summary window: they run ahead of the committed frames by
+the graph's lag and its queues (the player is paced 150 frames ahead of stage IV's output)."""
+
+
+def _keep_tails(g: Any, info: BagInfo, n: int) -> dict[str, deque[bytes]]:
+    """Subscribe (raw CDR) to what an interrupted run's summary needs and keep only the newest
+    messages: ``n`` committed frames and camera poses, ``n`` + TAIL_MARGIN of stage I's
+    observations and camera measurements. An interrupt is then summarised from memory, in the
+    same time after one minute or ten hours (no outputs bag to open and search)."""
+    from geometry_msgs.msg import PoseStamped
+    from glamr_msgs.msg import CameraMotion, HumanPoseArray, PersonObservationArray
+
+    from glamr_ros.graph.session import RELIABLE
+
+    tails: dict[str, deque[bytes]] = {}
+    if n <= 0:
+        return tails
+    for topic, cls, depth in ((HUMANS_TOPIC, HumanPoseArray, n), (CAMERA_TOPIC, PoseStamped, n),
+                              (OBS_TOPIC, PersonObservationArray, n + TAIL_MARGIN),
+                              (CAMERA_MOTION_TOPIC, CameraMotion, n + TAIL_MARGIN)):  # fmt: skip
+        dq: deque[bytes] = deque(maxlen=depth)
+        tails[topic] = dq
+
+        def keep(data: bytes, dq: deque[bytes] = dq) -> None:  # rclpy needs a signature
+            dq.append(data)
+
+        g.node.create_subscription(cls, topic, keep, RELIABLE, raw=True)
+    return tails
+
+
+def _from_tails(tails: dict[str, deque[bytes]]) -> tuple[list[FrameWorldPoses], Any]:
+    """The kept committed frames (with their camera poses) and stage I's record of them."""
+    from glamr_core.figures import stage1_from_msgs
+    from glamr_core.synth.bags import world_poses_from_msgs
+
+    store = bagio.typestore()
+    types = {HUMANS_TOPIC: "glamr_msgs/msg/HumanPoseArray",
+             CAMERA_TOPIC: "geometry_msgs/msg/PoseStamped",
+             OBS_TOPIC: "glamr_msgs/msg/PersonObservationArray",
+             CAMERA_MOTION_TOPIC: "glamr_msgs/msg/CameraMotion"}  # fmt: skip
+
+    def decoded(topic: str, since: int | None = None) -> list[Any]:
+        out = []
+        for data in list(tails.get(topic, ())):
+            if since is None or bagio.header_stamp_ns(data) >= since:
+                with contextlib.suppress(Exception):  # a message the stages rejected
+                    out.append(store.deserialize_cdr(bytes(data), types[topic]))
+        return out
+
+    frames = world_poses_from_msgs(decoded(HUMANS_TOPIC), decoded(CAMERA_TOPIC))
+    since = min((f.stamp_ns for f in frames), default=None)
+    return frames, stage1_from_msgs(decoded(OBS_TOPIC, since),
+                                    decoded(CAMERA_MOTION_TOPIC, since))
 
 
 def _warm_summary_imports() -> None:
@@ -484,7 +545,7 @@ def summarise(
     window: dict[str, Any] | None = None, committed_stamps: list[int] | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """The summary JSON (see the module docstring). ``frames``: every committed frame, or with
-    ``window`` (:func:`summary_window`) only the last ones; the counts then come from
+    ``window`` (``{"frames", "of", "why"}``) only the last ones; the counts then come from
     ``committed_stamps`` (every committed frame's stamp) and the window's total."""
     from glamr_core.report import camera_rotation_errors
 
@@ -588,34 +649,6 @@ def _prepare_out(out: Path) -> None:
         raise GraphError(f"cannot write the output folder {out}: {err.strerror or err}") from err
 
 
-WINDOW_STAGE1_MARGIN_S = 30.0
-"""With a summary window: stage I's messages are read from this many seconds (log time) before
-the window's first committed frame, since they were recorded up to the graph's lag earlier."""
-
-
-def summary_window(out_bag: Path | bagio.BagReader, n: int) -> dict[str, Any] | None:
-    """Where the last ``n`` committed frames of ``out_bag`` start: ``{"frames", "of",
-    "start_offset_s", "why"}`` (None when ``n`` is 0 or the bag cannot be read: then all
-    frames are summarised). Only the message log times are read, no message is decoded."""
-    if n <= 0:
-        return None
-    try:
-        with bagio.opened(out_bag) as r:
-            if HUMANS_TOPIC not in r.topics:
-                return None
-            log = [m.stamp_ns for m in r.messages([HUMANS_TOPIC])]
-            start_ns = r.start_ns
-    except BagError:
-        return None
-    if len(log) <= n:
-        return {"frames": len(log), "of": len(log), "start_offset_s": 0.0, "why": "all frames"}
-    return {"frames": n, "of": len(log),
-            "start_offset_s": max(0.0, (log[-n] - start_ns) / 1e9 - 1e-3),
-            "why": f"interrupted: the per-frame figures, top_down.png and the overlay video "
-                   f"cover the last {n} of {len(log)} committed frames "
-                   "(glamr run --interrupt-summary-frames 0: all)"}  # fmt: skip
-
-
 def recording_losses(out_bag: Path | bagio.BagReader, promised: dict[str, int]
                      ) -> dict[str, list[int]]:  # fmt: skip
     """``{topic: [recorded, published]}`` for every topic the stages announced at their end
@@ -659,7 +692,6 @@ def _run(args: argparse.Namespace, stack: contextlib.ExitStack) -> int:
     if problem and not (allow_backwards and "backwards" in problem):
         raise GraphError(f"{args.bag}: {problem}")
     _prepare_out(out)
-    window: dict[str, Any] | None = None
     committed_stamps: list[int] | None = None
     failure: GraphError | None = None
     outputs: Path | bagio.BagReader = out / "outputs"
@@ -690,15 +722,24 @@ def _run(args: argparse.Namespace, stack: contextlib.ExitStack) -> int:
             print("glamr run: the graph has stopped; summarising the committed frames (Ctrl-C "
                   "again to skip)", file=sys.stderr, flush=True)  # fmt: skip
         committed_stamps = timings.pop("committed_stamps", None)
+        tails = timings.pop("tails", {})
+        n_tail = args.interrupt_summary_frames
+        if (timings.get("interrupted") and committed_stamps and n_tail > 0
+                and len(committed_stamps) > n_tail and tails):  # fmt: skip
+            # a long run interrupted: summarised from the frames kept in memory, the outputs
+            # bag (finalised) not opened at all
+            frames, stage1 = _from_tails(tails)
+            window = {"frames": len(frames), "of": len(committed_stamps), "why": (
+                f"interrupted: the per-frame figures, top_down.png and the overlay video cover "
+                f"the last {len(frames)} of {len(committed_stamps)} committed frames "
+                "(glamr run --interrupt-summary-frames 0: all)")}  # fmt: skip
+            method = "causal graph" + (" (composed)" if args.composed else "")
+            return _report(args, info, out, cfg, frames, timings, method, signals, failure,
+                           window, committed_stamps, [stage1])
         with contextlib.suppress(BagError):  # else each read below raises the reason
             outputs = stack.enter_context(bagio.BagReader(out / "outputs"))
-        if timings.get("interrupted"):
-            window = summary_window(outputs, args.interrupt_summary_frames)
         try:
-            frames = read_result_bag(outputs,
-                                     start_offset_s=window["start_offset_s"] if window else 0.0)
-            if window is not None:
-                window["frames"] = len(frames)
+            frames = read_result_bag(outputs)
         except BagError as err:
             if failure is not None:
                 raise failure from err
@@ -711,16 +752,30 @@ def _run(args: argparse.Namespace, stack: contextlib.ExitStack) -> int:
             frames = []  # the graph ended without committing any frame: reported below
         method = "causal graph" + (" (composed)" if args.composed else "")
         timings["recording_losses"] = recording_losses(outputs, timings.get("stage_ends", {}))
-    skip = 0.0
-    if window is not None and window["frames"] < window["of"]:
+    return _report(args, info, out, cfg, frames, timings, method,
+                   signals if not args.batch else None, failure, None, None,
+                   [outputs, info.path])  # fmt: skip
+
+
+def _report(
+    args: argparse.Namespace, info: BagInfo, out: Path, cfg: config.GlamrConfig,
+    frames: list[FrameWorldPoses], timings: dict[str, Any], method: str,
+    signals: _Signals | None, failure: GraphError | None, window: dict[str, Any] | None,
+    committed_stamps: list[int] | None, stage1: list[Any],
+) -> int:  # fmt: skip
+    """Write summary.json, top_down.png and the overlay, print the figures; the exit status.
+    ``stage1``: where stage I's record comes from (bags to search, or the record itself)."""
+    from glamr_core.figures import figures_from_bags, figures_line, world_figures
+
+    if window is not None:
         summary = summarise(info, frames, timings, method, window, committed_stamps)
-        # stage I's messages of the window's frames were recorded up to a lag earlier
-        skip = max(0.0, window["start_offset_s"] - WINDOW_STAGE1_MARGIN_S)
     else:
         summary = summarise(info, frames, timings, method)
-    from glamr_core.figures import figures_from_bags, figures_line
-
-    summary["world"] = figures_from_bags(frames, [outputs, info.path], skip)
+    if stage1 and isinstance(stage1[0], tuple):  # the record itself
+        obs, deltas = stage1[0]
+        summary["world"] = world_figures(frames, obs, deltas or None)
+    else:
+        summary["world"] = figures_from_bags(frames, stage1)
     summary["configuration"] = config.describe_text(cfg)
     write_reports(info, out, frames, summary, not args.no_video)
     print(f"glamr run: {summary['frames_in']} frames in, {summary['frames_out']} committed out, "
@@ -735,7 +790,7 @@ def _run(args: argparse.Namespace, stack: contextlib.ExitStack) -> int:
     if timings.get("interrupted"):
         print("glamr run: interrupted; the outputs above are the frames committed until then",
               file=sys.stderr)  # fmt: skip
-        return signals.exit_status
+        return signals.exit_status if signals is not None else 130
     if failure is not None:
         print(f"glamr run: the run failed ({timings['error']}); the outputs above are the frames "
               f"committed until then; summary in {out / 'summary.json'}", file=sys.stderr)

@@ -487,9 +487,10 @@ def test_a_looped_bag_runs_on_as_one_stream_and_ctrl_c_stops_it(tmp_path: Path) 
     assert s["duplicate_frames"] == 0
     # the counts cover every committed frame, the per-frame figures the last 10 (a long run
     # interrupted must not spend minutes summarising)
-    assert s["frames_out"] == _readable(out / "outputs")["/humans/global_poses"]
+    # (from glamr run's own count; the recorder stopped within a frame or two of it)
+    assert abs(s["frames_out"] - _readable(out / "outputs")["/humans/global_poses"]) <= 2
     w = s["figures_over"]
-    assert w["of"] == s["frames_out"] and 10 <= w["frames"] <= 12, w
+    assert w["of"] == s["frames_out"] and w["frames"] == 10, w
     assert max(p["frames"] for p in s["people"].values()) <= w["frames"], s["people"]
     assert s["world"]["reprojection_px"]["median"] is not None, s["world"]
 
