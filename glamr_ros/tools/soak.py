@@ -415,8 +415,8 @@ def _body(res: dict[str, Any], args: argparse.Namespace, missed: list[str]) -> s
         f"| Ctrl-C (SIGINT to the run's process group) until every process is gone | "
         f"{'not all gone' if stop is None else f'{stop:.2f} s'} (glamr run itself "
         f"{res['run_stop_s']:.2f} s, exit status {res['exit_status']}; every node gone after "
-        f"{_s(res.get('nodes_stop_s'))}; glamr run then reads the outputs bag and writes "
-        f"summary.json) | <= {args.max_stop:g} s |",
+        f"{_s(res.get('nodes_stop_s'))}; glamr run then writes summary.json, top_down.png and "
+        f"the overlay) | <= {args.max_stop:g} s |",
         "| each node gone after the SIGINT | " + ", ".join(
             f"{n} {t:.1f} s" if t >= 0 else f"{n} -"
             for n, t in sorted(res.get("node_stop_s", {}).items(), key=lambda x: x[1])) + " | |",
