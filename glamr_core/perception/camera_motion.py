@@ -51,8 +51,12 @@ class CameraMotionConfig:
 
     max_corners: int = 250
     """At most this many corners per image."""
-    quality_level: float = 0.005
-    """Shi-Tomasi quality relative to the strongest corner."""
+    quality_level: float = 0.001
+    """Shi-Tomasi quality relative to the strongest corner. (0.005 until the fast-pan bag of
+    docs/stage1.md: one strong corner in view set a bar that dropped the weak pavement corners
+    of a crowded, zoomed view, and frames 137-141 of that bag had no estimate: 10 tracked
+    points, then 2, 1, 0; at 0.001 every frame has one, per-frame error max 0.12 -> 0.05 deg.
+    ``max_corners`` caps the count, so a textured view (the demo bag) is unchanged.)"""
     min_distance: int = 7
     """Minimum distance between corners (px)."""
     block_size: int = 7

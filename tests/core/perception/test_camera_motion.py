@@ -262,3 +262,40 @@ def test_a_view_with_few_corners_is_still_measured() -> None:
     assert 12 <= tracked < 25, tracked
     assert d is not None and angle_deg(d.rotation, R1) < 0.02
     assert out[25][0] is None
+
+
+
+def dim_view(R: np.ndarray, gain: float) -> np.ndarray:
+    """The texture at ``gain`` times its contrast (bare pavement), with one small high-contrast
+    3 x 3 checkerboard of 6 px squares fixed in the scene near the view's centre."""
+    out = 128.0 + gain * (view(R).astype(np.float64) - 128.0)
+    board = np.kron((np.indices((3, 3)).sum(0) % 2) * 255.0, np.ones((6, 6)))
+    src = np.full((2 * H, 2 * W), -1.0)
+    src[H - 9 : H + 9, W - 9 : W + 9] = board
+    Hm = K.matrix() @ R.T @ np.linalg.inv(K_SRC)
+    m = cv2.warpPerspective(src, Hm, (W, H), flags=cv2.INTER_NEAREST, borderValue=-1.0)
+    return np.clip(np.round(np.where(m >= 0, m, out)), 0, 255).astype(np.uint8)
+
+
+GAIN = 0.3
+"""Contrast of dim_view's texture: the 0.005 bar drops it up to 0.3-0.45, 0.001 keeps it down to
+0.2."""
+
+
+def test_weak_background_corners_are_kept_beside_one_strong_corner() -> None:
+    """A low-contrast view (pavement) with one high-contrast checkerboard in it: Shi-Tomasi's
+    quality bar is relative to the strongest corner, so at the former quality_level 0.005 only
+    the board's few corners pass and the rotation is not measured (the fast-pan bag's frames
+    137-141, docs/stage1.md); the default 0.001 keeps the weak corners and measures it."""
+    R1 = rot([0.0, np.radians(0.8), 0.0])
+    res = {}
+    for q in (0.005, 0.001):
+        est = CameraMotionEstimator(CameraMotionConfig(quality_level=q))
+        est.step(dim_view(np.eye(3), GAIN), 0, K)
+        res[q] = est.step(dim_view(R1, GAIN), 1, K), est.last_tracked
+    assert CameraMotionConfig().quality_level == 0.001
+    assert res[0.005][0] is None, res[0.005]
+    d, tracked = res[0.001]
+    assert d is not None and tracked >= 50, tracked
+    assert angle_deg(d.rotation, R1) < 0.01
+
