@@ -131,20 +131,25 @@ def run(args: argparse.Namespace) -> int:
         cpu.append(time.process_time() - c0)
         frames.append(f)
     load1 = os.getloadavg()[0]
-    # estimator accuracy: per frame and chained
+    # estimator accuracy: per measurement (against the true rotation since the image it is
+    # relative to: the previous one, or across a bridged gap the last measured one) and chained
+    # (a gap filled with the true rotation)
+    index = {s: i for i, s in enumerate(stamps)}
     ok = [t for t in range(1, len(frames)) if frames[t].camera_delta is not None]
+    ref = {t: index[frames[t].camera_delta.prev_stamp_ns] for t in ok}  # type: ignore[union-attr]
     per = np.array([
-        _angle_deg(gt[t - 1].T @ gt[t], frames[t].camera_delta.rotation)  # type: ignore[union-attr]
+        _angle_deg(gt[ref[t]].T @ gt[t], frames[t].camera_delta.rotation)  # type: ignore[union-attr]
         for t in ok
     ])  # fmt: skip
     acc = [np.eye(3)]
     for t in range(1, len(frames)):
         cd = frames[t].camera_delta
-        acc.append(acc[-1] @ (cd.rotation if cd is not None else gt[t - 1].T @ gt[t]))
+        acc.append(acc[ref[t]] @ cd.rotation if cd is not None else acc[-1] @ gt[t - 1].T @ gt[t])
     drift = _angle_deg(np.einsum("ji,tjk->tik", gt[0], gt), np.stack(acc))
     inliers = [frames[t].camera_delta.inliers for t in ok]  # type: ignore[union-attr]
     estimator = {
         "frames": len(frames), "estimates": len(ok),
+        "missing": est.missing, "bridged": est.bridged,
         "per_frame_error_median_deg": float(np.median(per)),
         "per_frame_error_max_deg": float(per.max()),
         "chained_drift_end_deg": float(drift[-1]), "chained_drift_max_deg": float(drift.max()),
@@ -158,8 +163,14 @@ def run(args: argparse.Namespace) -> int:
     for f in no_vo:
         f.camera_delta = None
 
-    def chain(weights: EnergyWeights, dof: Literal["free", "rotation_only"] = "free") -> Any:
-        cfg = replace(base, optimizer=replace(base.optimizer, weights=weights, camera_dof=dof))
+    def chain(weights: EnergyWeights, dof: Literal["auto", "free", "rotation_only"] | None = None,
+              commit_measured: bool | None = None) -> Any:  # fmt: skip
+        causal = base.optimizer.causal
+        if commit_measured is not None:
+            causal = replace(causal, commit_measured_rotation=commit_measured)
+        o = replace(base.optimizer, weights=weights, causal=causal,
+                    camera_dof=dof or base.optimizer.camera_dof)  # fmt: skip
+        cfg = replace(base, optimizer=o)
         return lambda fr: StreamingChain(cfg).run(copy.deepcopy(fr))
 
     def batch(weights: EnergyWeights) -> Any:
@@ -170,11 +181,17 @@ def run(args: argparse.Namespace) -> int:
     variants: list[tuple[str, list[Any], Any]] = [
         ("causal, paper energy (no E_vo)", no_vo, chain(w)),
         ("causal + E_vo (default)", frames, chain(w)),
+        ("causal + E_vo, commit_measured_rotation off (before session 12)", frames,
+         chain(w, commit_measured=False)),
+        ("causal + E_vo, camera_dof free", frames, chain(w, "free")),
         ("causal + E_vo, rotation_only", frames, chain(w, "rotation_only")),
-        ("causal + E_vo, lambda_vo 1e9", frames,
-         chain(replace(w, lambda_vo=1e9, vo_hold_weight=1e9))),
-        ("causal + E_vo, lambda_vo 1e11", frames,
-         chain(replace(w, lambda_vo=1e11, vo_hold_weight=1e11))),
+    ] + [
+        (f"causal + E_vo, lambda_vo = vo_hold_weight = {lam:.0e}", frames,
+         chain(replace(w, lambda_vo=lam, vo_hold_weight=lam)))
+        for lam in (1e9, 1e10, 1e11) if lam != w.lambda_vo or lam != w.vo_hold_weight
+    ] + [
+        ("causal + E_vo, lambda_vo = vo_hold_weight = 1e11, commit_measured_rotation off", frames,
+         chain(replace(w, lambda_vo=1e11, vo_hold_weight=1e11), commit_measured=False)),
         ("causal + E_vo, no hold of committed cameras", frames,
          chain(replace(w, vo_hold_weight=0.0))),
     ]  # fmt: skip
@@ -200,12 +217,13 @@ def run(args: argparse.Namespace) -> int:
         f"{e['load_average'][1]:.1f} during stage I on the shared 2-core machine.", "",
         "Estimator (glamr_core.perception.camera_motion) against /gt/camera_pose:", "",
         "| frames | estimates | per-frame error median / max (deg) | chained drift end / max (deg) "
-        "| inliers (median) | ms per frame wall median / p95 | ms CPU median |",
-        "|---|---|---|---|---|---|---|",
+        "| inliers (median) | ms per frame wall median / p95 | ms CPU median | missing | bridged |",
+        "|---|---|---|---|---|---|---|---|---|",
         f"| {e['frames']} | {e['estimates']} | {e['per_frame_error_median_deg']:.4f} / "
         f"{e['per_frame_error_max_deg']:.4f} | {e['chained_drift_end_deg']:.3f} / "
         f"{e['chained_drift_max_deg']:.3f} | {e['inliers_median']:.0f} | "
-        f"{e['ms_wall_median']:.1f} / {e['ms_wall_p95']:.1f} | {e['ms_cpu_median']:.1f} |", "",
+        f"{e['ms_wall_median']:.1f} / {e['ms_wall_p95']:.1f} | {e['ms_cpu_median']:.1f} | "
+        f"{e['missing']} | {e['bridged']} |", "",
         "Stages II-IV (default stage II / III methods, as the graph runs them): camera rotation "
         "relative to the first frame against the ground truth, and the camera centre's travel "
         "(the true camera does not move):", "",

@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from glamr_core.geometry import project_to_so3
+from glamr_core.geometry import matrix_to_rot6d, project_to_so3
 from glamr_core.optimizer.config import CausalConfig, EnergyWeights
 from glamr_core.optimizer.evidence import (
     CameraEvidence,
@@ -376,10 +376,36 @@ class CausalOptimizer:
         p = np.stack([q.committed_p if q.committed_p is not None else q.p for q in qs])
         return central_velocity(p, [frames[j].stamp_ns for j in range(lo, hi + 1)], k - lo, n)
 
+    def _measured_rotation(self, k: int, prev_solved_R: FloatArray | None) -> FloatArray | None:
+        """The committed rotation of ``self.frames[k]`` by its measured rotation
+        (CausalConfig.commit_measured_rotation), or None to keep the solve's: no measurement,
+        the previous frame not committed, an absolute pose, or the solve kept the relative
+        rotation more than ``vo_sigma`` (6D) off the measurement (the robust kernel's call).
+        ``prev_solved_R``: the previous frame's solved rotation, where this commit replaced it."""
+        f = self.frames[k]
+        D = relative_rotation(f.evidence)
+        off_switch = not self.config.commit_measured_rotation or self.weights.lambda_vo <= 0
+        if off_switch or D is None or k == 0 or absolute_pose(f.evidence) is not None:
+            return None
+        prev = self.frames[k - 1]
+        if prev.committed_T is None or prev.index != f.index - 1:
+            return None
+        R_prev = prev.cam_R if prev_solved_R is None else prev_solved_R
+        off = matrix_to_rot6d(R_prev.T @ f.cam_R) - matrix_to_rot6d(D)
+        sigma = self.weights.vo_sigma
+        if sigma is not None and float(np.abs(off).max()) > sigma:
+            return None
+        return project_to_so3(prev.committed_T[:3, :3] @ D)
+
     def _commit(self, upto: int) -> list[CommittedFrame]:
         out = []
+        solved: FloatArray | None = None  # the previous frame's solved rotation, if replaced
         for k, f in enumerate(self.frames):
             if self.last_committed < f.index <= upto:
+                R_m = self._measured_rotation(k, solved)
+                solved = None
+                if R_m is not None:
+                    solved, f.cam_R = f.cam_R, R_m
                 f.committed_T = pose(f.cam_R, f.cam_t)
                 for q in f.people.values():
                     q.committed_R, q.committed_p = q.R.copy(), q.p.copy()

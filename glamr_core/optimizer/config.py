@@ -241,6 +241,17 @@ class CausalConfig:
     E_reg): the window commits frames of a gap before the gap's end is observed, so a cheap
     path there only lets the last ``lag`` frames of the gap kink when the person reappears
     (docs/optimizer.md, "Why the defaults")."""
+    commit_measured_rotation: bool = True
+    """A committed frame whose camera rotation was measured (E_vo's RelativeRotation, relative
+    to the frame before, itself committed) is committed with exactly that rotation after the
+    previous committed camera, where the solve kept it within ``vo_sigma`` (6D) of the
+    measurement (a measurement the robust kernel rejected keeps the solved rotation). Without
+    it, the people's pull leaves each new frame a small bias off the measurement (E_vo is
+    soft), the hold of committed cameras (vo_hold_weight) integrates it, and the committed
+    rotation drifts: 0.65 deg median on the demo bag (0.003 deg per frame, the measurement
+    itself is good to 0.0025). The people and the camera centre stay the solve's; the rotation
+    changes by the bias since the last commit (hundredths of a degree). Frames with an absolute
+    pose (TF) keep the solve's camera."""
     solver: SolverConfig = field(default_factory=lambda: SolverConfig(max_iters=10, rel_tol=1e-4))
     """Solver for each window: warm-started LM, stopping at a relative decrease of 1e-4 (a
     looser stop costs accuracy: docs/optimizer.md, "Why the defaults")."""

@@ -428,6 +428,17 @@ optimizer:
       # path there only lets the last ``lag`` frames of the gap kink when the person reappears
       # (docs/optimizer.md, "Why the defaults").
       reg_hidden_factor: 1.0
+      # A committed frame whose camera rotation was measured (E_vo's RelativeRotation, relative to
+      # the frame before, itself committed) is committed with exactly that rotation after the
+      # previous committed camera, where the solve kept it within ``vo_sigma`` (6D) of the
+      # measurement (a measurement the robust kernel rejected keeps the solved rotation). Without
+      # it, the people's pull leaves each new frame a small bias off the measurement (E_vo is
+      # soft), the hold of committed cameras (vo_hold_weight) integrates it, and the committed
+      # rotation drifts: 0.65 deg median on the demo bag (0.003 deg per frame, the measurement
+      # itself is good to 0.0025). The people and the camera centre stay the solve's; the rotation
+      # changes by the bias since the last commit (hundredths of a degree). Frames with an
+      # absolute pose (TF) keep the solve's camera.
+      commit_measured_rotation: true
       solver:
         # "lm" = Levenberg-Marquardt / IRLS on the banded normal equations (default); "adam" = the
         # paper's first-order Adam (for comparison).

@@ -159,3 +159,53 @@ def test_causal_smoother_follows_measured_rotations_over_noisy_people() -> None:
     with_vo = _causal_rotation_error(seq, gt, use_vo=True)
     assert with_vo < 0.1, (with_vo, without)
     assert without > 5 * with_vo, (with_vo, without)
+
+
+
+def _committed_rotation_error(seq: SequenceInput, gt: GroundTruth, causal: CausalConfig,
+                              noise_deg: float = 0.0, weights: EnergyWeights | None = None
+                              ) -> float:  # fmt: skip
+    """Median rotation error (deg, relative to frame 0) of the committed cameras of the causal
+    smoother (``causal``) given the true rotations as measurements, each turned by a random
+    ``noise_deg`` (about a random axis)."""
+    opt = CausalOptimizer(seq.intrinsics, causal, weights or EnergyWeights())
+    R_gt = gt.T_world_cam[:, :3, :3]
+    rng = np.random.default_rng(3)
+    out = []
+    for t in range(seq.num_frames):
+        ev: tuple[RelativeRotation, ...] = ()
+        if t > 0:
+            axis = rng.normal(size=3)
+            noise = axis_angle_to_matrix(axis / np.linalg.norm(axis) * np.radians(noise_deg))
+            ev = (RelativeRotation(R_gt[t - 1].T @ R_gt[t] @ noise),)
+        out += opt.step(t, t, frame_inputs(seq, t), ev)
+    out += opt.finish()
+    R = np.stack([f.T_world_cam[:3, :3] for f in out])
+    err = camera_rotation_errors(list(pose(R, np.zeros((len(R), 3)))), list(R_gt))
+    return float(np.median(err))
+
+
+def test_committed_cameras_take_the_measured_rotation_not_the_peoples_pull() -> None:
+    """The noisy people pull every new frame's camera off the measured rotation (E_vo is soft)
+    and the hold of committed cameras integrates that bias: 0.65 deg median on the demo bag
+    before (docs/results/rotation_fastpan.md). Committed with the measured rotation after the
+    previous committed camera (CausalConfig.commit_measured_rotation, the default), the chain
+    is the measurements' own: exact measurements give an exact camera; with 0.003 deg of noise
+    per frame (the demo's) it drifts as the noise does, not as the people pull."""
+    torch.set_num_threads(1)
+    seq, gt = make_scene(T=90, n_people=2, kp_noise=3.0, rot_noise=0.3, depth_noise=0.2,
+                         ego_noise=0.01, seed=1)  # fmt: skip
+    assert CausalConfig().commit_measured_rotation
+    off = CausalConfig(commit_measured_rotation=False)
+    before = _committed_rotation_error(seq, gt, off)
+    assert before > 0.005, before  # the people's pull, integrated (0.013 deg)
+    assert _committed_rotation_error(seq, gt, CausalConfig()) < 1e-4  # arccos round-off
+    noisy = _committed_rotation_error(seq, gt, CausalConfig(), noise_deg=0.003)
+    assert noisy < 0.003 * np.sqrt(90), noisy
+    # where the solve keeps the relative rotation more than vo_sigma off the measurement (the
+    # robust kernel rejecting it) the solve's rotation is committed: with a vo_sigma every
+    # solve exceeds, the committed stream is the one without the option
+    tight = EnergyWeights(vo_sigma=1e-12)
+    a = _committed_rotation_error(seq, gt, CausalConfig(), weights=tight)
+    b = _committed_rotation_error(seq, gt, off, weights=tight)
+    assert a == b and a > 1e-4, (a, b)
