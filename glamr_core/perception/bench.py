@@ -43,7 +43,7 @@ import numpy as np
 
 from glamr_core.errors import InputDataError
 from glamr_core.paths import data_file, repo_root
-from glamr_core.perception.cli import add_landmark_model_argument
+from glamr_core.perception.cli import add_landmark_model_argument, stage1_config
 from glamr_core.perception.gt_tool import match_boxes, score
 from glamr_core.perception.landmarks import LANDMARK_MODELS, PoseRoi
 from glamr_core.perception.models import (
@@ -71,17 +71,27 @@ CEILING_PATHS = ("hog_check", "detector_crop", "box_roi", "any_of_those", "roi_g
 
 def summarise(run: dict[str, Any], gt: dict[str, Any] | None) -> dict[str, Any]:
     det = score(run, gt, 80.0) if gt is not None else None
-    per_person_cpu, per_person_wall, reproj = [], [], []
+    det_held = score(run, gt, 80.0, count_held=True) if gt is not None else None
+    per_person_cpu, per_person_wall, per_visible_cpu, reproj = [], [], [], []
     for r in run["records"]:
-        n = sum(1 for p in r["people"] if p["visible"])
+        # the people Stage I tracks in the frame: found, or held by the landmark schedule
+        # (reported without fresh keypoints; older runs have no "held")
+        n = sum(1 for p in r["people"] if p["visible"] or p.get("held", False))
+        nv = sum(1 for p in r["people"] if p["visible"])
         if n:
             per_person_cpu.append(r["cpu_ms"] / n)
             per_person_wall.append(r["ms"] / n)
+        if nv:
+            per_visible_cpu.append(r["cpu_ms"] / nv)
         reproj += [p["reprojection_px"] for p in r["people"] if p["visible"]]
     cpu = np.array(per_person_cpu)
     wall = np.array(per_person_wall)
+    vis_cpu = np.array(per_visible_cpu)
     total_cpu = sum(r["cpu_ms"] for r in run["records"])
-    person_frames = sum(1 for r in run["records"] for p in r["people"] if p["visible"])
+    person_frames = sum(
+        1 for r in run["records"] for p in r["people"] if p["visible"] or p.get("held", False)
+    )
+    visible_frames = sum(1 for r in run["records"] for p in r["people"] if p["visible"])
     rp = np.array(reproj)
     phases: dict[str, float] = {}
     for r in run["records"]:
@@ -90,10 +100,21 @@ def summarise(run: dict[str, Any], gt: dict[str, Any] | None) -> dict[str, Any]:
     return {
         "detection": None if det is None else {k: v for k, v in det.items() if k != "switches"},
         "switches": None if det is None else det["switches"],
+        # the same scoring with the boxes of held tracks (the filter's prediction on frames
+        # the landmark schedule skipped) counted as reported boxes
+        "detection_with_held": (
+            None if det_held is None else {k: v for k, v in det_held.items() if k != "switches"}
+        ),
         "cost_ms_per_person_frame": {
+            # per person tracked (visible or held) in the frame; before the landmark schedule
+            # every tracked person was visible, so this is the figure of earlier rounds
             "cpu_median": float(np.median(cpu)),
             "cpu_p95": float(np.percentile(cpu, 95)),
             "cpu_amortised": total_cpu / max(person_frames, 1),
+            # per person visible (found with fresh keypoints) in the frame
+            "cpu_median_per_visible": float(np.median(vis_cpu)) if len(vis_cpu) else 0.0,
+            "cpu_p95_per_visible": float(np.percentile(vis_cpu, 95)) if len(vis_cpu) else 0.0,
+            "visible_person_frames": visible_frames,
             "wall_median": float(np.median(wall)),
             "wall_p95": float(np.percentile(wall, 95)),
             "frames_with_people": len(cpu),
@@ -170,7 +191,13 @@ def spread(runs: list[tuple[str, dict[str, Any]]], gt: dict[str, Any]) -> dict[s
                 "run": name,
                 "dither_seed": run.get("dither_seed"),
                 **{k: d[k] for k in SPREAD_KEYS},
+                "recall_tall_with_held": s["detection_with_held"]["recall_tall"],
+                "precision_with_held": s["detection_with_held"]["precision"],
                 "tall_found": round(d["recall_tall"] * d["tall_boxes"]),
+                "tall_found_with_held": round(
+                    s["detection_with_held"]["recall_tall"] * d["tall_boxes"]
+                ),
+                "held_share": 1.0 - c["visible_person_frames"] / max(c["person_frames"], 1),
                 "tall_boxes": d["tall_boxes"],
                 "cpu_median": c["cpu_median"],
                 "cpu_p95": c["cpu_p95"],
@@ -178,7 +205,8 @@ def spread(runs: list[tuple[str, dict[str, Any]]], gt: dict[str, Any]) -> dict[s
                 "versions": run.get("versions", {}),
             }
         )
-    keys = (*SPREAD_KEYS, "cpu_median", "cpu_p95")
+    keys = (*SPREAD_KEYS, "recall_tall_with_held", "precision_with_held", "cpu_median",
+            "cpu_p95")  # fmt: skip
     stats = {
         k: {f: float(g([r[k] for r in rows])) for f, g in (("min", np.min), ("median", np.median),
                                                               ("max", np.max))}
@@ -188,24 +216,32 @@ def spread(runs: list[tuple[str, dict[str, Any]]], gt: dict[str, Any]) -> dict[s
 
 
 def spread_table(sp: dict[str, Any]) -> str:
-    head = ("| run | dither seed | recall >= 80 px | precision | id switches (within window) "
+    head = ("| run | dither seed | recall >= 80 px | precision | recall, held boxes counted "
+            "| precision, held boxes counted | id switches (within window) | held share "
             "| CPU ms / person-frame, median / p95 | load |")  # fmt: skip
-    lines = [head, "|---|---|---|---|---|---|---|"]
+    lines = [head, "|---|---|---|---|---|---|---|---|---|---|"]
     for r in sp["runs"]:
         seed = "none" if r["dither_seed"] is None else str(r["dither_seed"])
         lines.append(
             f"| {r['run']} | {seed} | {r['recall_tall']:.3f} ({r['tall_found']}/"
-            f"{r['tall_boxes']}) | {r['precision']:.3f} | {r['id_switches']} "
-            f"({r['id_switches_within_reid_window']}) | {r['cpu_median']:.1f} / "
-            f"{r['cpu_p95']:.1f} | {r['load_average_at_end']:.2f} |"
+            f"{r['tall_boxes']}) | {r['precision']:.3f} | {r['recall_tall_with_held']:.3f} "
+            f"({r['tall_found_with_held']}/{r['tall_boxes']}) | "
+            f"{r['precision_with_held']:.3f} | {r['id_switches']} "
+            f"({r['id_switches_within_reid_window']}) | {r['held_share']:.2f} | "
+            f"{r['cpu_median']:.1f} / {r['cpu_p95']:.1f} | {r['load_average_at_end']:.2f} |"
         )
     st = sp["spread"]
     for f in ("min", "median", "max"):
         lines.append(
             f"| **{f}** | | {st['recall_tall'][f]:.3f} | {st['precision'][f]:.3f} | "
-            f"{st['id_switches'][f]:.0f} ({st['id_switches_within_reid_window'][f]:.0f}) | "
+            f"{st['recall_tall_with_held'][f]:.3f} | {st['precision_with_held'][f]:.3f} | "
+            f"{st['id_switches'][f]:.0f} ({st['id_switches_within_reid_window'][f]:.0f}) | | "
             f"{st['cpu_median'][f]:.1f} / {st['cpu_p95'][f]:.1f} | |"
         )
+    lines += ["", "Person-frames: the people Stage I tracks in a frame, found (visible) or held "
+              "by the landmark schedule (reported without fresh keypoints; held share = their "
+              "fraction). Held boxes counted: the held tracks' predicted boxes scored as "
+              "reported boxes."]  # fmt: skip
     sets = sorted({_versions_text(r["versions"]) for r in sp["runs"]})
     lines += ["", *(f"Software: {v}" for v in sets)]
     return "\n".join(lines)
@@ -216,10 +252,21 @@ def table(s: dict[str, Any]) -> str:
     rows: list[tuple[str, str]] = []
     if d is not None:
         rows += _detection_rows(d)
+    dh = s.get("detection_with_held")
+    if dh is not None:
+        rows += [
+            ("recall >= 80 px / precision, held boxes counted",
+             f"{dh['recall_tall']:.3f} / {dh['precision']:.3f}"),
+        ]  # fmt: skip
     rows += [
         ("CPU ms per person per frame, median / p95",
          f"{c['cpu_median']:.1f} / {c['cpu_p95']:.1f}"),
         ("CPU ms per person-frame, amortised", f"{c['cpu_amortised']:.1f}"),
+        ("person-frames (visible + held) / visible",
+         f"{c['person_frames']} / {c.get('visible_person_frames', c['person_frames'])}"),
+        ("CPU ms per visible person per frame, median / p95",
+         f"{c.get('cpu_median_per_visible', c['cpu_median']):.1f} / "
+         f"{c.get('cpu_p95_per_visible', c['cpu_p95']):.1f}"),
     ]  # fmt: skip
     if c.get("phases"):
         rows.append(
@@ -309,7 +356,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_landmark_model_argument(parser)
     args = parser.parse_args(argv)
-    config = Stage1Config(landmark_model=args.landmark_model)
+    config = stage1_config(args)
     cmd = "python -m glamr_core.perception.bench " + " ".join(
         sys.argv[1:] if argv is None else argv
     )

@@ -41,6 +41,21 @@ def add_landmark_model_argument(parser: argparse.ArgumentParser) -> None:
         default=Stage1Config.landmark_model,
         help="Stage1Config.landmark_model (default %(default)s)",
     )
+    parser.add_argument(
+        "--landmark-max-period",
+        type=int,
+        default=Stage1Config.landmark_max_period,
+        metavar="N",
+        help="Stage1Config.landmark_max_period: a stable track's landmark run at least every N "
+        "frames (1: every frame; default %(default)s)",
+    )
+
+
+def stage1_config(args: argparse.Namespace) -> Stage1Config:
+    """The Stage1Config of ``--landmark-model`` and ``--landmark-max-period``."""
+    return Stage1Config(
+        landmark_model=args.landmark_model, landmark_max_period=args.landmark_max_period
+    )
 
 
 def landmark_crops(video: Path, every: int = 40, stop: int | None = None) -> list[np.ndarray]:
@@ -74,7 +89,7 @@ def landmark_crops(video: Path, every: int = 40, stop: int | None = None) -> lis
 
 
 def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
-    config = Stage1Config(landmark_model=args.landmark_model)
+    config = stage1_config(args)
     is_bag = args.video.is_dir() or args.video.suffix == ".mcap"
     if is_bag and args.dither_seed is not None:
         parser.error("--dither-seed applies to video files, not bags")
@@ -84,6 +99,7 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         else run_video(args.video, args.fps, args.stop, config, args.dither_seed)
     )
     rec["landmark_model"] = args.landmark_model
+    rec["landmark_max_period"] = args.landmark_max_period
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(rec))
     ms = np.array([r["ms"] for r in rec["records"]])

@@ -204,6 +204,26 @@ class Stage1Config:
             way keeps its turn. The price is a model, not a clock, so a run stays
             reproducible: the same input gives the same visits on any machine.
         work_costs: nominal CPU cost of each kind of work, for that gate.
+        landmark_max_period: the landmark model runs on a stable track's carried-over ROI at
+            least every this many frames (1: every frame, as before this setting). A track's
+            period starts at 1, grows by one after each run that finds it stable (pose flag
+            at least ``landmark_stable_score``, ``landmark_stable_hits`` observed frames in a
+            row, the filter's innovation at most ``landmark_max_innovation``, a box narrower
+            than ``split_aspect``) up to this, and drops back to 1 after any run that does
+            not. Each skipped frame also needs the track's predicted box, widened by
+            ``landmark_clearance``, inside the image and clear of every other track's. On a
+            skipped frame the person is reported ``visible=False`` with the filter's box and
+            zero-confidence keypoints (no fresh evidence: stage II fills the frame), and the
+            tracker holds the track (``Track.held``) instead of losing it.
+        landmark_stable_score: pose flag a run must give for the track's period to grow.
+        landmark_stable_hits: observed frames in a row (``Track.hits``; a new or recovered
+            track starts at 1, skipped frames do not count) before a track may be skipped.
+        landmark_max_innovation: the distance between the last observed box centre and the
+            filter's prediction (box heights, ``Track.innovation``) above which the motion is
+            unusual and the period drops to 1.
+        landmark_clearance: a track is skipped only if its predicted box, widened by this x
+            its height on every side, lies inside the image and overlaps no other track's
+            predicted box (people near each other or the border run every frame).
         detector: which person detector proposes new people on the strips, by its name in
             ``seams.DETECTORS`` ("hog", the default: OpenCV's HOG people detector with
             ``hog``); a :class:`~glamr_core.perception.seams.PersonDetector`.
@@ -244,6 +264,11 @@ class Stage1Config:
     edge_tile_side: float = 0.4
     edge_tile_budget_ms: float = 45.0
     work_costs: WorkCosts = field(default_factory=WorkCosts)
+    landmark_max_period: int = 3
+    landmark_stable_score: float = 0.9
+    landmark_stable_hits: int = 3
+    landmark_max_innovation: float = 0.1
+    landmark_clearance: float = 0.25
     detector: str = "hog"
     keypoint_model: str = "blazepose"
     model_dir: Path | None = None
@@ -268,6 +293,18 @@ class Stage1Config:
                 "Stage1Config.edge_tiles_every and edge_tile_budget_ms must be >= 0 and "
                 "edge_tile_side in [0.05, 1], got "
                 f"{self.edge_tiles_every}, {self.edge_tile_budget_ms}, {self.edge_tile_side}"
+            )
+        if (
+            self.landmark_max_period < 1
+            or self.landmark_stable_hits < 1
+            or not self.landmark_max_innovation >= 0.0
+            or not self.landmark_clearance >= 0.0
+        ):
+            raise ConfigError(
+                "Stage1Config.landmark_max_period and landmark_stable_hits must be >= 1, "
+                "landmark_max_innovation and landmark_clearance >= 0, got "
+                f"{self.landmark_max_period}, {self.landmark_stable_hits}, "
+                f"{self.landmark_max_innovation}, {self.landmark_clearance}"
             )
         if self.coarse_every < 1 or self.border_visits < 1 or self.search_every < 1:
             raise ConfigError(

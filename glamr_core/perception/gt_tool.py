@@ -127,8 +127,11 @@ def score(
     min_height: float,
     iou: float = 0.5,
     reid_window_s: float = 5.0,
+    count_held: bool = False,
 ) -> dict[str, Any]:
     """Recall / precision of visible boxes at IoU >= iou, and identity switches.
+    ``count_held``: also score the boxes of tracks held by the landmark schedule (reported
+    without fresh keypoints, the box the tracker's prediction; the records' ``"held"``).
 
     Recall counts GT people at least ``min_height`` tall and not flagged ``occluded``;
     a reported box matching no GT box (of any height, occluded or not) is a false positive.
@@ -144,7 +147,10 @@ def score(
     switches: list[dict[str, Any]] = []
     for fs in sorted(gt["frames"], key=int):
         g = gt["frames"][fs]
-        pred = [p for p in run["records"][int(fs)]["people"] if p["visible"]]
+        pred = [
+            p for p in run["records"][int(fs)]["people"]
+            if p["visible"] or (count_held and p.get("held", False))
+        ]  # fmt: skip
         gb = np.array([p["box"] for p in g], dtype=float).reshape(-1, 4)
         pb = np.array([p["box"] for p in pred], dtype=float).reshape(-1, 4)
         pairs = match_boxes(gb, pb, iou)

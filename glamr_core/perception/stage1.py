@@ -31,10 +31,11 @@ from __future__ import annotations
 
 import itertools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
+import numpy.typing as npt
 
 from glamr_core.errors import InputDataError
 from glamr_core.perception.config import Stage1Config as Stage1Config
@@ -93,6 +94,7 @@ class _PersonState:
     landmarks: PersonKeypoints | None = None
     last_frame: int = -1
     hmr: HmrResult | None = None
+    period: int = 1  # the landmark model runs on this track every this many frames
 
 
 class Stage1:
@@ -133,6 +135,10 @@ class Stage1:
         self.coarse_outcomes: list[tuple[FloatArray, str]] = []
         # ids (``id()``) of this frame's candidates found by checking a coarse box
         self._from_coarse: set[int] = set()
+        # uids of the tracks whose landmark run was skipped this frame (the schedule), and the
+        # track ids of those reported that way (``visible=False``, no fresh keypoints)
+        self._held: set[int] = set()
+        self.last_held: set[str] = set()
 
     # ----------------------------------------------------------------------------- helpers
     def _landmarks_at(self, rgb: np.ndarray, roi: PoseRoi) -> PersonKeypoints | None:
@@ -300,6 +306,55 @@ class Stage1:
                 return lm, "box"
         return None, verdict
 
+    def _skip_landmarks(
+        self,
+        track: Track,
+        pred: FloatArray,
+        st: _PersonState,
+        predicted: list[tuple[Track, FloatArray]],
+        width: int,
+        height: int,
+    ) -> bool:
+        """The landmark schedule: may ``track`` (predicted box ``pred`` (4,)) skip its landmark
+        run on this frame? Only an active track with landmarks, within its period
+        (``_PersonState.period``, grown by :meth:`_next_period`) since its last run, whose
+        predicted box widened by ``landmark_clearance`` x its height lies inside the image
+        and overlaps no other track's predicted box (``predicted``)."""
+        c = self.config
+        if (
+            st.period <= 1
+            or st.landmarks is None
+            or track.state != "active"
+            or self._frames - st.last_frame >= st.period
+        ):
+            return False
+        m = c.landmark_clearance * max(float(pred[3] - pred[1]), 1.0)
+        wide = pred + np.array([-m, -m, m, m])
+        if wide[0] < 0 or wide[1] < 0 or wide[2] > width or wide[3] > height:
+            return False  # near the border: people walk in and out there
+        others = [b for t, b in predicted if t is not track]
+        if not others:
+            return True
+        return not bool(np.any(_intersects(wide, np.array(others))))
+
+    def _next_period(self, t: Track, st: _PersonState) -> int:
+        """The track's landmark period after a run that found it (``st.landmarks``): one frame
+        more, up to ``landmark_max_period``, if it is stable (a confident pose flag, observed
+        ``landmark_stable_hits`` frames in a row, usual motion, not a possible pair of people);
+        otherwise 1 (every frame)."""
+        c = self.config
+        lm = st.landmarks
+        if c.landmark_max_period <= 1 or lm is None or t.state != "active":
+            return 1
+        b = person_box(lm, c.box_pad)
+        stable = (
+            lm.score >= c.landmark_stable_score
+            and t.hits >= c.landmark_stable_hits
+            and t.innovation <= c.landmark_max_innovation
+            and (b[2] - b[0]) < c.split_aspect * (b[3] - b[1])
+        )
+        return min(st.period + 1, c.landmark_max_period) if stable else 1
+
     def _candidates(
         self, rgb: np.ndarray, bgr: np.ndarray, frame_index: int
     ) -> list[PersonKeypoints]:
@@ -309,26 +364,43 @@ class Stage1:
         # 1a. known people: the ROI carried over from the last landmarks (mediapipe's tracking)
         time_s = self._time_s
         search: list[tuple[Track, FloatArray]] = []
-        for track, pred in self.tracker.predicted_boxes():
+        hgt, wid = rgb.shape[:2]
+        predicted = self.tracker.predicted_boxes()
+        # the schedule: stable tracks skip their landmark run on this frame; their landmarks,
+        # moved by the filter's velocity, stand in for them in the checks for known people
+        # below (never reported: their observation says visible=False)
+        self._held = set()
+        held: list[PersonKeypoints] = []
+        for track, pred in predicted:
             st = self._state.get(_uid(track))
-            if st is None:
+            if st is not None and self._skip_landmarks(track, pred, st, predicted, wid, hgt):
+                assert st.landmarks is not None
+                self._held.add(_uid(track))
+                shift = track.kf.x[4:6] * (self._frames - st.last_frame)
+                held.append(replace(st.landmarks, uv=st.landmarks.uv + shift))
+        for track, pred in predicted:
+            st = self._state.get(_uid(track))
+            if st is None or _uid(track) in self._held:
                 continue
             lm = None
-            if st.landmarks is not None and st.last_frame == self._frames - 1:
+            if st.landmarks is not None and (
+                st.last_frame == self._frames - 1 or (track.held and track.state == "active")
+            ):
+                # the ROI carried over from the last landmarks, moved by the filter's velocity
+                # over the frames since (more than one after skipped frames)
                 roi = self.keypoint_model.next_roi(st.landmarks)
-                v = track.kf.x[4:6]
+                v = track.kf.x[4:6] * (self._frames - st.last_frame)
                 roi = PoseRoi(roi.cx + float(v[0]), roi.cy + float(v[1]), roi.side, roi.angle)
                 lm = self._landmarks_at(rgb, roi)
             elif time_s - track.last_seen_s > c.search_lost_s:
                 continue
-            if lm is None or self._is_known(lm, cands):
+            if lm is None or self._is_known(lm, cands + held):
                 search.append((track, pred))  # lost, or its ROI slid onto someone found
             else:
                 cands.append(lm)
         t1 = time.process_time()
         first = self._frames == 0 or not self.tracker.tracks
         # 1b. the others: the detector around the predicted box, skipping people found in 1a
-        hgt, wid = rgb.shape[:2]
         for track, pred in search:
             cx, cy = (pred[0] + pred[2]) / 2, (pred[1] + pred[3]) / 2
             if not (0.0 <= cx <= wid and 0.0 <= cy <= hgt):
@@ -336,7 +408,7 @@ class Stage1:
             gap = self._frames - self._state[_uid(track)].last_frame
             if gap > 1 and (self._frames + _uid(track)) % c.search_every:
                 continue  # lost for more than a frame: searched every ``search_every`` frames
-            lm = self._search_track(rgb, track, pred, cands)
+            lm = self._search_track(rgb, track, pred, cands + held)
             if lm is not None:
                 cands.append(lm)
         t2 = time.process_time()
@@ -349,7 +421,7 @@ class Stage1:
             boxes, _ = self.coarse.detect(bgr, self.schedule.next_strip(c, bgr.shape[1]))
         self.work["hog_kpx"] += self.coarse.last_area_px / 1000.0
         t3 = time.process_time()
-        known = np.array([person_box(lm, c.box_pad) for lm in cands]).reshape(-1, 4)
+        known = np.array([person_box(lm, c.box_pad) for lm in cands + held]).reshape(-1, 4)
         rejected: list[FloatArray] = []
         self.coarse_outcomes = []
         self._from_coarse = set()
@@ -360,7 +432,7 @@ class Stage1:
             if any(iou_matrix(b[None], r[None])[0, 0] > 0.8 for r in self._rejected):
                 self.coarse_outcomes.append((b, "remembered"))
                 continue  # nobody there at the last pass: skip (the memory expires)
-            lm, how = self._check_coarse_box(rgb, b, cands)
+            lm, how = self._check_coarse_box(rgb, b, cands + held)
             self.coarse_outcomes.append((b, how))
             if lm is None:
                 rejected.append(b)
@@ -373,10 +445,10 @@ class Stage1:
         if (
             c.edge_tiles_every > 0
             and self._frames % c.edge_tiles_every == 0
-            and self.schedule.tile_affordable(c, self.work, len(cands))
+            and self.schedule.tile_affordable(c, self.work, len(cands) + len(held))
         ):
             tcx, tcy, side, visits = self.schedule.next_tile(c, wid, hgt)
-            lm = self._edge_tile(rgb, tcx, tcy, side, cands, visits * c.edge_tiles_every)
+            lm = self._edge_tile(rgb, tcx, tcy, side, cands + held, visits * c.edge_tiles_every)
             if lm is not None:
                 cands.append(lm)
         t4e = time.process_time()
@@ -389,7 +461,7 @@ class Stage1:
                 continue
             kept.append(lm)
         if c.split_every > 0 and self._frames % c.split_every == 0:
-            kept = self._split_pairs(rgb, kept)
+            kept = self._split_pairs(rgb, kept, held)
         t5 = time.process_time()
         self.timings = {
             "tracked": t1 - t0, "search": t2 - t1, "hog": t3 - t2, "coarse_check": t4 - t3,
@@ -397,7 +469,9 @@ class Stage1:
         }  # fmt: skip
         return kept[: c.max_people]
 
-    def _split_pairs(self, rgb: np.ndarray, people: list[PersonKeypoints]) -> list[PersonKeypoints]:
+    def _split_pairs(
+        self, rgb: np.ndarray, people: list[PersonKeypoints], held: list[PersonKeypoints]
+    ) -> list[PersonKeypoints]:
         """Two people side by side often give one skeleton over both (a box too wide for one
         person). For such a box the landmark model is run on an upright ROI at its left and at
         its right end; when both hold a person, and they are two different people, they
@@ -410,7 +484,7 @@ class Stage1:
             if (b[2] - b[0]) < c.split_aspect * h:
                 out.append(lm)
                 continue
-            others = out + people[i + 1 :]
+            others = out + people[i + 1 :] + held
             halves = []
             for cx in (float(b[0]) + 0.2 * h, float(b[2]) - 0.2 * h):
                 box = np.array([cx - 0.2 * h, b[1], cx + 0.2 * h, b[3]])
@@ -453,7 +527,7 @@ class Stage1:
             confirmed = self.config.confirm_coarse and id(lm) in self._from_coarse
             box = person_box(lm, self.config.box_pad)
             dets.append(Detection(box, lm.score, feat, i, confirmed))
-        tracks = self.tracker.update(dets, stamp_ns * 1e-9)
+        tracks = self.tracker.update(dets, stamp_ns * 1e-9, frozenset(self._held))
         for t in self.tracker.tracks:
             if _uid(t) not in self._state:
                 self._state[_uid(t)] = _PersonState()
@@ -461,6 +535,10 @@ class Stage1:
             if t.visible:
                 st.landmarks = cands[t.payload_index]
                 st.last_frame = self._frames
+                st.period = self._next_period(t, st)
+            elif not t.held:
+                st.period = 1
+        self.last_held = {t.track_id for t in tracks if t.held}
         live = {_uid(t) for t in self.tracker.tracks}
         self._state = {u: s for u, s in self._state.items() if u in live}
         self.last_reprojection = {}
@@ -513,6 +591,14 @@ def _unseen_box(t: Track) -> FloatArray:
     lb = t.last_box
     aspect = float(lb[2] - lb[0]) / max(float(lb[3] - lb[1]), 1.0)
     return t.kf.box_with_height(max(t.height, 1.0), aspect)
+
+
+def _intersects(box: FloatArray, boxes: FloatArray) -> npt.NDArray[np.bool_]:
+    """Which of ``boxes`` (N, 4) overlap ``box`` (4,) at all."""
+    return np.asarray(
+        (boxes[:, 0] < box[2]) & (box[0] < boxes[:, 2])
+        & (boxes[:, 1] < box[3]) & (box[1] < boxes[:, 3])
+    )  # fmt: skip
 
 
 def _uid(t: Track) -> int:

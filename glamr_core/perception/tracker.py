@@ -173,6 +173,12 @@ class Track:
         payload_index: index of the detection matched this frame (-1 if none).
         height: smoothed observed box height (px), robust to one bad box.
         uid: unique object number (also for tentative tracks), for callers' per-track state.
+        held: active but not observed in the current frame because the caller did not look
+            (``update(..., hold=...)``: a scheduled skip of a stable track), not because the
+            person was missed; the track stays active and its filter only predicts.
+        innovation: at the last observation, the distance between the observed box centre and
+            the filter's prediction, in box heights (0 for a track's first box, and after a
+            loss, whose filter restarts): how unusual the last motion was.
     """
 
     track_id: str
@@ -187,14 +193,16 @@ class Track:
     payload_index: int = -1
     height: float = 0.0
     uid: int = field(default_factory=lambda: next(_UIDS))
+    held: bool = False
+    innovation: float = 0.0
 
 
 class Tracker:
     """ByteTrack / OC-SORT style tracker with appearance re-identification.
 
-    ``update(detections, time_s)`` returns the tracks that have an id (active: visible this
-    frame, or lost: not visible but still remembered), each with ``visible`` and
-    ``payload_index`` set for this frame.
+    ``update(detections, time_s, hold)`` returns the tracks that have an id (active: visible
+    this frame, or held, or lost: not visible but still remembered), each with ``visible``,
+    ``held`` and ``payload_index`` set for this frame.
     """
 
     def __init__(self, config: TrackerConfig | None = None) -> None:
@@ -235,7 +243,10 @@ class Tracker:
         if t.state == "lost":  # OC-SORT: re-start the filter from the new observation
             t.kf = KalmanBox(d.box)
             t.kf.x[4:6] = t.last_velocity * self._dt
+            t.innovation = 0.0
         else:
+            pred = t.kf.x[:2]
+            t.innovation = float(np.hypot(*(centre_new - pred))) / max(float(t.kf.x[3]), 1.0)
             t.kf.update(d.box)
         t.last_box = d.box.copy()
         hb = float(d.box[3] - d.box[1])
@@ -284,13 +295,19 @@ class Tracker:
         self._next_id += 1
         return str(self._next_id - 1)
 
-    def update(self, detections: list[Detection], time_s: float) -> list[Track]:
+    def update(
+        self, detections: list[Detection], time_s: float, hold: frozenset[int] = frozenset()
+    ) -> list[Track]:
+        """Associate this frame's ``detections`` at ``time_s``. ``hold``: uids of active tracks
+        the caller did not look for in this frame (a scheduled skip): unmatched, they stay
+        active with ``held`` set instead of becoming lost, their hit count unchanged."""
         c = self.config
         self._dt = 0.1 if self._last_time is None else max(time_s - self._last_time, 1e-3)
         self._last_time = time_s
         for t in self.tracks:
             t.kf.predict()
             t.visible = False
+            t.held = False
             t.payload_index = -1
         high = [d for d in detections if d.score >= c.high_score]
         low = [d for d in detections if c.low_score <= d.score < c.high_score]
@@ -348,6 +365,8 @@ class Tracker:
                 if t.hits >= c.min_hits:
                     t.state = "active"
                     t.track_id = self._late_reid(t, time_s)
+            elif t.state == "active" and not t.visible and t.uid in hold:
+                t.held = True  # not looked for: still active, the filter only predicts
             elif t.state == "active" and not t.visible:
                 t.state = "lost"
                 t.hits = 0

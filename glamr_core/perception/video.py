@@ -136,6 +136,9 @@ def _record(stage: Stage1, obs: Any, i: int, dt: float, dc: float) -> dict[str, 
             {
                 "id": p.track_id,
                 "visible": vis,
+                # not looked for on this frame (the landmark schedule), not lost: the box is
+                # the filter's prediction, there are no keypoints
+                "held": p.track_id in stage.last_held,
                 "box": [round(float(v), 1) for v in p.bbox],
                 "keypoints": np.round(p.keypoints_2d, 2).tolist(),
                 "root_position": np.round(p.root_position, 3).tolist(),

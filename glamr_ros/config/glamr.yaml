@@ -155,6 +155,29 @@ tracker_hmr:
       person_ms: 3.0
       # fraction of tile visits that also run the landmark model.
       tile_landmark_share: 0.3
+    # the landmark model runs on a stable track's carried-over ROI at least every this many frames
+    # (1: every frame, as before this setting). A track's period starts at 1, grows by one after
+    # each run that finds it stable (pose flag at least ``landmark_stable_score``,
+    # ``landmark_stable_hits`` observed frames in a row, the filter's innovation at most
+    # ``landmark_max_innovation``, a box narrower than ``split_aspect``) up to this, and drops
+    # back to 1 after any run that does not. Each skipped frame also needs the track's predicted
+    # box, widened by ``landmark_clearance``, inside the image and clear of every other track's.
+    # On a skipped frame the person is reported ``visible=False`` with the filter's box and zero-
+    # confidence keypoints (no fresh evidence: stage II fills the frame), and the tracker holds
+    # the track (``Track.held``) instead of losing it.
+    landmark_max_period: 3
+    # pose flag a run must give for the track's period to grow.
+    landmark_stable_score: 0.9
+    # observed frames in a row (``Track.hits``; a new or recovered track starts at 1, skipped
+    # frames do not count) before a track may be skipped.
+    landmark_stable_hits: 3
+    # the distance between the last observed box centre and the filter's prediction (box heights,
+    # ``Track.innovation``) above which the motion is unusual and the period drops to 1.
+    landmark_max_innovation: 0.1
+    # a track is skipped only if its predicted box, widened by this x its height on every side,
+    # lies inside the image and overlaps no other track's predicted box (people near each other or
+    # the border run every frame).
+    landmark_clearance: 0.25
     # which person detector proposes new people on the strips, by its name in ``seams.DETECTORS``
     # ("hog", the default: OpenCV's HOG people detector with ``hog``); a
     # :class:`~glamr_core.perception.seams.PersonDetector`.

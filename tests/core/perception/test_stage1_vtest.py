@@ -29,7 +29,9 @@ pytestmark = [
 
 
 def test_first_frames_people_keypoints_and_smpl() -> None:
-    stage = Stage1()
+    # every tracked person's keypoints and SMPL on frame 11: the landmark model on every track
+    # every frame (landmark_max_period=1); the default schedule is the next test
+    stage = Stage1(Stage1Config(landmark_max_period=1))
     k = CameraIntrinsics.default_for(768, 576)
     outs = []
     for i, bgr in enumerate(iter_frames(VIDEO, 12)):
@@ -50,6 +52,40 @@ def test_first_frames_people_keypoints_and_smpl() -> None:
         assert stage.last_reprojection[p.track_id] < 5.0
     with pytest.raises(InputDataError, match="RGB"):
         stage.step(np.zeros((10, 10), np.uint8), 0, 0, k)
+
+
+def test_the_landmark_schedule_holds_people_on_real_frames_and_keeps_their_ids() -> None:
+    """The default schedule (landmark_max_period 3) on vtest frames 0-11: the three people of
+    frame 0 keep their ids to frame 11, every frame reporting each of them either visible
+    (keypoints, a fit under 5 px) or held (visible=False, no keypoints, the filter's box
+    overlapping the one of their last visible frame), and fewer landmark runs than people
+    tracked in the frames after the first two."""
+    stage = Stage1()
+    assert stage.config.landmark_max_period == 3
+    k = CameraIntrinsics.default_for(768, 576)
+    first: set[str] = set()
+    last_box: dict[str, np.ndarray] = {}
+    held_frames = runs_after = tracked_after = 0
+    for i, bgr in enumerate(iter_frames(VIDEO, 12)):
+        obs = stage.step(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), i * 100_000_000, i, k)
+        if i == 0:
+            first = {p.track_id for p in obs.people if p.visible}
+            assert len(first) == 3
+        tracked = {p.track_id for p in obs.people if p.visible or p.track_id in stage.last_held}
+        assert first <= tracked, i
+        for p in obs.people:
+            if p.visible:
+                assert stage.last_reprojection[p.track_id] < 5.0
+                last_box[p.track_id] = p.bbox
+            elif p.track_id in stage.last_held:
+                held_frames += 1
+                assert p.confidence == 0.0 and np.all(p.keypoints_2d[:, 2] == 0.0)
+                a, b = p.bbox, last_box[p.track_id]
+                assert min(a[2], b[2]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[1], b[1])
+        if i >= 2:
+            runs_after += stage.work["landmark"]
+            tracked_after += len(tracked)
+    assert held_frames > 0 and runs_after < tracked_after
 
 
 @pytest.mark.slow
