@@ -223,7 +223,8 @@ class Stage1Config:
             unusual and the period drops to 1.
         landmark_clearance: a track is skipped only if its predicted box, widened by this x
             its height on every side, lies inside the image and overlaps no other track's
-            predicted box (people near each other or the border run every frame).
+            predicted box (people near each other or the border run every frame; tracks
+            lost for longer than ``search_lost_s``, whose boxes drift, do not count).
         detector: which person detector proposes new people on the strips, by its name in
             ``seams.DETECTORS`` ("hog", the default: OpenCV's HOG people detector with
             ``hog``); a :class:`~glamr_core.perception.seams.PersonDetector`.
@@ -264,11 +265,11 @@ class Stage1Config:
     edge_tile_side: float = 0.4
     edge_tile_budget_ms: float = 45.0
     work_costs: WorkCosts = field(default_factory=WorkCosts)
-    landmark_max_period: int = 3
+    landmark_max_period: int = 4
     landmark_stable_score: float = 0.9
     landmark_stable_hits: int = 3
     landmark_max_innovation: float = 0.1
-    landmark_clearance: float = 0.25
+    landmark_clearance: float = 0.1
     detector: str = "hog"
     keypoint_model: str = "blazepose"
     model_dir: Path | None = None

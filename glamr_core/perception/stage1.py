@@ -6,7 +6,10 @@ Per frame:
 1. Known people: the landmark model runs on each track's ROI carried over from its previous
    landmarks (mediapipe's tracking), moved by the track's Kalman velocity. If the pose flag
    says nobody is there, the landmark model runs on an upright ROI built from the tracker's
-   predicted box (for up to ``box_roi_s`` after the loss).
+   predicted box (for up to ``box_roi_s`` after the loss). A stable track, clear of the
+   others and of the border, runs only every ``_PersonState.period`` frames (up to
+   ``landmark_max_period``); on the frames between it is held: reported ``visible=False``
+   with the filter's box and no keypoints (``Stage1.last_held``).
 2. New people: the coarse detector (``Stage1Config.detector``, HOG by default) runs on one
    vertical strip of the frame per frame (the border strips more often; the whole frame on
    the first frame and while nobody is tracked; the schedule is :mod:`.schedule`);
@@ -319,7 +322,8 @@ class Stage1:
         run on this frame? Only an active track with landmarks, within its period
         (``_PersonState.period``, grown by :meth:`_next_period`) since its last run, whose
         predicted box widened by ``landmark_clearance`` x its height lies inside the image
-        and overlaps no other track's predicted box (``predicted``)."""
+        and overlaps no other track's predicted box (``predicted``; tracks lost for longer
+        than ``search_lost_s`` do not count)."""
         c = self.config
         if (
             st.period <= 1
@@ -332,7 +336,13 @@ class Stage1:
         wide = pred + np.array([-m, -m, m, m])
         if wide[0] < 0 or wide[1] < 0 or wide[2] > width or wide[3] > height:
             return False  # near the border: people walk in and out there
-        others = [b for t, b in predicted if t is not track]
+        # the others: every track but those lost for longer than ``search_lost_s`` (no longer
+        # searched; their boxes drift where the filter last expected them)
+        others = [
+            b for t, b in predicted
+            if t is not track
+            and (t.state != "lost" or self._time_s - t.last_seen_s <= c.search_lost_s)
+        ]  # fmt: skip
         if not others:
             return True
         return not bool(np.any(_intersects(wide, np.array(others))))

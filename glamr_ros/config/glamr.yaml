@@ -165,7 +165,7 @@ tracker_hmr:
     # On a skipped frame the person is reported ``visible=False`` with the filter's box and zero-
     # confidence keypoints (no fresh evidence: stage II fills the frame), and the tracker holds
     # the track (``Track.held``) instead of losing it.
-    landmark_max_period: 3
+    landmark_max_period: 4
     # pose flag a run must give for the track's period to grow.
     landmark_stable_score: 0.9
     # observed frames in a row (``Track.hits``; a new or recovered track starts at 1, skipped
@@ -176,8 +176,9 @@ tracker_hmr:
     landmark_max_innovation: 0.1
     # a track is skipped only if its predicted box, widened by this x its height on every side,
     # lies inside the image and overlaps no other track's predicted box (people near each other or
-    # the border run every frame).
-    landmark_clearance: 0.25
+    # the border run every frame; tracks lost for longer than ``search_lost_s``, whose boxes
+    # drift, do not count).
+    landmark_clearance: 0.1
     # which person detector proposes new people on the strips, by its name in ``seams.DETECTORS``
     # ("hog", the default: OpenCV's HOG people detector with ``hog``); a
     # :class:`~glamr_core.perception.seams.PersonDetector`.

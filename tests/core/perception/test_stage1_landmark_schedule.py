@@ -204,23 +204,26 @@ def test_unusual_motion_resets_the_period(monkeypatch: pytest.MonkeyPatch) -> No
 def test_people_near_each_other_run_every_frame(monkeypatch: pytest.MonkeyPatch) -> None:
     """Two people walking towards each other: held while far apart, every frame once their
     boxes (widened by landmark_clearance) overlap."""
-    n = 30
+    n = 36
     scene = Scene({
         "a": walk((-1.6, 0.0, 10.0), (0.05, 0.0, 0.0), n),
         "b": walk((1.6, 0.0, 10.0), (-0.05, 0.0, 0.0), n),
     })  # fmt: skip
-    _, _, runs, held = run_scene(monkeypatch, scene, n, landmark_max_period=3)
+    _, _, runs, held = run_scene(
+        monkeypatch, scene, n, landmark_max_period=3, landmark_clearance=0.25
+    )
     assert any(held[f] for f in range(2, 10))  # apart: the schedule skips runs
+    near = 0
     for f in range(n):
         scene.frame = f
         a, b = scene.box("a"), scene.box("b")
         h = a[3] - a[1]
-        m = 0.25 * h
-        near = a[2] + m > b[0] - m  # a walks in from the left
-        gap = b[0] - a[2]
-        if near and gap < 0.3 * h:  # well inside the clearance (the filter's boxes lag a bit)
+        gap = max(a[0], b[0]) - min(a[2], b[2])  # < 0: the boxes overlap
+        if gap < 0.15 * h:  # well inside the clearance (the filter's boxes lag a bit)
+            near += 1
             assert held[f] == set(), f
-            assert runs[f] == 2, f
+            assert runs[f] >= 2, f  # both people's own runs (plus any search)
+    assert near >= 5
 
 
 def test_people_near_the_border_run_every_frame(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -55,13 +55,13 @@ def test_first_frames_people_keypoints_and_smpl() -> None:
 
 
 def test_the_landmark_schedule_holds_people_on_real_frames_and_keeps_their_ids() -> None:
-    """The default schedule (landmark_max_period 3) on vtest frames 0-11: the three people of
+    """The default schedule (landmark_max_period 4) on vtest frames 0-11: the three people of
     frame 0 keep their ids to frame 11, every frame reporting each of them either visible
     (keypoints, a fit under 5 px) or held (visible=False, no keypoints, the filter's box
     overlapping the one of their last visible frame), and fewer landmark runs than people
     tracked in the frames after the first two."""
     stage = Stage1()
-    assert stage.config.landmark_max_period == 3
+    assert stage.config.landmark_max_period == 4
     k = CameraIntrinsics.default_for(768, 576)
     first: set[str] = set()
     last_box: dict[str, np.ndarray] = {}
