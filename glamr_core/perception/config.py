@@ -265,7 +265,7 @@ class Stage1Config:
     edge_tile_side: float = 0.4
     edge_tile_budget_ms: float = 45.0
     work_costs: WorkCosts = field(default_factory=WorkCosts)
-    landmark_max_period: int = 4
+    landmark_max_period: int = 2
     landmark_stable_score: float = 0.9
     landmark_stable_hits: int = 3
     landmark_max_innovation: float = 0.1

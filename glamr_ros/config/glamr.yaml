@@ -165,7 +165,7 @@ tracker_hmr:
     # On a skipped frame the person is reported ``visible=False`` with the filter's box and zero-
     # confidence keypoints (no fresh evidence: stage II fills the frame), and the tracker holds
     # the track (``Track.held``) instead of losing it.
-    landmark_max_period: 4
+    landmark_max_period: 2
     # pose flag a run must give for the track's period to grow.
     landmark_stable_score: 0.9
     # observed frames in a row (``Track.hits``; a new or recovered track starts at 1, skipped

@@ -126,3 +126,33 @@ def test_model_speed_times_each_model_file_on_this_cpu() -> None:
     assert set(ms["isa"]) <= {"avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "amx_int8"}
     text = model_speed_table(ms)
     assert "pose_landmark_full_noseg_int8mid.tflite" in text and "CPU: " in text
+
+
+def test_held_people_count_as_tracked_and_their_boxes_score_only_when_asked() -> None:
+    """A run whose first 3 tall GT boxes are reported held (the landmark schedule: visible
+    False, the filter's box): the visible-only recall misses them, the held-counted one does
+    not; the cost is divided by the people tracked (visible + held), and per visible person
+    beside it."""
+    from glamr_core.paths import repo_root
+    from glamr_core.perception.bench import spread, summarise
+    from glamr_core.perception.gt_tool import score
+
+    gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
+    run = _gt_run(gt, 0, None)
+    held = 0
+    for f in sorted(gt["frames"], key=int):
+        for p in run["records"][int(f)]["people"]:
+            b = p["box"]
+            if held < 3 and b[3] - b[1] >= 80:
+                p.update(visible=False, held=True, reprojection_px=None)
+                held += 1
+    tall = score(run, gt, 80.0)["tall_boxes"]
+    assert score(run, gt, 80.0)["recall_tall"] == pytest.approx((tall - 3) / tall)
+    assert score(run, gt, 80.0, count_held=True)["recall_tall"] == 1.0
+    s = summarise(run, gt)
+    c = s["cost_ms_per_person_frame"]
+    assert c["person_frames"] - c["visible_person_frames"] == 3
+    assert s["detection_with_held"]["recall_tall"] == 1.0
+    assert c["cpu_p95_per_visible"] >= c["cpu_p95"]
+    row = spread([("h", run)], gt)["runs"][0]
+    assert row["tall_found_with_held"] == row["tall_found"] + 3 and row["held_share"] > 0

@@ -55,17 +55,16 @@ def test_first_frames_people_keypoints_and_smpl() -> None:
 
 
 def test_the_landmark_schedule_holds_people_on_real_frames_and_keeps_their_ids() -> None:
-    """The default schedule (landmark_max_period 4) on vtest frames 0-11: the three people of
+    """The default schedule (landmark_max_period 2) on vtest frames 0-11: the three people of
     frame 0 keep their ids to frame 11, every frame reporting each of them either visible
     (keypoints, a fit under 5 px) or held (visible=False, no keypoints, the filter's box
-    overlapping the one of their last visible frame), and fewer landmark runs than people
-    tracked in the frames after the first two."""
+    overlapping the one of their last visible frame), and some person-frames held."""
     stage = Stage1()
-    assert stage.config.landmark_max_period == 4
+    assert stage.config.landmark_max_period == 2
     k = CameraIntrinsics.default_for(768, 576)
     first: set[str] = set()
     last_box: dict[str, np.ndarray] = {}
-    held_frames = runs_after = tracked_after = 0
+    held_frames = 0
     for i, bgr in enumerate(iter_frames(VIDEO, 12)):
         obs = stage.step(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), i * 100_000_000, i, k)
         if i == 0:
@@ -82,10 +81,7 @@ def test_the_landmark_schedule_holds_people_on_real_frames_and_keeps_their_ids()
                 assert p.confidence == 0.0 and np.all(p.keypoints_2d[:, 2] == 0.0)
                 a, b = p.bbox, last_box[p.track_id]
                 assert min(a[2], b[2]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[1], b[1])
-        if i >= 2:
-            runs_after += stage.work["landmark"]
-            tracked_after += len(tracked)
-    assert held_frames > 0 and runs_after < tracked_after
+    assert held_frames >= 5
 
 
 @pytest.mark.slow
