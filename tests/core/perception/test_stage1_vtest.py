@@ -91,12 +91,18 @@ def test_whole_video_recall_and_identities_do_not_regress() -> None:
     window). Under +-1 grey-level dither (docs/results/stage1_vtest_spread.md) the same code
     gives recall 0.855-0.899, precision 0.940-0.965 and 5-15 switches within the window, and
     the float model 0.870-0.913 / 0.932-0.965 / 2-9: one run's figures are that noisy. The
-    issue's target is recall 0.9."""
+    issue's target is recall 0.9. With the landmark schedule (default period 2) about 30 %
+    of the person-frames are held (reported without fresh keypoints, the filter's box), so
+    the boxes are scored with the held ones counted (this undithered run: 0.884, precision
+    0.949, 7 switches within the window; visible boxes alone 0.681, docs/results/
+    stage1_vtest.md)."""
     gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
-    res = score(run_video(VIDEO, 10.0), gt, 80.0)
+    run = run_video(VIDEO, 10.0)
+    res = score(run, gt, 80.0, count_held=True)
     assert res["recall_tall"] >= 0.86
     assert res["precision"] >= 0.93
     assert res["id_switches_within_reid_window"] <= 10
+    assert score(run, gt, 80.0)["recall_tall"] >= 0.55  # visible boxes only
 
 
 def test_bag_run_uses_camera_info(tmp_path: Path) -> None:
