@@ -29,7 +29,9 @@ pytestmark = [
 
 
 def test_first_frames_people_keypoints_and_smpl() -> None:
-    stage = Stage1()
+    # every tracked person's keypoints and SMPL on frame 11: the landmark model on every track
+    # every frame (landmark_max_period=1); the default schedule is the next test
+    stage = Stage1(Stage1Config(landmark_max_period=1))
     k = CameraIntrinsics.default_for(768, 576)
     outs = []
     for i, bgr in enumerate(iter_frames(VIDEO, 12)):
@@ -52,6 +54,36 @@ def test_first_frames_people_keypoints_and_smpl() -> None:
         stage.step(np.zeros((10, 10), np.uint8), 0, 0, k)
 
 
+def test_the_landmark_schedule_holds_people_on_real_frames_and_keeps_their_ids() -> None:
+    """The default schedule (landmark_max_period 2) on vtest frames 0-11: the three people of
+    frame 0 keep their ids to frame 11, every frame reporting each of them either visible
+    (keypoints, a fit under 5 px) or held (visible=False, no keypoints, the filter's box
+    overlapping the one of their last visible frame), and some person-frames held."""
+    stage = Stage1()
+    assert stage.config.landmark_max_period == 2
+    k = CameraIntrinsics.default_for(768, 576)
+    first: set[str] = set()
+    last_box: dict[str, np.ndarray] = {}
+    held_frames = 0
+    for i, bgr in enumerate(iter_frames(VIDEO, 12)):
+        obs = stage.step(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), i * 100_000_000, i, k)
+        if i == 0:
+            first = {p.track_id for p in obs.people if p.visible}
+            assert len(first) == 3
+        tracked = {p.track_id for p in obs.people if p.visible or p.track_id in stage.last_held}
+        assert first <= tracked, i
+        for p in obs.people:
+            if p.visible:
+                assert stage.last_reprojection[p.track_id] < 5.0
+                last_box[p.track_id] = p.bbox
+            elif p.track_id in stage.last_held:
+                held_frames += 1
+                assert p.confidence == 0.0 and np.all(p.keypoints_2d[:, 2] == 0.0)
+                a, b = p.bbox, last_box[p.track_id]
+                assert min(a[2], b[2]) > max(a[0], b[0]) and min(a[3], b[3]) > max(a[1], b[1])
+    assert held_frames >= 5
+
+
 @pytest.mark.slow
 def test_whole_video_recall_and_identities_do_not_regress() -> None:
     """Guards the measured level (docs/results/stage1_vtest.md, the default int8mid landmark
@@ -59,12 +91,18 @@ def test_whole_video_recall_and_identities_do_not_regress() -> None:
     window). Under +-1 grey-level dither (docs/results/stage1_vtest_spread.md) the same code
     gives recall 0.855-0.899, precision 0.940-0.965 and 5-15 switches within the window, and
     the float model 0.870-0.913 / 0.932-0.965 / 2-9: one run's figures are that noisy. The
-    issue's target is recall 0.9."""
+    issue's target is recall 0.9. With the landmark schedule (default period 2) about 30 %
+    of the person-frames are held (reported without fresh keypoints, the filter's box), so
+    the boxes are scored with the held ones counted (this undithered run: 0.884, precision
+    0.949, 7 switches within the window; visible boxes alone 0.681, docs/results/
+    stage1_vtest.md)."""
     gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
-    res = score(run_video(VIDEO, 10.0), gt, 80.0)
+    run = run_video(VIDEO, 10.0)
+    res = score(run, gt, 80.0, count_held=True)
     assert res["recall_tall"] >= 0.86
     assert res["precision"] >= 0.93
     assert res["id_switches_within_reid_window"] <= 10
+    assert score(run, gt, 80.0)["recall_tall"] >= 0.55  # visible boxes only
 
 
 def test_bag_run_uses_camera_info(tmp_path: Path) -> None:
