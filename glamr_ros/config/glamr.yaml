@@ -164,11 +164,12 @@ tracker_hmr:
     # box, widened by ``landmark_clearance``, inside the image and clear of every other track's.
     # On a skipped frame the person is reported ``visible=False`` with the filter's box and zero-
     # confidence keypoints (no fresh evidence: stage II fills the frame), and the tracker holds
-    # the track (``Track.held``) instead of losing it. 2 by default: on the demo bag 4 held 32 %
-    # of the person-frames and cut the median cost 22 %, but stage IV, without evidence on those
-    # frames, let the camera centre drift 23 % further and the bodies reproject 14 % worse; 2 held
-    # 25 % and moved those figures 5 % and 1 % (docs/stage1.md, round 10).
-    landmark_max_period: 2
+    # the track (``Track.held``) instead of losing it. 1 (off) by default: on the demo bag 4 held
+    # 32 % of the person-frames and cut the median cost 22 %, but stage IV, without evidence on
+    # those frames, let the camera centre drift 23 % further and the bodies reproject 14 % worse;
+    # 2 held 25 %, cut the median 7 % and the p95 not at all, and moved those figures 5 % and 1 %
+    # (docs/stage1.md, round 10).
+    landmark_max_period: 1
     # pose flag a run must give for the track's period to grow.
     landmark_stable_score: 0.9
     # observed frames in a row (``Track.hits``; a new or recovered track starts at 1, skipped

@@ -30,7 +30,7 @@ pytestmark = [
 
 def test_first_frames_people_keypoints_and_smpl() -> None:
     # every tracked person's keypoints and SMPL on frame 11: the landmark model on every track
-    # every frame (landmark_max_period=1); the default schedule is the next test
+    # every frame (landmark_max_period=1, the default); the schedule is the next test
     stage = Stage1(Stage1Config(landmark_max_period=1))
     k = CameraIntrinsics.default_for(768, 576)
     outs = []
@@ -55,12 +55,12 @@ def test_first_frames_people_keypoints_and_smpl() -> None:
 
 
 def test_the_landmark_schedule_holds_people_on_real_frames_and_keeps_their_ids() -> None:
-    """The default schedule (landmark_max_period 2) on vtest frames 0-11: the three people of
+    """The landmark schedule at period 2 (off by default) on vtest frames 0-11: the three people of
     frame 0 keep their ids to frame 11, every frame reporting each of them either visible
     (keypoints, a fit under 5 px) or held (visible=False, no keypoints, the filter's box
     overlapping the one of their last visible frame), and some person-frames held."""
-    stage = Stage1()
-    assert stage.config.landmark_max_period == 2
+    assert Stage1Config().landmark_max_period == 1  # off by default (docs/stage1.md, round 10)
+    stage = Stage1(Stage1Config(landmark_max_period=2))
     k = CameraIntrinsics.default_for(768, 576)
     first: set[str] = set()
     last_box: dict[str, np.ndarray] = {}
@@ -91,11 +91,12 @@ def test_whole_video_recall_and_identities_do_not_regress() -> None:
     window). Under +-1 grey-level dither (docs/results/stage1_vtest_spread.md) the same code
     gives recall 0.855-0.899, precision 0.940-0.965 and 5-15 switches within the window, and
     the float model 0.870-0.913 / 0.932-0.965 / 2-9: one run's figures are that noisy. The
-    issue's target is recall 0.9. With the landmark schedule (default period 2) about 30 %
-    of the person-frames are held (reported without fresh keypoints, the filter's box), so
-    the boxes are scored with the held ones counted (this undithered run: 0.884, precision
-    0.949, 7 switches within the window; visible boxes alone 0.681, docs/results/
-    stage1_vtest.md)."""
+    issue's target is recall 0.9. With the landmark schedule (``landmark_max_period`` 2, off
+    by default) about 30 % of the person-frames are held (reported without fresh keypoints,
+    the filter's box), so the boxes are scored with the held ones counted (period 2,
+    undithered: 0.884, precision 0.949, 7 switches within the window; visible boxes alone
+    0.681, docs/results/stage1_vtest_period2.md); at the default nothing is held and both
+    scores are the same."""
     gt = json.loads((repo_root() / "tests" / "data" / "vtest_gt.json").read_text())
     run = run_video(VIDEO, 10.0)
     res = score(run, gt, 80.0, count_held=True)
