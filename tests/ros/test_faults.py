@@ -517,8 +517,11 @@ def test_a_person_who_left_has_their_topics_retired_and_nothing_is_lost(tmp_path
     src = _synth_bag(tmp_path / "seq", seconds=6.0, people=2)
     bag = _rewrite(src, tmp_path / "leaves", _drop_person_after(30))
     out = tmp_path / "run"
+    # played in real time (rate 1): a quiet machine ran the bag at 87 frames/s, so the 5 s after
+    # the person left lasted less than the 2 s of wall time a retirement also waits for
     rc, text, _ = _run(bag, out, "--param", "optimizer.person_topic_retire_s:=0.5",
-                       "--param", "recorder.person_topic_idle_s:=0.5", bound=240,
+                       "--param", "recorder.person_topic_idle_s:=0.5",
+                       "--param", "bag_player.rate:=1.0", bound=240,
                        case="a person leaves mid-run (topics retired)")  # fmt: skip
     _no_traceback(text)
     assert rc == 0, text
