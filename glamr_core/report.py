@@ -81,8 +81,9 @@ def plot_top_down(frames: Sequence[FrameWorldPoses], path: Path, title: str = ""
     pts_all = [np.stack(v)[:, :2] for v in tracks.values()]
     if frames:
         pts_all.append(np.stack([f.T_world_cam[:2, 3] for f in frames]))
-    if pts_all:  # robust limits: a person solved far off must not squash the plot
-        xy = np.concatenate(pts_all)
+    xy = np.concatenate(pts_all) if pts_all else np.zeros((0, 2))
+    xy = xy[np.all(np.isfinite(xy), axis=1)]  # a frame without a camera pose is all NaN
+    if len(xy):  # robust limits: a person solved far off must not squash the plot
         lo, hi = np.percentile(xy, 10, axis=0), np.percentile(xy, 90, axis=0)
         pad = 0.5 * (hi - lo) + 3.0
         lo, hi = lo - pad, hi + pad

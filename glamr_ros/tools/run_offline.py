@@ -396,7 +396,10 @@ def _keep_tails(g: Any, info: BagInfo, n: int) -> dict[str, deque[bytes]]:
     tails: dict[str, deque[bytes]] = {}
     if n <= 0:
         return tails
-    for topic, cls, depth in ((HUMANS_TOPIC, HumanPoseArray, n), (CAMERA_TOPIC, PoseStamped, n),
+    # a frame's camera pose goes out before its HumanPoseArray: keep a few more of them, or the
+    # oldest kept frame could lack its pose
+    for topic, cls, depth in ((HUMANS_TOPIC, HumanPoseArray, n),
+                              (CAMERA_TOPIC, PoseStamped, n + 10),
                               (OBS_TOPIC, PersonObservationArray, n + TAIL_MARGIN),
                               (CAMERA_MOTION_TOPIC, CameraMotion, n + TAIL_MARGIN)):  # fmt: skip
         dq: deque[bytes] = deque(maxlen=depth)

@@ -4,6 +4,8 @@ frames without a camera rotation measurement)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from glamr_core import figures as F
@@ -88,3 +90,15 @@ def test_camera_motion_counts() -> None:
     frames, obs = _scene(3)
     line = F.figures_line(F.world_figures(frames, obs, deltas))
     assert "1 frames without a rotation" in line and "camera centre max 0.60 m" in line
+
+
+def test_top_down_plot_skips_a_frame_without_a_camera_pose(tmp_path: Path) -> None:
+    """A frame whose camera pose is missing (all NaN, as read_poses and an interrupted run's
+    summary make it) is left out of the plot's limits instead of raising (matplotlib refuses
+    NaN axis limits: a traceback at the end of an interrupted run in CI)."""
+    from glamr_core.report import plot_top_down
+
+    frames, _ = _scene(5)
+    frames[0].T_world_cam = np.full((4, 4), np.nan)
+    out = plot_top_down(frames, tmp_path / "top_down.png", "t")
+    assert out.exists() and out.stat().st_size > 1000
