@@ -7,6 +7,12 @@ summary.json, ``world`` section), nothing ROS:
 - the farthest observed person from the camera (pelvis to camera centre);
 - a ground plane fit to the observed people's feet (the lowest foot joint of each observed
   person-frame, robust least squares) and the p95 of those joints' distance from it;
+- the scene's scale against stage I's: the camera's height above that plane and its pitch
+  (positive: looking down) / roll (medians over the frames), beside the same from stage I
+  alone (a plane fit to stage I's camera-frame feet: per observed person-frame the foot
+  joint lowest in the image), and the committed people's depth in the camera over stage I's
+  (observed person-frames; 1 = the world keeps stage I's scale; independent of the camera's
+  pose);
 - frames without an image rotation measurement (stage I's /glamr/camera_motion ``valid``
   false, the first frame not counted) and bridged measurements.
 """
@@ -14,14 +20,21 @@ summary.json, ``world`` section), nothing ROS:
 from __future__ import annotations
 
 import contextlib
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from glamr_core.keypoints import keypoint_names, smpl_to_keypoints
-from glamr_core.types import CameraDelta, FrameObservations, FrameWorldPoses, KeypointFormat
+from glamr_core.types import (
+    CameraDelta,
+    FrameObservations,
+    FrameWorldPoses,
+    HumanPose,
+    KeypointFormat,
+    PersonObservation,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -45,38 +58,46 @@ def camera_centre_travel(frames: Sequence[FrameWorldPoses]) -> dict[str, float]:
             "path_length_m": float(np.linalg.norm(np.diff(c, axis=0), axis=1).sum())}  # fmt: skip
 
 
+def _observed_pairs(frames: Sequence[FrameWorldPoses], observations: Sequence[FrameObservations]
+                    ) -> Iterator[tuple[FrameWorldPoses, FrameObservations, HumanPose,
+                                        PersonObservation]]:  # fmt: skip
+    """(frame, its stage I observations, committed person, stage I's person) for every person
+    observed in a committed frame and seen by stage I in it."""
+    by_stamp = {o.stamp_ns: o for o in observations}
+    for f in frames:
+        fo = by_stamp.get(f.stamp_ns)
+        if fo is None:
+            continue
+        seen = {q.track_id: q for q in fo.people if q.visible}
+        for hp in f.humans:
+            q = seen.get(hp.track_id)
+            if q is not None and hp.observed:
+                yield f, fo, hp, q
+
+
 def reprojection_errors(frames: Sequence[FrameWorldPoses],
                         observations: Sequence[FrameObservations],
                         min_confidence: float = MIN_CONFIDENCE) -> FloatArray:  # fmt: skip
     """Pixel distances between the committed world bodies projected through the committed
     camera and stage I's 2D keypoints of the same frame and person (observed people only,
     keypoints of :data:`SHOULDERS_TO_ANKLES` with confidence >= ``min_confidence``)."""
-    obs = {o.stamp_ns: o for o in observations}
     out: list[FloatArray] = []
-    for f in frames:
-        o = obs.get(f.stamp_ns)
-        if o is None:
-            continue
-        seen = {p.track_id: p for p in o.people if p.visible}
+    for f, o, h, p in _observed_pairs(frames, observations):
         T = np.asarray(f.T_world_cam, np.float64)
         K = o.intrinsics
-        for h in f.humans:
-            p = seen.get(h.track_id)
-            if p is None or not h.observed:
-                continue
-            fmt = KeypointFormat(p.keypoint_format)
-            names = keypoint_names(fmt)
-            idx = [names.index(n) for n in SHOULDERS_TO_ANKLES if n in names]
-            kp = np.asarray(smpl_to_keypoints(fmt, np.asarray(h.joints, np.float64)))[idx]
-            xc = (kp - T[:3, 3]) @ T[:3, :3]  # world -> camera: R^T (X - c)
-            z = xc[:, 2]
-            det = np.asarray(p.keypoints_2d, np.float64)[idx]
-            ok = (det[:, 2] >= min_confidence) & (z > 1e-6)
-            if not ok.any():
-                continue
-            u = K.fx * xc[ok, 0] / z[ok] + K.cx
-            v = K.fy * xc[ok, 1] / z[ok] + K.cy
-            out.append(np.hypot(u - det[ok, 0], v - det[ok, 1]))
+        fmt = KeypointFormat(p.keypoint_format)
+        names = keypoint_names(fmt)
+        idx = [names.index(n) for n in SHOULDERS_TO_ANKLES if n in names]
+        kp = np.asarray(smpl_to_keypoints(fmt, np.asarray(h.joints, np.float64)))[idx]
+        xc = (kp - T[:3, 3]) @ T[:3, :3]  # world -> camera: R^T (X - c)
+        z = xc[:, 2]
+        det = np.asarray(p.keypoints_2d, np.float64)[idx]
+        ok = (det[:, 2] >= min_confidence) & (z > 1e-6)
+        if not ok.any():
+            continue
+        u = K.fx * xc[ok, 0] / z[ok] + K.cx
+        v = K.fy * xc[ok, 1] / z[ok] + K.cy
+        out.append(np.hypot(u - det[ok, 0], v - det[ok, 1]))
     return np.concatenate(out) if out else np.zeros(0)
 
 
@@ -126,6 +147,55 @@ def fit_ground_plane(points: FloatArray, iterations: int = 10) -> tuple[FloatArr
     return n, d
 
 
+def _tilt_deg(up_cam: FloatArray) -> tuple[float, float]:
+    """Pitch (positive: looking down) and roll of a camera, degrees, from the world's up
+    direction in its frame (x right, y down, z forward)."""
+    fwd, right, up = float(up_cam[2]), float(up_cam[0]), -float(up_cam[1])
+    return float(np.degrees(np.arctan2(-fwd, up))), float(np.degrees(np.arctan2(right, up)))
+
+
+def scene_scale(frames: Sequence[FrameWorldPoses], observations: Sequence[FrameObservations]
+                ) -> dict[str, Any]:  # fmt: skip
+    """The committed camera's height / pitch / roll over the people's ground, the same from
+    stage I's camera-frame feet alone, and the committed depth over stage I's (module doc)."""
+    feet = []
+    for o in observations:
+        for p in o.people:
+            j = np.asarray(p.joints_3d, np.float64)[list(FOOT_JOINTS)]
+            if p.visible and np.isfinite(j).all() and np.abs(j).sum() > 0:
+                feet.append(j[int(np.argmax(j[:, 1]))])
+    stage1: dict[str, float | None] = {"camera_height_m": None, "camera_pitch_deg": None,
+                                       "camera_roll_deg": None}  # fmt: skip
+    if len(feet) >= 3:
+        Fc = np.asarray(feet)
+        n_q, d = fit_ground_plane(np.c_[Fc[:, 0], Fc[:, 2], -Fc[:, 1]])  # (x, forward, up)
+        up = np.array([n_q[0], -n_q[2], n_q[1]])  # back to camera axes
+        pitch, roll = _tilt_deg(up)
+        stage1 = {"camera_height_m": float(-d), "camera_pitch_deg": pitch,
+                  "camera_roll_deg": roll}  # fmt: skip
+    wf = lowest_feet(frames)
+    committed: dict[str, float | None] = {"camera_height_m": None, "camera_pitch_deg": None,
+                                          "camera_roll_deg": None}  # fmt: skip
+    if len(wf) >= 3 and frames:
+        n_w, d_w = fit_ground_plane(wf)
+        Ts = np.array([np.asarray(f.T_world_cam, np.float64) for f in frames])
+        h = Ts[:, :3, 3] @ n_w - d_w
+        tilts = np.array([_tilt_deg(T[:3, :3].T @ n_w) for T in Ts])
+        committed = {"camera_height_m": float(np.median(h)),
+                     "camera_pitch_deg": float(np.median(tilts[:, 0])),
+                     "camera_roll_deg": float(np.median(tilts[:, 1]))}  # fmt: skip
+    ratio = []
+    for f, _, hp, q in _observed_pairs(frames, observations):
+        if float(q.root_position[2]) > 0:
+            T = np.asarray(f.T_world_cam, np.float64)
+            z = float((np.asarray(hp.root_position, np.float64) - T[:3, 3]) @ T[:3, 2])
+            ratio.append(z / float(q.root_position[2]))
+    r = np.asarray(ratio, np.float64)
+    return {"committed": committed, "stage1": stage1,
+            "depth_vs_stage1": {"median": _pct(r, 50), "p10": _pct(r, 10), "p90": _pct(r, 90),
+                                "person_frames": len(r)}}  # fmt: skip
+
+
 def _pct(x: FloatArray, q: float) -> float | None:
     return float(np.percentile(x, q)) if len(x) else None
 
@@ -164,6 +234,7 @@ def world_figures(frames: Sequence[FrameWorldPoses], observations: Sequence[Fram
                    "lowest_foot_distance_m": {"median": _pct(h, 50), "p95": _pct(h, 95),
                                               "person_frames": len(h)}},
     }  # fmt: skip
+    out["scene_scale"] = scene_scale(frames, observations)
     if deltas is not None:
         out["camera_motion"] = camera_motion_counts(deltas)
     return out
@@ -247,6 +318,13 @@ def figures_line(w: Mapping[str, Any]) -> str:
          f"stage I median {f(rp['median'], '.1f')} / p90 {f(rp['p90'], '.1f')} px; farthest "
          f"person {f(w['person_distance_m']['max'], '.1f')} m; feet p95 "
          f"{f(w['ground']['lowest_foot_distance_m']['p95'])} m from the ground plane")  # fmt: skip
+    sc = w.get("scene_scale")
+    if sc is not None and sc["depth_vs_stage1"]["median"] is not None:
+        c, s1 = sc["committed"], sc["stage1"]
+        s += (f"; camera {f(c['camera_height_m'], '.1f')} m high, pitched down "
+              f"{f(c['camera_pitch_deg'], '.1f')} deg (stage I: {f(s1['camera_height_m'], '.1f')}"
+              f" m, {f(s1['camera_pitch_deg'], '.1f')} deg); depth "
+              f"{f(sc['depth_vs_stage1']['median'])}x stage I's")  # fmt: skip
     if "camera_motion" in w:
         s += f"; {w['camera_motion']['frames_without_measurement']} frames without a rotation"
     return s

@@ -24,6 +24,8 @@ def main() -> None:
                                                   "orbit_1p"])  # fmt: skip
     ap.add_argument("--param", action="append", default=[])
     ap.add_argument("--which", default="batch,causal", help="of baseline,batch,causal")
+    ap.add_argument("--metrics", nargs="*", default=["w_mpjpe", "wa_mpjpe", "pa_mpjpe_vis", "rte"],
+                    help="suite-mean metrics printed beside G-MPJPE")
     a = ap.parse_args()
     cfg = apply_overrides(GlamrConfig(), a.param) if a.param else GlamrConfig()
     seqs = BP._sequences(SimpleNamespace(suite=a.suite, suite_dir=None), a.only, a.frames)
@@ -38,8 +40,10 @@ def main() -> None:
             else:
                 fr = StreamingChain(cfg).run(s.observations)
             sc.append(E.score_sequence(name, [fr], s.ground_truth, 30.0, None))
-        res[label] = {"all": E.aggregate_suite(sc).to_dict()["g_mpjpe"],
-                      **{x.name: round(x.total.to_dict()["g_mpjpe"], 1) for x in sc}}  # fmt: skip
+        agg = E.aggregate_suite(sc).to_dict()
+        res[label] = {"all": agg["g_mpjpe"],
+                      **{x.name: round(x.total.to_dict()["g_mpjpe"], 1) for x in sc},
+                      **{f"all_{k}": agg.get(k) for k in a.metrics}}  # fmt: skip
     print(json.dumps({"param": a.param, "suite": a.suite, "frames": a.frames, **res}))
 
 

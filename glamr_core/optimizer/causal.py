@@ -159,7 +159,9 @@ class CausalOptimizer:
         self.intrinsics = intrinsics
         self.config = config or CausalConfig()
         self.weights = replace(
-            weights or EnergyWeights(), reg_hidden_factor=self.config.reg_hidden_factor
+            weights or EnergyWeights(), reg_hidden_factor=self.config.reg_hidden_factor,
+            lambda_2d_centre=self.config.lambda_2d_centre,
+            lambda_2d_size=self.config.lambda_2d_size,
         )
         self.frames: deque[_Frame] = deque()
         self.last_committed = -1

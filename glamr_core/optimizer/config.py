@@ -34,6 +34,23 @@ class EnergyWeights:
     lambda_pen: float = 1e5
     """Weight of E_pen (sphere overlap between different people, metres^2). 0 disables it."""
 
+    lambda_2d_centre: float = 0.0
+    """Weight of E_2D's per-person offset (an extension beyond the paper; 0 here, the batch
+    reference keeps the paper's energy; the causal windows use CausalConfig.lambda_2d_centre): the
+    confidence-weighted mean over a person's keypoints of the reprojection residual (pixels),
+    squared, under a Geman-McClure kernel of scale ``centre_sigma`` (energy.res_2d_centre).
+    It puts each body on its image rays without making the body's size decide its depth."""
+    centre_sigma: float | None = 30.0
+    """Geman-McClure scale of the offset term, pixels (None = least squares)."""
+    lambda_2d_size: float = 0.0
+    """Weight of E_2D's size cue (an extension beyond the paper; 0 here, the causal windows use
+    CausalConfig.lambda_2d_size): the log of a body's projected
+    image size over its observed size (keypoints' weighted RMS spread about their centroid),
+    squared, under a Geman-McClure kernel of scale ``size_sigma`` (energy.res_2d_size): the
+    depth at which stage I's body looks as large as it does, without the body's orientation
+    or pose errors pulling on the root as the full E_2D would."""
+    size_sigma: float | None = 1.0
+    """Geman-McClure scale of the size term (log size ratio; None = least squares)."""
     traj_w_rot: float = 1.0
     """E_traj rotation weight w_r on the 6D difference of camera-frame root orientations."""
     traj_w_trans: float = 0.0
@@ -124,11 +141,13 @@ class EnergyWeights:
     the window keeps its committed camera rotation (6D, squared, this weight). Without it each
     solve may turn the whole (rigidly measured) camera chain against the people, and the
     committed stream, a concatenation of solves, jumps by that turn. 0 disables it."""
-    cam_w_fixed_centre: float = 1.0
+    cam_w_fixed_centre: float = 100.0
     """Weight of the held-centre camera evidence (glamr_core.optimizer.evidence.CentreHold; the
     optimizer's ``camera_dof: rotation_only`` adds it to every frame): energy lambda_cam *
     cam_w_fixed_centre *
-    fps^2 |c_t - c_{t-1}|^2 per frame (camera centre steps, metres)."""
+    fps^2 |c_t - c_{t-1}|^2 per frame (camera centre steps, metres). 100 (1 before session
+    13): with E_2D's offset and size terms in the causal windows, 1 let the people's rays move
+    a held camera 0.35 m in a 30-frame test scene; 100 holds it to 4 mm."""
     lambda_abs: float = 1e6
     """Weight of E_abs, the camera pose from a robot's TF (glamr_core.optimizer.evidence.
     AbsolutePose): ``lambda_abs * e^T Sigma^-1 e`` per frame with that evidence (e: the pose
@@ -144,6 +163,8 @@ class EnergyWeights:
             "reg_hidden_ramp",
             "lambda_cam",
             "lambda_pen",
+            "lambda_2d_centre",
+            "lambda_2d_size",
             "traj_w_rot",
             "traj_w_trans",
             "traj_w_depth",
@@ -165,6 +186,14 @@ class EnergyWeights:
             raise ConfigError(f"EnergyWeights.w_psi must be 5 weights >= 0, got {self.w_psi}")
         if self.kp_sigma <= 0:
             raise ConfigError(f"EnergyWeights.kp_sigma must be > 0 pixels, got {self.kp_sigma}")
+        if self.size_sigma is not None and self.size_sigma <= 0:
+            raise ConfigError(
+                f"EnergyWeights.size_sigma must be > 0 or None, got {self.size_sigma}"
+            )
+        if self.centre_sigma is not None and self.centre_sigma <= 0:
+            raise ConfigError(
+                f"EnergyWeights.centre_sigma must be > 0 or None, got {self.centre_sigma}"
+            )
         if self.depth_sigma is not None and self.depth_sigma <= 0:
             raise ConfigError(
                 f"EnergyWeights.depth_sigma must be > 0 or None, got {self.depth_sigma}"
@@ -241,6 +270,16 @@ class CausalConfig:
     E_reg): the window commits frames of a gap before the gap's end is observed, so a cheap
     path there only lets the last ``lag`` frames of the gap kink when the person reappears
     (docs/optimizer.md, "Why the defaults")."""
+    lambda_2d_centre: float = 100.0
+    """Replaces EnergyWeights.lambda_2d_centre in the causal windows: E_2D's per-person offset
+    (each body on its image rays). With ``lambda_2d_size`` it brings the committed output near
+    stage I's 2D keypoints (the demo bag: 16.0 / 34.4 px median / p90 without, 6.2 / 14.4
+    with; 1000 gives 4.3 / 11.5 but doubles the committed roots' frame-to-frame jitter at
+    commit boundaries); docs/optimizer.md, session 13."""
+    lambda_2d_size: float = 1e5
+    """Replaces EnergyWeights.lambda_2d_size in the causal windows: E_2D's size cue (the depth
+    at which stage I's body looks as large as it does). Without it the offset term alone lets
+    the scene shrink (the demo's people at 0.57x stage I's depth)."""
     commit_measured_rotation: bool = True
     """A committed frame whose camera rotation was measured (E_vo's RelativeRotation, relative
     to the frame before, itself committed) is committed with exactly that rotation after the
@@ -263,6 +302,11 @@ class CausalConfig:
             raise ConfigError(
                 f"CausalConfig.window ({self.window}) must be >= lag + stride "
                 f"({self.lag + self.stride}): every frame must be solved before it is committed"
+            )
+        if min(self.lambda_2d_centre, self.lambda_2d_size) < 0:
+            raise ConfigError(
+                "CausalConfig.lambda_2d_centre / lambda_2d_size must be >= 0, got "
+                f"{self.lambda_2d_centre} / {self.lambda_2d_size}"
             )
         if self.reg_hidden_factor < 0:
             raise ConfigError(

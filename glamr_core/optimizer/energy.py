@@ -99,6 +99,34 @@ def res_2d(Rs: Tensor, ts: Tensor, pts: Tensor, kp: Tensor, intr: Tensor) -> Ten
     return (torch.stack([u, v], -1) - kp).flatten(-2)
 
 
+def res_2d_centre(Rs: Tensor, ts: Tensor, pts: Tensor, kp: Tensor, intr: Tensor, wk: Tensor
+                  ) -> Tensor:  # fmt: skip
+    """(..., 2): the weighted mean over a person's keypoints of :func:`res_2d` (pixels), wk
+    (..., K) summing to 1. Slots: camera, root. E_2D's per-person offset: where the body sits
+    in the image, which its size (stage I's depth and shape errors) barely changes."""
+    r2 = res_2d(Rs, ts, pts, kp, intr)
+    r = r2.reshape(*r2.shape[:-1], -1, 2)
+    out: Tensor = (wk[..., None] * r).sum(-2)
+    return out
+
+
+def res_2d_size(Rs: Tensor, ts: Tensor, pts: Tensor, kp: Tensor, intr: Tensor, wk: Tensor
+                ) -> Tensor:  # fmt: skip
+    """(..., 1): log of the body's projected image size over its observed size (the
+    wk-weighted RMS distance of the keypoints from their weighted centroid), wk (..., K)
+    summing to 1. Slots: camera, root. E_2D's depth cue: how far away a body of stage I's
+    shape must be to look as large as it does, whatever its offset or orientation error."""
+    r2 = res_2d(Rs, ts, pts, kp, intr)
+    u = r2.reshape(*r2.shape[:-1], -1, 2) + kp
+    w = wk[..., None]
+
+    def spread(x: Tensor) -> Tensor:
+        c = (w * x).sum(-2, keepdim=True)
+        return (w * (x - c) ** 2).sum((-2, -1)).clamp(min=1e-12)
+
+    return 0.5 * (torch.log(spread(u)) - torch.log(spread(kp)))[..., None]
+
+
 def res_traj(Rs: Tensor, ts: Tensor, hmr_R: Tensor, hmr_p: Tensor) -> Tensor:
     """(..., 9): 6D rotation difference, camera-frame translation difference.
     Slots: camera, root."""
@@ -355,6 +383,33 @@ def jac_2d(Rs: Tensor, ts: Tensor, pts: Tensor, kp: Tensor, intr: Tensor) -> tup
     return raw, J
 
 
+def jac_2d_centre(Rs: Tensor, ts: Tensor, pts: Tensor, kp: Tensor, intr: Tensor, wk: Tensor
+                  ) -> tuple[Tensor, Tensor]:  # fmt: skip
+    """Analytic residual (n, 2) and Jacobian (n, 2, 12) of :func:`res_2d_centre`."""
+    raw, J = jac_2d(Rs, ts, pts, kp, intr)
+    n, K = pts.shape[0], pts.shape[1]
+    w = wk[:, :, None]
+    return (w * raw.reshape(n, K, 2)).sum(1), (w[..., None] * J.reshape(n, K, 2, 12)).sum(1)
+
+
+def jac_2d_size(Rs: Tensor, ts: Tensor, pts: Tensor, kp: Tensor, intr: Tensor, wk: Tensor
+                ) -> tuple[Tensor, Tensor]:  # fmt: skip
+    """Analytic residual (n, 1) and Jacobian (n, 1, 12) of :func:`res_2d_size`: with
+    S = sum_k w_k |u_k - c|^2, dS = 2 sum_k w_k (u_k - c) . du_k (the centroid's own change
+    drops out), and d (log S / 2) = dS / (2 S)."""
+    raw, J = jac_2d(Rs, ts, pts, kp, intr)
+    n, K = pts.shape[0], pts.shape[1]
+    u = raw.reshape(n, K, 2) + kp
+    w = wk[:, :, None]
+    du = u - (w * u).sum(1, keepdim=True)
+    dk = kp - (w * kp).sum(1, keepdim=True)
+    Su = (w * du * du).sum((1, 2)).clamp(min=1e-12)
+    Sk = (w * dk * dk).sum((1, 2)).clamp(min=1e-12)
+    r = 0.5 * (torch.log(Su) - torch.log(Sk))
+    g = (w * du).reshape(n, 1, 2 * K) / Su[:, None, None]
+    return r[:, None], g @ J
+
+
 def _skew(v: Tensor) -> Tensor:
     z = torch.zeros_like(v[..., 0])
     return torch.stack(
@@ -543,6 +598,8 @@ def jac_anchor(Rs: Tensor, ts: Tensor, A: Tensor, a: Tensor) -> tuple[Tensor, Te
 #: egocentric / global reg, gauge and penetration blocks use central differences.
 ANALYTIC: dict[ResidualFn, Callable[..., tuple[Tensor, Tensor]]] = {
     res_2d: jac_2d,
+    res_2d_centre: jac_2d_centre,
+    res_2d_size: jac_2d_size,
     res_traj: jac_traj,
     res_depth: jac_depth,
     res_cam_up: jac_cam_up,
@@ -834,6 +891,28 @@ def build_blocks(
             scale,
             cfg.kp_sigma,
         )
+    # E_2D's offset and size parts (extensions): per person-frame, keypoint weights summing to 1
+    conf = w.conf[pv, tv]
+    tot = conf.sum(1)
+    for fn, lam, width, sigma, min_kp in (
+        (res_2d_centre, cfg.lambda_2d_centre, 2, cfg.centre_sigma, 1),
+        (res_2d_size, cfg.lambda_2d_size, 1, cfg.size_sigma, 3),
+    ):
+        ok = (conf > 0).sum(1) >= min_kp
+        if lam <= 0 or not ok.any():
+            continue
+        pc, tc_ = pv[ok], tv[ok]
+        add(
+            "2d",
+            fn,
+            (True, False),
+            torch.stack([pc, pc], 1),
+            torch.stack([tc_, tc_], 1),
+            (w.pts[pc, tc_], w.kp[pc, tc_], w.intr.expand(pc.numel(), 4),
+             conf[ok] / tot[ok, None]),
+            torch.full((pc.numel(), width), math.sqrt(lam), dtype=dt),
+            sigma,
+        )  # fmt: skip
     if pv.numel() and cfg.lambda_traj > 0:
         s = torch.tensor(
             [math.sqrt(cfg.lambda_traj * cfg.traj_w_rot)] * 6

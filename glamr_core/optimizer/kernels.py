@@ -135,6 +135,38 @@ def k_2d(Rs: F, ts: F, pts: F, kp: F, intr: F) -> tuple[F, Jac]:
     return raw, jac
 
 
+def k_2d_centre(Rs: F, ts: F, pts: F, kp: F, intr: F, wk: F) -> tuple[F, Jac]:
+    """:func:`energy.res_2d_centre` / :func:`energy.jac_2d_centre`. Slots: camera, root."""
+    raw, jac2 = k_2d(Rs, ts, pts, kp, intr)
+    n, K = pts.shape[0], pts.shape[1]
+    w = wk[:, :, None]
+
+    def jac() -> F:
+        out: F = (w[..., None] * jac2().reshape(n, K, 2, 12)).sum(1)
+        return out
+
+    return (w * raw.reshape(n, K, 2)).sum(1), jac
+
+
+def k_2d_size(Rs: F, ts: F, pts: F, kp: F, intr: F, wk: F) -> tuple[F, Jac]:
+    """:func:`energy.res_2d_size` / :func:`energy.jac_2d_size`. Slots: camera, root."""
+    raw2, jac2 = k_2d(Rs, ts, pts, kp, intr)
+    n, K = pts.shape[0], pts.shape[1]
+    w = wk[:, :, None]
+    u = raw2.reshape(n, K, 2) + kp
+    du = u - (w * u).sum(1, keepdims=True)
+    dk = kp - (w * kp).sum(1, keepdims=True)
+    Su = np.maximum((w * du * du).sum((1, 2)), 1e-12)
+    Sk = np.maximum((w * dk * dk).sum((1, 2)), 1e-12)
+
+    def jac() -> F:
+        g = (w * du).reshape(n, 1, 2 * K) / Su[:, None, None]
+        out: F = g @ jac2()
+        return out
+
+    return (0.5 * (np.log(Su) - np.log(Sk)))[:, None], jac
+
+
 def k_traj(Rs: F, ts: F, hmr_R: F, hmr_p: F) -> tuple[F, Jac]:
     """:func:`energy.res_traj` / :func:`energy.jac_traj`. Slots: camera, root."""
     Rc, tc, Rr, pr = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
@@ -363,6 +395,8 @@ def so3_exp(aa: F) -> F:
 
 KERNELS: dict[E.ResidualFn, Kernel] = {
     E.res_2d: k_2d,
+    E.res_2d_centre: k_2d_centre,
+    E.res_2d_size: k_2d_size,
     E.res_traj: k_traj,
     E.res_depth: k_depth,
     E.res_reg_ego: k_reg_ego,

@@ -461,6 +461,16 @@ optimizer:
       # path there only lets the last ``lag`` frames of the gap kink when the person reappears
       # (docs/optimizer.md, "Why the defaults").
       reg_hidden_factor: 1.0
+      # Replaces EnergyWeights.lambda_2d_centre in the causal windows: E_2D's per-person offset
+      # (each body on its image rays). With ``lambda_2d_size`` it brings the committed output near
+      # stage I's 2D keypoints (the demo bag: 16.0 / 34.4 px median / p90 without, 6.2 / 14.4
+      # with; 1000 gives 4.3 / 11.5 but doubles the committed roots' frame-to-frame jitter at
+      # commit boundaries); docs/optimizer.md, session 13.
+      lambda_2d_centre: 100.0
+      # Replaces EnergyWeights.lambda_2d_size in the causal windows: E_2D's size cue (the depth at
+      # which stage I's body looks as large as it does). Without it the offset term alone lets the
+      # scene shrink (the demo's people at 0.57x stage I's depth).
+      lambda_2d_size: 100000.0
       # A committed frame whose camera rotation was measured (E_vo's RelativeRotation, relative to
       # the frame before, itself committed) is committed with exactly that rotation after the
       # previous committed camera, where the solve kept it within ``vo_sigma`` (6D) of the
@@ -505,6 +515,24 @@ optimizer:
       lambda_cam: 10000.0
       # Weight of E_pen (sphere overlap between different people, metres^2). 0 disables it.
       lambda_pen: 100000.0
+      # Weight of E_2D's per-person offset (an extension beyond the paper; 0 here, the batch
+      # reference keeps the paper's energy; the causal windows use CausalConfig.lambda_2d_centre):
+      # the confidence-weighted mean over a person's keypoints of the reprojection residual
+      # (pixels), squared, under a Geman-McClure kernel of scale ``centre_sigma``
+      # (energy.res_2d_centre). It puts each body on its image rays without making the body's size
+      # decide its depth.
+      lambda_2d_centre: 0.0
+      # Geman-McClure scale of the offset term, pixels (None = least squares). (-1: none)
+      centre_sigma: 30.0
+      # Weight of E_2D's size cue (an extension beyond the paper; 0 here, the causal windows use
+      # CausalConfig.lambda_2d_size): the log of a body's projected image size over its observed
+      # size (keypoints' weighted RMS spread about their centroid), squared, under a Geman-McClure
+      # kernel of scale ``size_sigma`` (energy.res_2d_size): the depth at which stage I's body
+      # looks as large as it does, without the body's orientation or pose errors pulling on the
+      # root as the full E_2D would.
+      lambda_2d_size: 0.0
+      # Geman-McClure scale of the size term (log size ratio; None = least squares). (-1: none)
+      size_sigma: 1.0
       # E_traj rotation weight w_r on the 6D difference of camera-frame root orientations.
       traj_w_rot: 1.0
       # E_traj translation weight w_t (paper: 0, camera-frame depth from HMR is too noisy).
@@ -594,8 +622,10 @@ optimizer:
       vo_hold_weight: 10000000000.0
       # Weight of the held-centre camera evidence (glamr_core.optimizer.evidence.CentreHold; the
       # optimizer's ``camera_dof: rotation_only`` adds it to every frame): energy lambda_cam *
-      # cam_w_fixed_centre * fps^2 |c_t - c_{t-1}|^2 per frame (camera centre steps, metres).
-      cam_w_fixed_centre: 1.0
+      # cam_w_fixed_centre * fps^2 |c_t - c_{t-1}|^2 per frame (camera centre steps, metres). 100
+      # (1 before session 13): with E_2D's offset and size terms in the causal windows, 1 let the
+      # people's rays move a held camera 0.35 m in a 30-frame test scene; 100 holds it to 4 mm.
+      cam_w_fixed_centre: 100.0
       # Weight of E_abs, the camera pose from a robot's TF (glamr_core.optimizer.evidence.
       # AbsolutePose): ``lambda_abs * e^T Sigma^-1 e`` per frame with that evidence (e: the pose
       # error, whitened by the evidence's covariance, so a one-sigma error costs lambda_abs). Only

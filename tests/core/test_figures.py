@@ -102,3 +102,41 @@ def test_top_down_plot_skips_a_frame_without_a_camera_pose(tmp_path: Path) -> No
     frames[0].T_world_cam = np.full((4, 4), np.nan)
     out = plot_top_down(frames, tmp_path / "top_down.png", "t")
     assert out.exists() and out.stat().st_size > 1000
+
+
+def test_scene_scale_compares_the_camera_and_depth_with_stage_one() -> None:
+    """A camera 4 m up, pitched 20 deg down; stage I's camera-frame feet from the same camera
+    (so its plane gives 4 m / 20 deg), the committed people at 0.8x stage I's depth."""
+    th = np.radians(20.0)
+    R = np.array([[1.0, 0.0, 0.0], [0.0, -np.sin(th), np.cos(th)], [0.0, -np.cos(th), -np.sin(th)]])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, [0.0, 0.0, 4.0]
+    rng = np.random.default_rng(2)
+    frames, obs = [], []
+    for t in range(20):
+        humans, people = [], []
+        for k in range(3):
+            root = np.array([rng.uniform(-4, 4), rng.uniform(8, 20), 0.95])
+            j = np.tile(root, (24, 1))
+            j[list(F.FOOT_JOINTS)] = root + np.array([0.0, 0.0, -0.85])
+            jc = (j - T[:3, 3]) @ T[:3, :3]  # stage I: the same body in the camera frame
+            scale = 0.8  # the committed person at 0.8x the depth, on the same ray
+            jw = scale * (j - T[:3, 3]) + T[:3, 3]
+            pid = f"p{k}"
+            humans.append(HumanPose(pid, True, 1.0, np.zeros((23, 3)), np.zeros(3), jw[0].copy(),
+                                    np.zeros(10), jw))  # fmt: skip
+            people.append(PersonObservation(pid, True, 0.9, np.zeros(4), KeypointFormat.SMPL24,
+                                            np.zeros((24, 3)), np.zeros((23, 3)), np.zeros(3),
+                                            jc[0].copy(), np.zeros(10), jc))  # fmt: skip
+        frames.append(FrameWorldPoses(1000 + t, t, True, T.copy(), humans))
+        obs.append(FrameObservations(1000 + t, t, K, people))
+    sc = F.scene_scale(frames, obs)
+    assert abs(sc["stage1"]["camera_height_m"] - 3.9) < 1e-6  # above the feet (z = 0.1)
+    assert abs(sc["stage1"]["camera_pitch_deg"] - 20.0) < 1e-6
+    assert abs(sc["stage1"]["camera_roll_deg"]) < 1e-6
+    assert abs(sc["committed"]["camera_pitch_deg"] - 20.0) < 1e-6
+    assert abs(sc["committed"]["camera_height_m"] - 0.8 * 3.9) < 1e-6
+    assert abs(sc["depth_vs_stage1"]["median"] - 0.8) < 1e-9
+    assert sc["depth_vs_stage1"]["person_frames"] == 60
+    w = F.world_figures(frames, obs)
+    assert w["scene_scale"] == sc and "pitched down 20.0 deg" in F.figures_line(w)

@@ -153,12 +153,22 @@ def test_a_bridged_gap_is_split_over_its_frames() -> None:
     assert chain.stage4.bridged == 1 and chain.stage4.camera_deltas == 29
     err = camera_rotation_errors([f.T_world_cam for f in out], _truth(30))
     assert err.max() < 0.02, err
-    # unbridged (frames 11-13 without any measurement) the gap leaves a lasting error
+    # unbridged (frames 11-13 without any measurement) the gap leaves a lasting error: with
+    # the paper's E_2D only (the causal windows' offset / size terms off) more than 0.2 deg;
+    # the defaults' offset / size terms (session 13) let the people carry the camera through
+    # it better, but still not as well as the bridge
     gap = list(bridged)
     gap[13] = dataclasses.replace(frames[13], camera_delta=None)
-    err_gap = camera_rotation_errors([f.T_world_cam for f in StreamingChain(CFG).run(gap)],
+    paper = dataclasses.replace(CFG, optimizer=dataclasses.replace(
+        CFG.optimizer, causal=dataclasses.replace(CFG.optimizer.causal, lambda_2d_centre=0.0,
+                                                  lambda_2d_size=0.0)))  # fmt: skip
+    err_gap = camera_rotation_errors([f.T_world_cam for f in StreamingChain(paper).run(gap)],
                                      _truth(30))  # fmt: skip
     assert np.median(err_gap[14:]) > 0.2, err_gap
+    err_def = camera_rotation_errors([f.T_world_cam for f in StreamingChain(CFG).run(gap)],
+                                     _truth(30))  # fmt: skip
+    assert np.median(err_def[14:]) < np.median(err_gap[14:])
+    assert np.median(err_def[14:]) > 2 * err.max(), (err_def, err)
     # a gap measurement after a frame that had its own rotation is not a bridge: dropped
     ev2 = camera_evidence_series(
         [bridged[t] if t != 12 else frames[12] for t in range(30)], OptimizerStage(CFG.optimizer)

@@ -64,6 +64,34 @@ def test_reprojection_hand_case_and_geman_mcclure() -> None:
     assert energy(w, cfg) == pytest.approx(0.25 * 5000.0, rel=1e-9)
 
 
+def test_centre_term_is_the_confidence_weighted_mean_reprojection_offset() -> None:
+    """E_2D's per-person offset: keypoint 2 is 100 px off in u with half the confidence of
+    keypoint 1, so the mean offset is 100 / 3 px; the body's size does not enter."""
+    w = one_person_window(T=1, K=2)
+    w.visible[:] = True
+    w.pts[0, 0] = torch.tensor([[0.0, 0.0, 0.0], [0.0, 1.0, 0.5]], dtype=torch.float64)
+    w.kp[0, 0] = torch.tensor([[320.0, 240.0], [220.0, 140.0]], dtype=torch.float64)
+    w.conf[0, 0] = torch.tensor([1.0, 0.5], dtype=torch.float64)
+    cfg = only(EnergyWeights(), lambda_2d_centre=2.0)
+    cfg = EnergyWeights(**{**cfg.__dict__, "centre_sigma": None})
+    assert energy(w, cfg) == pytest.approx(2.0 * (100.0 / 3.0) ** 2, rel=1e-9)
+    s = 30.0
+    r2 = (100.0 / 3.0) ** 2
+    cfg_r = EnergyWeights(**{**cfg.__dict__, "centre_sigma": s})
+    assert energy(w, cfg_r) == pytest.approx(2.0 * s * s * r2 / (s * s + r2), rel=1e-9)
+    # a body twice as large, seen twice as large, with the same 100 px error: same offset
+    w2 = one_person_window(T=1, K=2)
+    w2.visible[:] = True
+    w2.pts[0, 0] = 2.0 * w.pts[0, 0]
+    w2.kp[0, 0] = torch.tensor([[320.0, 240.0], [-80.0 + 100.0, 40.0]], dtype=torch.float64)
+    w2.conf[0, 0] = w.conf[0, 0]
+    big = energy(w2, cfg)
+    assert big == pytest.approx(2.0 * (100.0 / 3.0) ** 2, rel=1e-9)
+    assert not any(b.fn.__name__ == "res_2d_centre" for b in build_blocks(w, EnergyWeights()))
+    with pytest.raises(ConfigError):
+        EnergyWeights(centre_sigma=0.0)
+
+
 def test_traj_term_is_6d_distance_of_camera_frame_orientation() -> None:
     w = one_person_window(T=1)
     w.visible[:] = True

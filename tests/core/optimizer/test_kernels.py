@@ -39,7 +39,8 @@ def every_term_window(seed: int = 0) -> tuple[Window, EnergyWeights, float]:
     w.anchored[:2] = True
     w.hmr_p = w.hmr_p + torch.tensor([0.0, 0.0, 6.0], dtype=w.hmr_p.dtype)  # in front: depth term
     cfg = EnergyWeights(traj_w_trans=1.0, traj_w_depth=1.0, cam_w_rot_vel=1.0,
-                        cam_w_trans_vel=1.0)  # fmt: skip
+                        cam_w_trans_vel=1.0, lambda_2d_centre=1.0,
+                        lambda_2d_size=1.0)  # fmt: skip
     return w, cfg, 1.0
 
 
