@@ -131,13 +131,14 @@ class OptimizerStageConfig:
     batch_solver: SolverConfig = field(default_factory=batch_solver_config)
     """Solver of the batch reference (glamr_core.stages.run_batch; why 200 iterations:
     glamr_core.optimizer.config.batch_solver_config)."""
-    covariance_scale: float = 0.141
+    covariance_scale: float = 0.126
     """Calibration factor of the published root-position covariance (HumanPose
     position_covariance = this x the residual variance x the root block of stage IV's inverse
     normal matrix, glamr_core.optimizer.uncertainty, + ``covariance_floor_m``^2 I); fitted
     with the floor on pan_1p, orbit_1p, walk_2p of the synthetic suite v2 with TF by ``glamr
-    bench-uncertainty`` (docs/results/uncertainty_calibration.md)."""
-    covariance_floor_m: float = 0.17
+    bench-uncertainty`` (docs/results/uncertainty_calibration.md; refitted in session 13 for
+    the causal windows' E_2D offset / size terms: 0.141 / 0.17 m before)."""
+    covariance_floor_m: float = 0.18
     """Standard deviation (m) added in quadrature on each axis of the published root-position
     covariance (+ this^2 I): the error the normal equations cannot see (monocular depth, stage
     III's bias, conditioning on frozen frames); fitted with ``covariance_scale``."""

@@ -669,12 +669,13 @@ optimizer:
     # = this x the residual variance x the root block of stage IV's inverse normal matrix,
     # glamr_core.optimizer.uncertainty, + ``covariance_floor_m``^2 I); fitted with the floor on
     # pan_1p, orbit_1p, walk_2p of the synthetic suite v2 with TF by ``glamr bench-uncertainty``
-    # (docs/results/uncertainty_calibration.md).
-    covariance_scale: 0.141
+    # (docs/results/uncertainty_calibration.md; refitted in session 13 for the causal windows'
+    # E_2D offset / size terms: 0.141 / 0.17 m before).
+    covariance_scale: 0.126
     # Standard deviation (m) added in quadrature on each axis of the published root-position
     # covariance (+ this^2 I): the error the normal equations cannot see (monocular depth, stage
     # III's bias, conditioning on frozen frames); fitted with ``covariance_scale``.
-    covariance_floor_m: 0.17
+    covariance_floor_m: 0.18
     # Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper' (the
     # paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM from both,
     # the lower final energy kept; docs/optimizer.md).
