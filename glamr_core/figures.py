@@ -154,10 +154,12 @@ def _tilt_deg(up_cam: FloatArray) -> tuple[float, float]:
     return float(np.degrees(np.arctan2(-fwd, up))), float(np.degrees(np.arctan2(right, up)))
 
 
-def scene_scale(frames: Sequence[FrameWorldPoses], observations: Sequence[FrameObservations]
-                ) -> dict[str, Any]:  # fmt: skip
+def scene_scale(frames: Sequence[FrameWorldPoses], observations: Sequence[FrameObservations],
+                ground: tuple[FloatArray, float] | None = None) -> dict[str, Any]:  # fmt: skip
     """The committed camera's height / pitch / roll over the people's ground, the same from
-    stage I's camera-frame feet alone, and the committed depth over stage I's (module doc)."""
+    stage I's camera-frame feet alone, and the committed depth over stage I's (module doc).
+    ``ground``: the people's ground plane (n, d) when the caller has fitted it already
+    (:func:`fit_ground_plane` of :func:`lowest_feet`, 3 points or more)."""
     feet = []
     for o in observations:
         for p in o.people:
@@ -173,11 +175,13 @@ def scene_scale(frames: Sequence[FrameWorldPoses], observations: Sequence[FrameO
         pitch, roll = _tilt_deg(up)
         stage1 = {"camera_height_m": float(-d), "camera_pitch_deg": pitch,
                   "camera_roll_deg": roll}  # fmt: skip
-    wf = lowest_feet(frames)
+    if ground is None:
+        wf = lowest_feet(frames)
+        ground = fit_ground_plane(wf) if len(wf) >= 3 else None
     committed: dict[str, float | None] = {"camera_height_m": None, "camera_pitch_deg": None,
                                           "camera_roll_deg": None}  # fmt: skip
-    if len(wf) >= 3 and frames:
-        n_w, d_w = fit_ground_plane(wf)
+    if ground is not None and frames:
+        n_w, d_w = ground
         Ts = np.array([np.asarray(f.T_world_cam, np.float64) for f in frames])
         h = Ts[:, :3, 3] @ n_w - d_w
         tilts = np.array([_tilt_deg(T[:3, :3].T @ n_w) for T in Ts])
@@ -234,7 +238,7 @@ def world_figures(frames: Sequence[FrameWorldPoses], observations: Sequence[Fram
                    "lowest_foot_distance_m": {"median": _pct(h, 50), "p95": _pct(h, 95),
                                               "person_frames": len(h)}},
     }  # fmt: skip
-    out["scene_scale"] = scene_scale(frames, observations)
+    out["scene_scale"] = scene_scale(frames, observations, (n, d) if len(feet) >= 3 else None)
     if deltas is not None:
         out["camera_motion"] = camera_motion_counts(deltas)
     return out
@@ -244,13 +248,11 @@ Stage1Record = tuple[list[FrameObservations], dict[int, CameraDelta | None]]
 """Stage I's observations and its camera measurements by stamp."""
 
 
-def stage1_from_bag(path: Any, start_offset_s: float = 0.0, min_stamp_ns: int | None = None
-                    ) -> Stage1Record | None:  # fmt: skip
+def stage1_from_bag(path: Any) -> Stage1Record | None:
     """Stage I's observations and camera measurements recorded in a bag (a ``glamr run``
-    outputs bag, or an observation-level bag), from ``start_offset_s`` s of log time after its
-    start; None when it has no /glamr/observations. Messages that do not decode (a corrupt
-    input, which the stages rejected and counted) are left out: these figures describe what
-    was usable. ``min_stamp_ns``: messages stamped earlier are skipped undecoded."""
+    outputs bag, or an observation-level bag); None when it has no /glamr/observations.
+    Messages that do not decode (a corrupt input, which the stages rejected and counted) are
+    left out: these figures describe what was usable."""
     from glamr_core import bagio
     from glamr_core.errors import GlamrError
 
@@ -260,10 +262,9 @@ def stage1_from_bag(path: Any, start_offset_s: float = 0.0, min_stamp_ns: int | 
 
         def decoded(topic: str) -> list[Any]:
             out = []
-            for m in r.messages([topic], start_offset_s) if topic in r.topics else ():
-                if min_stamp_ns is None or bagio.header_stamp_ns(m.data) >= min_stamp_ns:
-                    with contextlib.suppress(GlamrError):
-                        out.append(r.deserialize(m))
+            for m in r.messages([topic]) if topic in r.topics else ():
+                with contextlib.suppress(GlamrError):
+                    out.append(r.deserialize(m))
             return out
 
         return stage1_from_msgs(decoded("/glamr/observations"), decoded("/glamr/camera_motion"))
@@ -286,23 +287,17 @@ def stage1_from_msgs(obs_msgs: Sequence[Any], camera_motion_msgs: Sequence[Any])
     return obs, deltas
 
 
-def figures_from_bags(
-    frames: Sequence[FrameWorldPoses], bags: Sequence[Any], start_offset_s: float = 0.0
-) -> dict[str, Any]:
+def figures_from_bags(frames: Sequence[FrameWorldPoses], bags: Sequence[Any]) -> dict[str, Any]:
     """:func:`world_figures` with stage I's output from the first of ``bags`` that has it
-    (without any: the camera and ground figures only); ``start_offset_s`` skips the first
-    seconds of the first bag (``frames`` then cover only the rest of it; stage I's messages
-    stamped before the first of ``frames`` are then skipped)."""
+    (without any: the camera and ground figures only)."""
     from pathlib import Path
 
     from glamr_core.bagio import BagReader
 
-    since = min((f.stamp_ns for f in frames), default=None) if start_offset_s > 0 else None
-    for i, b in enumerate(bags):
-        skip = start_offset_s if i == 0 else 0.0
+    for b in bags:
         if not isinstance(b, BagReader) and not Path(b).exists():
             continue
-        if (got := stage1_from_bag(b, skip, since)) is not None:
+        if (got := stage1_from_bag(b)) is not None:
             obs, deltas = got
             return world_figures(frames, obs, deltas or None)
     return world_figures(frames, [], None)

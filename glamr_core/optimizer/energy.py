@@ -878,8 +878,8 @@ def build_blocks(
 
     # E_2D and E_traj: visible (person, free frame)
     pv, tv = torch.nonzero(w.visible & free_t[None], as_tuple=True)
+    conf = w.conf[pv, tv]  # (n, K)
     if pv.numel() and cfg.lambda_2d > 0:
-        conf = w.conf[pv, tv]  # (n, K)
         scale = math.sqrt(cfg.lambda_2d) * conf.repeat_interleave(2, dim=1)
         add(
             "2d",
@@ -892,7 +892,6 @@ def build_blocks(
             cfg.kp_sigma,
         )
     # E_2D's offset and size parts (extensions): per person-frame, keypoint weights summing to 1
-    conf = w.conf[pv, tv]
     tot = conf.sum(1)
     for fn, lam, width, sigma, min_kp in (
         (res_2d_centre, cfg.lambda_2d_centre, 2, cfg.centre_sigma, 1),

@@ -119,18 +119,16 @@ class SequenceBag:
     """/gt/humans with /gt/camera_pose per frame (T_world_cam matched by stamp)."""
 
 
-def read_poses(
-    bag: BagReader, humans_topic: str, camera_topic: str | None, start_offset_s: float = 0.0
-) -> list[FrameWorldPoses]:
+def read_poses(bag: BagReader, humans_topic: str, camera_topic: str | None
+               ) -> list[FrameWorldPoses]:  # fmt: skip
     """HumanPoseArray messages of ``humans_topic`` with the PoseStamped of ``camera_topic`` of
-    the same header stamp -> FrameWorldPoses in bag order (from ``start_offset_s`` s of log
-    time after the bag's start). Frames without a camera pose get an all-NaN ``T_world_cam``
-    (the camera metrics then skip them)."""
+    the same header stamp -> FrameWorldPoses in bag order. Frames without a camera pose get an
+    all-NaN ``T_world_cam`` (the camera metrics then skip them)."""
     topics = [humans_topic] + ([camera_topic] if camera_topic else [])
     bag.require_topics(topics)
     cam_msgs: list[Any] = []
     humans: list[Any] = []
-    for m in bag.messages(topics, start_offset_s):
+    for m in bag.messages(topics):
         msg = bag.deserialize(m)
         if m.topic == camera_topic:
             cam_msgs.append(msg)
@@ -211,11 +209,9 @@ def read_result_bag(
     path: str | Path | BagReader,
     humans_topic: str = TOPIC_RESULT_HUMANS,
     camera_topic: str | None = TOPIC_RESULT_CAMERA,
-    start_offset_s: float = 0.0,
 ) -> list[FrameWorldPoses]:
     """Read a result bag's world poses (camera pose matched by stamp; all-NaN where the bag
-    has none), from ``start_offset_s`` s of log time after its start. Raises BagError when
-    ``humans_topic`` is missing."""
+    has none). Raises BagError when ``humans_topic`` is missing."""
     with opened(path) as bag:
         cam = camera_topic if camera_topic and camera_topic in bag.topics else None
-        return read_poses(bag, humans_topic, cam, start_offset_s)
+        return read_poses(bag, humans_topic, cam)

@@ -36,8 +36,9 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
@@ -47,6 +48,9 @@ from glamr_core.errors import BagError, GlamrError, GraphError
 from glamr_core.paths import repo_root
 from glamr_core.types import CameraIntrinsics, FrameWorldPoses
 from glamr_ros.tools import preflight
+
+if TYPE_CHECKING:
+    from glamr_core.figures import Stage1Record
 
 GRAPH_FILE = Path(__file__).resolve().parents[1] / "launch" / "glamr_graph.yaml"
 IMAGE_TOPICS = ("/camera/image_raw/compressed", "/camera/image_raw")
@@ -412,7 +416,8 @@ def _keep_tails(g: Any, info: BagInfo, n: int) -> dict[str, deque[bytes]]:
     return tails
 
 
-def _from_tails(tails: dict[str, deque[bytes]]) -> tuple[list[FrameWorldPoses], Any]:
+def _from_tails(tails: dict[str, deque[bytes]]
+                ) -> tuple[list[FrameWorldPoses], Stage1Record]:  # fmt: skip
     """The kept committed frames (with their camera poses) and stage I's record of them."""
     from glamr_core.figures import stage1_from_msgs
     from glamr_core.synth.bags import world_poses_from_msgs
@@ -738,7 +743,7 @@ def _run(args: argparse.Namespace, stack: contextlib.ExitStack) -> int:
                 "(glamr run --interrupt-summary-frames 0: all)")}  # fmt: skip
             method = "causal graph" + (" (composed)" if args.composed else "")
             return _report(args, info, out, cfg, frames, timings, method, signals, failure,
-                           window, committed_stamps, [stage1])
+                           window, committed_stamps, stage1_record=stage1)
         with contextlib.suppress(BagError):  # else each read below raises the reason
             outputs = stack.enter_context(bagio.BagReader(out / "outputs"))
         try:
@@ -757,28 +762,27 @@ def _run(args: argparse.Namespace, stack: contextlib.ExitStack) -> int:
         timings["recording_losses"] = recording_losses(outputs, timings.get("stage_ends", {}))
     return _report(args, info, out, cfg, frames, timings, method,
                    signals if not args.batch else None, failure, None, None,
-                   [outputs, info.path])  # fmt: skip
+                   stage1_bags=[outputs, info.path])  # fmt: skip
 
 
 def _report(
     args: argparse.Namespace, info: BagInfo, out: Path, cfg: config.GlamrConfig,
     frames: list[FrameWorldPoses], timings: dict[str, Any], method: str,
     signals: _Signals | None, failure: GraphError | None, window: dict[str, Any] | None,
-    committed_stamps: list[int] | None, stage1: list[Any],
+    committed_stamps: list[int] | None, stage1_bags: Sequence[Any] = (),
+    stage1_record: Stage1Record | None = None,
 ) -> int:  # fmt: skip
     """Write summary.json, top_down.png and the overlay, print the figures; the exit status.
-    ``stage1``: where stage I's record comes from (bags to search, or the record itself)."""
+    Stage I's record for the world figures: ``stage1_record`` itself, else the first of
+    ``stage1_bags`` that has one."""
     from glamr_core.figures import figures_from_bags, figures_line, world_figures
 
-    if window is not None:
-        summary = summarise(info, frames, timings, method, window, committed_stamps)
-    else:
-        summary = summarise(info, frames, timings, method)
-    if stage1 and isinstance(stage1[0], tuple):  # the record itself
-        obs, deltas = stage1[0]
+    summary = summarise(info, frames, timings, method, window, committed_stamps)
+    if stage1_record is not None:
+        obs, deltas = stage1_record
         summary["world"] = world_figures(frames, obs, deltas or None)
     else:
-        summary["world"] = figures_from_bags(frames, stage1)
+        summary["world"] = figures_from_bags(frames, stage1_bags)
     summary["configuration"] = config.describe_text(cfg)
     write_reports(info, out, frames, summary, not args.no_video)
     print(f"glamr run: {summary['frames_in']} frames in, {summary['frames_out']} committed out, "
