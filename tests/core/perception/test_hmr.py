@@ -53,10 +53,9 @@ def test_betas_recovered_from_bone_lengths() -> None:
     assert np.abs(fit - joints).max() < 0.01
 
 
-def _synthetic_landmarks(
-    joints_cam: np.ndarray, k: CameraIntrinsics, rng: np.random.Generator, noise_px: float
-) -> PoseLandmarks:
-    """BlazePose-like landmarks of a person whose SMPL joints (24, 3) are in the camera frame."""
+def landmark_points(joints_cam: np.ndarray) -> np.ndarray:
+    """(39, 3) BlazePose landmark positions of SMPL joints (24, 3): limbs, feet, hands, the
+    nose at the head joint and the ears 7 cm either side of it; the rest zero."""
     from glamr_core.perception.hmr import LIMB_LANDMARKS
 
     pts = np.zeros((39, 3))
@@ -68,6 +67,14 @@ def _synthetic_landmarks(
     pts[7] = joints_cam[15] + np.array([0.07, 0, 0])
     pts[8] = joints_cam[15] - np.array([0.07, 0, 0])
     pts[0] = joints_cam[15]
+    return pts
+
+
+def _synthetic_landmarks(
+    joints_cam: np.ndarray, k: CameraIntrinsics, rng: np.random.Generator, noise_px: float
+) -> PoseLandmarks:
+    """BlazePose-like landmarks of a person whose SMPL joints (24, 3) are in the camera frame."""
+    pts = landmark_points(joints_cam)
     uv = project(pts, k) + rng.normal(0, noise_px, (39, 2))
     mid_hip = (pts[23] + pts[24]) / 2
     return PoseLandmarks(

@@ -12,18 +12,13 @@ import pytest
 
 from glamr_core.errors import ConfigError
 from glamr_core.perception import seams
-from glamr_core.perception.hmr import (
-    LIMB_JOINTS,
-    LIMB_LANDMARKS,
-    _rodrigues,
-    default_joint_model,
-    project,
-)
+from glamr_core.perception.hmr import _rodrigues, default_joint_model, project
 from glamr_core.perception.landmarks import PoseLandmarks, PoseRoi, blazepose_keypoints
 from glamr_core.perception.seams import PersonKeypoints
 from glamr_core.perception.stage1 import Stage1, Stage1Config, person_box
 from glamr_core.perception.tracker import Detection, Tracker, iou_matrix
 from glamr_core.types import CameraIntrinsics, FrameObservations
+from tests.core.perception.test_hmr import landmark_points
 
 K = CameraIntrinsics.default_for(640, 480)
 IMAGE = np.full((480, 640, 3), 120, np.uint8)
@@ -47,15 +42,9 @@ class Scene:
 
     def landmarks(self, name: str) -> PoseLandmarks:
         joints = _REST - _REST[0] + self.paths[name][self.frame]
-        pts = np.zeros((39, 3))
-        for j, li in zip(LIMB_JOINTS, LIMB_LANDMARKS, strict=True):
-            pts[li] = joints[j]
-        pts[31], pts[32] = joints[10], joints[11]
-        pts[17] = pts[19] = joints[22]
-        pts[18] = pts[20] = joints[23]
+        pts = landmark_points(joints)
         pts[21], pts[22], pts[29], pts[30] = pts[15], pts[16], pts[27], pts[28]
-        pts[0] = pts[1] = pts[2] = pts[3] = pts[4] = pts[5] = pts[6] = joints[15]
-        pts[7], pts[8] = joints[15] + (0.07, 0, 0), joints[15] - (0.07, 0, 0)
+        pts[1] = pts[2] = pts[3] = pts[4] = pts[5] = pts[6] = joints[15]
         pts[9] = pts[10] = joints[15] + (0, 0.05, 0)
         mid_hip = (pts[23] + pts[24]) / 2
         pts[33] = mid_hip
