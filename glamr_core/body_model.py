@@ -133,7 +133,7 @@ def forward_kinematics(
             offset = rest_joints[..., j, :] - rest_joints[..., p, :]
             rots.append(rots[p] @ rotmats[..., j, :, :])
             pos.append(pos[p] + (rots[p] @ offset[..., None])[..., 0])
-    batch = torch.broadcast_shapes(rotmats.shape[:-3], rest_joints.shape[:-2])  # type: ignore[no-untyped-call]
+    batch = geometry.batch_shape(rotmats.shape[:-3], rest_joints.shape[:-2])
     joints = torch.stack([x.expand(*batch, 3) for x in pos], -2)
     grot = torch.stack([x.expand(*batch, 3, 3) for x in rots], -3)
     return joints, grot
@@ -352,7 +352,7 @@ class BodyModel(torch.nn.Module):
             ro = torch.zeros(3, dtype=bp.dtype, device=bp.device)
         if ro.shape[-1:] != (3,):
             raise InputDataError(f"root_orient must be (..., 3) axis-angle, got {tuple(ro.shape)}")
-        batch = torch.broadcast_shapes(bp.shape[:-2], ro.shape[:-1])  # type: ignore[no-untyped-call]
+        batch = geometry.batch_shape(bp.shape[:-2], ro.shape[:-1])
         aa = torch.cat(
             [ro.expand(*batch, 3)[..., None, :], bp.expand(*batch, NUM_BODY_JOINTS, 3)], -2
         )

@@ -100,6 +100,13 @@ def _apply2(fn: Callable[[Tensor, Tensor], Tensor], x: ArrayT, y: ArrayT) -> Arr
     return _back(fn(tx, ty), x)
 
 
+def batch_shape(*shapes: tuple[int, ...] | torch.Size) -> tuple[int, ...]:
+    """The broadcast of batch shapes. ``torch.broadcast_shapes`` gives the same, but its first
+    call imports torch.fx's symbolic shapes and sympy (about 0.3 s of CPU, 480 modules), which
+    landed in the first stage IV window of every run."""
+    return tuple(np.broadcast_shapes(*(tuple(s) for s in shapes)))
+
+
 def _check_last(x: Tensor, shape: tuple[int, ...], name: str) -> None:
     if tuple(x.shape[x.ndim - len(shape) :]) != shape or x.ndim < len(shape):
         want = "(..., " + ", ".join(str(s) for s in shape) + ")"
@@ -304,7 +311,7 @@ def _project_so3(m: Tensor) -> Tensor:
 def _make_T(r: Tensor, t: Tensor) -> Tensor:
     _check_last(r, (3, 3), "rotation")
     _check_last(t, (3,), "translation")
-    batch = torch.broadcast_shapes(r.shape[:-2], t.shape[:-1])  # type: ignore[no-untyped-call]
+    batch = batch_shape(r.shape[:-2], t.shape[:-1])
     top = torch.cat([r.expand(*batch, 3, 3), t.expand(*batch, 3)[..., None]], -1)
     bottom = torch.zeros(*batch, 1, 4, dtype=r.dtype, device=r.device)
     bottom[..., 0, 3] = 1.0
@@ -564,6 +571,7 @@ __all__ = [
     "axis_angle_to_matrix",
     "axis_angle_to_quaternion",
     "axis_angle_to_rot6d",
+    "batch_shape",
     "compose",
     "ego_to_global",
     "global_to_ego",

@@ -96,6 +96,15 @@ WEIGHTS_DIR = repo_root() / "glamr_core" / "weights"
 """Where trained stage II / III weights are looked for by default."""
 
 
+def preload() -> None:
+    """Import what the stages' first frame would otherwise import: OpenCV (the Rodrigues
+    conversions below) and torch.fx's symbolic shapes, which torch's attention key-padding-mask
+    check imports on its first call (with sympy: about 0.3 s of CPU and 480 modules). The stage
+    constructors call it, so a node pays for these at start and not in its first window."""
+    import cv2  # noqa: F401
+    import torch.fx.experimental.symbolic_shapes  # noqa: F401
+
+
 def rotation_to_axis_angle(R: FloatArray) -> FloatArray:
     """One rotation (3, 3) -> axis-angle (3,) by OpenCV's Rodrigues (equal to
     glamr_core.geometry.matrix_to_axis_angle to 1e-12, microseconds instead of the batched torch
@@ -181,6 +190,7 @@ class InfillerStage:
     """Stage II over frames (module docstring). ``method`` names what runs."""
 
     def __init__(self, config: InfillerStageConfig | None = None) -> None:
+        preload()
         self.config = config or InfillerStageConfig()
         self.infiller = make_infiller(self.config)
         self.method = self.infiller.name
@@ -393,6 +403,7 @@ class TrajectoryStage:
     ) -> None:
         """``source``: take the per-person streams from it instead of ``config.method`` (fed
         the stage II motions; no resampling; ``method`` = the source's name)."""
+        preload()
         self.config = config or TrajectoryStageConfig()
         self.body_model = body_model or BodyModel.default(dtype=_f64())
         self._rest0: FloatArray | None = None
@@ -616,6 +627,7 @@ class OptimizerStage:
     def __init__(
         self, config: OptimizerStageConfig | None = None, body_model: BodyModel | None = None
     ) -> None:
+        preload()
         self.config = config or OptimizerStageConfig()
         self.body_model = body_model or BodyModel.default(dtype=_f64())
         self.optimizer: CausalOptimizer | None = None

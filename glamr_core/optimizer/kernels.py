@@ -357,27 +357,61 @@ def k_anchor(Rs: F, ts: F, A: F, a: F) -> tuple[F, Jac]:
     return raw, jac
 
 
+class RowSparseJac:
+    """The Jacobian of a block whose rows are mostly zero (E_pen: most pairs of people near
+    enough to be gated in do not overlap): ``rows()`` gives the indices of the rows that may be
+    nonzero and their Jacobian, ``()`` the full (n, r, c) Jacobian with zeros elsewhere. Every
+    other row's residual is zero too, so the solver accumulates J^T J and J^T r over ``rows()``
+    only."""
+
+    def __init__(self, n: int, r: int, c: int, rows: Callable[[], tuple[npt.NDArray[np.intp], F]]
+                 ) -> None:  # fmt: skip
+        self.shape = (n, r, c)
+        self.rows = rows
+
+    def __call__(self) -> F:
+        idx, Jr = self.rows()
+        J = np.zeros(self.shape)
+        J[idx] = Jr
+        return J
+
+
 def k_pen(Rs: F, ts: F, sa: F, sb: F, radii: F) -> tuple[F, Jac]:
-    """:func:`energy.res_pen` / :func:`energy.jac_pen`. Slots: root a, root b."""
-    Ra, ta, Rb, tb = Rs[:, 0], ts[:, 0], Rs[:, 1], ts[:, 1]
+    """:func:`energy.res_pen` / :func:`energy.jac_pen`. Slots: root a, root b.
+
+    Only pairs whose bodies can touch are computed: no sphere of a body reaches farther than
+    ``max_i |s_i| + rad_i`` from its root, so a pair with roots farther apart than the sum of
+    both reaches has no overlap (its residuals are exactly zero, its Jacobian too). The
+    Jacobian is a :class:`RowSparseJac` over the pairs with an overlap."""
     n, S = sa.shape[0], sa.shape[1]
-    ca = sa @ Ra.transpose(0, 2, 1) + ta[:, None, :]
-    cb = sb @ Rb.transpose(0, 2, 1) + tb[:, None, :]
-    diff = ca[:, :, None, :] - cb[:, None, :, :]  # (n, S, S, 3)
-    d = np.sqrt((diff * diff).sum(-1) + 1e-12)
-    over = radii[:, :, None] + radii[:, None, :] - d
-    raw = np.maximum(over, 0.0).reshape(n, S * S)
+    raw = np.zeros((n, S * S))
+    reach_a = (np.sqrt((sa * sa).sum(-1)) + radii).max(1)
+    reach_b = (np.sqrt((sb * sb).sum(-1)) + radii).max(1)
+    gap = np.sqrt(((ts[:, 0] - ts[:, 1]) ** 2).sum(-1))
+    near = np.flatnonzero(gap <= reach_a + reach_b + 1e-6)
+    Ra, ta, Rb, tb = Rs[near, 0], ts[near, 0], Rs[near, 1], ts[near, 1]
+    san, sbn, rad = sa[near], sb[near], radii[near]
+    ca = san @ Ra.transpose(0, 2, 1) + ta[:, None, :]
+    cb = sbn @ Rb.transpose(0, 2, 1) + tb[:, None, :]
+    # per coordinate (near, S, S): cheaper than a (near, S, S, 3) array reduced over its end
+    dx, dy, dz = (ca[:, :, None, k] - cb[:, None, :, k] for k in range(3))
+    d = np.sqrt(dx * dx + dy * dy + dz * dz + 1e-12)
+    over = rad[:, :, None] + rad[:, None, :] - d
+    raw[near] = np.maximum(over, 0.0).reshape(near.size, S * S)
 
-    def jac() -> F:
-        u = np.where((over > 0)[..., None], diff / d[..., None], 0.0)
-        ua = u @ Ra[:, None]  # rows R_a^T u
-        ub = u @ Rb[:, None]
+    def rows() -> tuple[npt.NDArray[np.intp], F]:
+        a = np.flatnonzero((over > 0).any((1, 2)))
+        o, dd = over[a], d[a]
+        df = np.stack([dx[a], dy[a], dz[a]], -1)
+        u = np.where((o > 0)[..., None], df / dd[..., None], 0.0)
+        ua = u @ Ra[a][:, None]  # rows R_a^T u
+        ub = u @ Rb[a][:, None]
         J = np.concatenate(
-            [np.cross(ua, sa[:, :, None, :]), -u, -np.cross(ub, sb[:, None, :, :]), u], -1
+            [_cross(ua, san[a][:, :, None, :]), -u, -_cross(ub, sbn[a][:, None, :, :]), u], -1
         )
-        return J.reshape(n, S * S, 12)
+        return near[a], J.reshape(a.size, S * S, 12)
 
-    return raw, jac
+    return raw, RowSparseJac(n, S * S, 12, rows)
 
 
 def so3_exp(aa: F) -> F:

@@ -11,10 +11,8 @@ band of ``6 (3 (1 + P)) - 1`` sub-diagonals), adds Marquardt damping and solves 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
-from functools import partial
 from typing import Any
 
 import numpy as np
@@ -34,7 +32,7 @@ from glamr_core.optimizer.energy import (
     retract,
     window_energy,
 )
-from glamr_core.optimizer.kernels import KERNELS, Jac, Kernel, so3_exp
+from glamr_core.optimizer.kernels import KERNELS, Jac, Kernel, RowSparseJac, so3_exp
 from glamr_core.optimizer.problem import Window
 from glamr_core.optimizer.uncertainty import NormalEquations
 
@@ -180,17 +178,16 @@ def _lm_blocks(w: Window, blocks: list[Block], band: _Band, cam_id: Tensor, root
 
 
 _Lin = tuple[np.ndarray, np.ndarray]  # type: ignore[type-arg]
-_Pending = Callable[[], _Lin]
 
 
 def _evaluate(lbs: list[_LmBlock], R: np.ndarray, t: np.ndarray  # type: ignore[type-arg]
-              ) -> tuple[float, dict[str, float], list[_Pending]]:  # fmt: skip
+              ) -> tuple[float, dict[str, float], list[_Weighted | _Fallback]]:  # fmt: skip
     """Robust energy (energy.window_energy's sums) at poses R, t, its split per term, and per
     block a function giving its IRLS-weighted residuals and Jacobian there
     (energy.block_linearise), computed only when called."""
     total = 0.0
     terms = dict.fromkeys(TERMS, 0.0)
-    pending: list[_Pending] = []
+    pending: list[_Weighted | _Fallback] = []
     for lb in lbs:
         b, idx = lb.block, lb.slots
         Rs, ts = R[idx], t[idx]
@@ -210,18 +207,54 @@ def _evaluate(lbs: list[_LmBlock], R: np.ndarray, t: np.ndarray  # type: ignore[
         e = float((lb.scale2 * sq).sum())
         total += e
         terms[b.term] = terms.get(b.term, 0.0) + e
-        pending.append(partial(_weighted, wr, raw, jac) if jac is not None
-                       else partial(_fallback, b, tR, tt))  # fmt: skip
+        pending.append(_Weighted(wr, raw, jac) if jac is not None
+                       else _Fallback(b, tR, tt))  # fmt: skip
     return total, terms, pending
 
 
-def _weighted(wr: np.ndarray, raw: np.ndarray, jac: Jac) -> _Lin:  # type: ignore[type-arg]
-    return wr * raw, wr[..., None] * jac()
+def _normal_terms(r: np.ndarray, J: np.ndarray  # type: ignore[type-arg]
+                  ) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]  # fmt: skip
+    """Per instance J^T J (n, c, c) and J^T r (n, c)."""
+    Jt = J.transpose(0, 2, 1)
+    return Jt @ J, (Jt @ r[:, :, None])[..., 0]
 
 
-def _fallback(b: Block, Rs: Tensor, ts: Tensor) -> _Lin:
-    r, J = block_linearise(b, Rs, ts)
-    return r.numpy(), J.numpy()
+class _Weighted:
+    """A kernel block's IRLS-weighted residuals and Jacobian at the evaluated poses: ``()``
+    gives them (energy.block_linearise's), ``normal()`` its J^T J and J^T r per instance; both
+    computed only when called. With a :class:`~glamr_core.optimizer.kernels.RowSparseJac`,
+    ``normal()`` multiplies out only the rows that may be nonzero."""
+
+    def __init__(self, wr: np.ndarray, raw: np.ndarray, jac: Jac) -> None:  # type: ignore[type-arg]
+        self.wr, self.raw, self.jac = wr, raw, jac
+
+    def __call__(self) -> _Lin:
+        return self.wr * self.raw, self.wr[..., None] * self.jac()
+
+    def normal(self) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
+        if not isinstance(self.jac, RowSparseJac):
+            return _normal_terms(*self())
+        n, _, c = self.jac.shape
+        idx, Jr = self.jac.rows()
+        wr = self.wr[idx]
+        hr, gr = _normal_terms(wr * self.raw[idx], wr[..., None] * Jr)
+        h, g = np.zeros((n, c, c)), np.zeros((n, c))
+        h[idx], g[idx] = hr, gr
+        return h, g
+
+
+class _Fallback:
+    """A block without a kernel, linearised by energy.block_linearise when called."""
+
+    def __init__(self, b: Block, Rs: Tensor, ts: Tensor) -> None:
+        self.b, self.Rs, self.ts = b, Rs, ts
+
+    def __call__(self) -> _Lin:
+        r, J = block_linearise(self.b, self.Rs, self.ts)
+        return r.numpy(), J.numpy()
+
+    def normal(self) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
+        return _normal_terms(*self())
 
 
 def solve_lm(
@@ -253,10 +286,9 @@ def solve_lm(
         while it < cfg.max_iters:
             h_vals, g_vals = [], []
             for lb, lin in zip(lbs, pending, strict=True):
-                r, J = lin()
-                Jt = J.transpose(0, 2, 1)
-                h_vals.append((Jt @ J).reshape(-1)[lb.pair_pos])
-                g_vals.append((Jt @ r[:, :, None]).reshape(-1)[lb.col_pos])
+                h, g_ = lin.normal()
+                h_vals.append(h.reshape(-1)[lb.pair_pos])
+                g_vals.append(g_.reshape(-1)[lb.col_pos])
             H = np.bincount(pair_flat, np.concatenate(h_vals), minlength=(bw + 1) * N)
             g = np.bincount(col_flat, np.concatenate(g_vals), minlength=N)
             ab = H.reshape(bw + 1, N)

@@ -79,23 +79,33 @@ def root_position_covariances(
         return {}
     band = ne.band.copy()
     band[0] = band[0] * (1.0 + 1e-9) + 1e-12  # regularise flat directions, as the solver does
+    # H^-1 = (P H P)^-1 permuted back, P reversing the variable order; with P H P = L L^T,
+    # e^T H^-1 e = |L^-1 P e|^2. The roots asked for are the oldest free frames of a causal
+    # window (the ones about to be committed), the last rows after the reversal, so L^-1 P e is
+    # zero above them and only the trailing block of L is solved against.
+    N = ne.unknowns
+    rev = np.zeros_like(band)
+    for k in range(band.shape[0]):
+        rev[k, : N - k] = band[k, : N - k][::-1]
     try:
-        chol = scipy.linalg.cholesky_banded(band, lower=True, check_finite=False)
+        chol = scipy.linalg.cholesky_banded(rev, lower=True, check_finite=False)
     except np.linalg.LinAlgError:
         return {}
     s = scale * ne.residual_variance()
-    N = ne.unknowns
     out: dict[tuple[int, int], FloatArray] = {}
     per = max(1, _CHUNK // 3)
     for k0 in range(0, len(ids), per):
         part = ids[k0 : k0 + per]
-        rows = np.array([6 * v + 3 + j for _, v in part for j in range(3)])
-        rhs = np.zeros((N, rows.size))
-        rhs[rows, np.arange(rows.size)] = 1.0
-        x = scipy.linalg.cho_solve_banded((chol, True), rhs, check_finite=False)
+        rows = N - 1 - np.array([6 * v + 3 + j for _, v in part for j in range(3)])
+        lo = int(rows.min())
+        rhs = np.zeros((N - lo, rows.size))
+        rhs[rows - lo, np.arange(rows.size)] = 1.0
+        x, info = scipy.linalg.lapack.dtbtrs(chol[:, lo:], rhs, uplo="L")
+        if info != 0:
+            return {}
         for m, (e, _v) in enumerate(part):
-            r = rows[3 * m : 3 * m + 3]
-            c = x[r][:, 3 * m : 3 * m + 3]
+            xm = x[:, 3 * m : 3 * m + 3]
+            c = xm.T @ xm
             out[e] = s * 0.5 * (c + c.T)
     return out
 
