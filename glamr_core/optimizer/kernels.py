@@ -135,23 +135,22 @@ def k_2d(Rs: F, ts: F, pts: F, kp: F, intr: F) -> tuple[F, Jac]:
     return raw, jac
 
 
-def k_2d_centre(Rs: F, ts: F, pts: F, kp: F, intr: F, wk: F) -> tuple[F, Jac]:
-    """:func:`energy.res_2d_centre` / :func:`energy.jac_2d_centre`. Slots: camera, root."""
-    raw, jac2 = k_2d(Rs, ts, pts, kp, intr)
-    n, K = pts.shape[0], pts.shape[1]
+def centre_from_2d(raw2: F, jac2: Jac, pts: F, kp: F, intr: F, wk: F) -> tuple[F, Jac]:
+    """:func:`k_2d_centre` from E_2D's pixel residuals raw2 (n, 2K) and their Jacobian at the
+    same slots (the solver shares one projection between E_2D and its offset / size parts)."""
+    n, K = kp.shape[0], kp.shape[1]
     w = wk[:, :, None]
 
     def jac() -> F:
         out: F = (w[..., None] * jac2().reshape(n, K, 2, 12)).sum(1)
         return out
 
-    return (w * raw.reshape(n, K, 2)).sum(1), jac
+    return (w * raw2.reshape(n, K, 2)).sum(1), jac
 
 
-def k_2d_size(Rs: F, ts: F, pts: F, kp: F, intr: F, wk: F) -> tuple[F, Jac]:
-    """:func:`energy.res_2d_size` / :func:`energy.jac_2d_size`. Slots: camera, root."""
-    raw2, jac2 = k_2d(Rs, ts, pts, kp, intr)
-    n, K = pts.shape[0], pts.shape[1]
+def size_from_2d(raw2: F, jac2: Jac, pts: F, kp: F, intr: F, wk: F) -> tuple[F, Jac]:
+    """:func:`k_2d_size` from E_2D's pixel residuals and Jacobian (see :func:`centre_from_2d`)."""
+    n, K = kp.shape[0], kp.shape[1]
     w = wk[:, :, None]
     u = raw2.reshape(n, K, 2) + kp
     du = u - (w * u).sum(1, keepdims=True)
@@ -165,6 +164,16 @@ def k_2d_size(Rs: F, ts: F, pts: F, kp: F, intr: F, wk: F) -> tuple[F, Jac]:
         return out
 
     return (0.5 * (np.log(Su) - np.log(Sk)))[:, None], jac
+
+
+def k_2d_centre(Rs: F, ts: F, pts: F, kp: F, intr: F, wk: F) -> tuple[F, Jac]:
+    """:func:`energy.res_2d_centre` / :func:`energy.jac_2d_centre`. Slots: camera, root."""
+    return centre_from_2d(*k_2d(Rs, ts, pts, kp, intr), pts, kp, intr, wk)
+
+
+def k_2d_size(Rs: F, ts: F, pts: F, kp: F, intr: F, wk: F) -> tuple[F, Jac]:
+    """:func:`energy.res_2d_size` / :func:`energy.jac_2d_size`. Slots: camera, root."""
+    return size_from_2d(*k_2d(Rs, ts, pts, kp, intr), pts, kp, intr, wk)
 
 
 def k_traj(Rs: F, ts: F, hmr_R: F, hmr_p: F) -> tuple[F, Jac]:
@@ -446,3 +455,11 @@ KERNELS: dict[E.ResidualFn, Kernel] = {
 }
 """numpy kernel per torch residual function (the global-trajectory ablation has none: it is
 linearised by ``energy.block_linearise``)."""
+
+FROM_2D: dict[E.ResidualFn, Callable[..., tuple[F, Jac]]] = {
+    E.res_2d_centre: centre_from_2d,
+    E.res_2d_size: size_from_2d,
+}
+"""Residual functions computed from E_2D's projection of the same keypoints at the same slots:
+``f(raw2, jac2, *data)``, raw2 / jac2 the :func:`k_2d` outputs (the block's first three data
+arrays are E_2D's)."""

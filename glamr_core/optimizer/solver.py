@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -29,10 +30,11 @@ from glamr_core.optimizer.energy import (
     block_linearise,
     block_residuals,
     build_blocks,
+    res_2d,
     retract,
     window_energy,
 )
-from glamr_core.optimizer.kernels import KERNELS, Jac, Kernel, RowSparseJac, so3_exp
+from glamr_core.optimizer.kernels import FROM_2D, KERNELS, Jac, Kernel, RowSparseJac, so3_exp
 from glamr_core.optimizer.problem import Window
 from glamr_core.optimizer.uncertainty import NormalEquations
 
@@ -140,6 +142,36 @@ class _LmBlock:
     scale2: np.ndarray  # type: ignore[type-arg]  # scale ** 2
     pair_pos: np.ndarray  # type: ignore[type-arg]  # kept entries of the flat (n, 6m, 6m)
     col_pos: np.ndarray  # type: ignore[type-arg]  # kept entries of the flat (n, 6m)
+    base: int = -1
+    """kernels.FROM_2D blocks: the index of the E_2D block whose projection they reuse (-1:
+    their own kernel)."""
+    base_rows: np.ndarray | None = None  # type: ignore[type-arg]  # (n,) their rows there
+    shared: bool = False
+    """E_2D: other blocks reuse its projection."""
+
+
+def _share_2d(out: list[_LmBlock]) -> None:
+    """Point each kernels.FROM_2D block at the E_2D block's rows of the same (camera, root)
+    slots, where those hold the same keypoints: one projection per LM evaluation instead of
+    one per block (the blocks are built from the same visible person-frames)."""
+    base = next((k for k, lb in enumerate(out) if lb.block.fn is res_2d), -1)
+    if base < 0:
+        return
+    b0 = out[base]
+    V = int(b0.slots.max()) + 1
+    key0 = b0.slots[:, 0] * V + b0.slots[:, 1]
+    order = np.argsort(key0, kind="stable")
+    for lb in out:
+        if lb.block.fn not in FROM_2D or lb.slots.size == 0 or int(lb.slots.max()) >= V:
+            continue
+        key = lb.slots[:, 0] * V + lb.slots[:, 1]
+        rows = order[np.minimum(np.searchsorted(key0[order], key), key0.size - 1)]
+        if not np.array_equal(key0[rows], key) or not all(
+            np.array_equal(d0[rows], d) for d0, d in zip(b0.data, lb.data[:3], strict=True)
+        ):
+            continue
+        lb.base, lb.base_rows = base, rows
+        b0.shared = True
 
 
 def _flat_state(w: Window) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
@@ -171,6 +203,7 @@ def _lm_blocks(w: Window, blocks: list[Block], band: _Band, cam_id: Tensor, root
         out.append(_LmBlock(b, KERNELS.get(b.fn), torch.stack(cols, 1).numpy(),
                             tuple(d.numpy() for d in b.data), sc, sc * sc,
                             band.pair_pos[k], band.col_pos[k]))  # fmt: skip
+    _share_2d(out)
     ids = torch.cat([cam_id[None], root_id], 0).reshape(-1).numpy()  # (V,), -1 = not a variable
     var_slot = np.zeros(n_vars, dtype=np.int64)
     var_slot[ids[ids >= 0]] = np.flatnonzero(ids >= 0)
@@ -188,12 +221,21 @@ def _evaluate(lbs: list[_LmBlock], R: np.ndarray, t: np.ndarray  # type: ignore[
     total = 0.0
     terms = dict.fromkeys(TERMS, 0.0)
     pending: list[_Weighted | _Fallback] = []
-    for lb in lbs:
+    shared: dict[int, tuple[np.ndarray, Jac]] = {}  # type: ignore[type-arg]
+    for k, lb in enumerate(lbs):
         b, idx = lb.block, lb.slots
-        Rs, ts = R[idx], t[idx]
-        if lb.kernel is not None:
+        if lb.base >= 0 and lb.base_rows is not None:
+            raw2, jac2 = shared[lb.base]
+            rows = lb.base_rows
+            raw, jac = FROM_2D[b.fn](raw2[rows], partial(_rows_of, jac2, rows), *lb.data)
+        elif lb.kernel is not None:
+            Rs, ts = R[idx], t[idx]
             raw, jac = lb.kernel(Rs, ts, *lb.data)
+            if lb.shared:
+                jac = _Once(jac)
+                shared[k] = (raw, jac)
         else:
+            Rs, ts = R[idx], t[idx]
             tR, tt = torch.from_numpy(Rs), torch.from_numpy(ts)
             raw = block_residuals(b, tR, tt).numpy()
             jac = None
@@ -210,6 +252,24 @@ def _evaluate(lbs: list[_LmBlock], R: np.ndarray, t: np.ndarray  # type: ignore[
         pending.append(_Weighted(wr, raw, jac) if jac is not None
                        else _Fallback(b, tR, tt))  # fmt: skip
     return total, terms, pending
+
+
+class _Once:
+    """A Jacobian computed on its first call and returned as is after (E_2D's, shared)."""
+
+    def __init__(self, jac: Jac) -> None:
+        self.jac = jac
+        self.value: np.ndarray | None = None  # type: ignore[type-arg]
+
+    def __call__(self) -> np.ndarray:  # type: ignore[type-arg]
+        if self.value is None:
+            self.value = self.jac()
+        return self.value
+
+
+def _rows_of(jac: Jac, rows: np.ndarray) -> np.ndarray:  # type: ignore[type-arg]
+    out: np.ndarray = jac()[rows]  # type: ignore[type-arg]
+    return out
 
 
 def _normal_terms(r: np.ndarray, J: np.ndarray  # type: ignore[type-arg]

@@ -84,11 +84,19 @@ def test_every_kernel_matches_its_residual_and_central_differences(seed: int) ->
 def test_solver_energy_and_linearisation_equal_the_torch_definitions() -> None:
     for space in ("egocentric", "global"):  # "global": reg blocks without a kernel (fallback)
         w, cfg, anchor = every_term_window(2)
+        w.conf[1, 4, 2:] = 0.0  # two keypoints left: in E_2D's offset part, not in its size part
         cfg = replace(cfg, trajectory_space=space)
         blocks = build_blocks(w, cfg, anchor_weight=anchor)
         cam_id, root_id, n_vars = S.assign_variables(w)
         lbs, _ = S._lm_blocks(w, blocks, S._band(blocks, 6 * n_vars), cam_id, root_id, n_vars)
         assert any(lb.kernel is None for lb in lbs) == (space == "global")
+        # E_2D's offset / size blocks reuse its projection (one per evaluation), and their
+        # residuals and Jacobians below are still those of their own torch definitions
+        shared = [lb for lb in lbs if lb.base >= 0]
+        assert {lb.block.fn.__name__ for lb in shared} == {"res_2d_centre", "res_2d_size"}
+        assert all(lbs[lb.base].block.fn.__name__ == "res_2d" for lb in shared)
+        n_size = next(lb.block.n for lb in shared if lb.block.fn.__name__ == "res_2d_size")
+        assert n_size == lbs[shared[0].base].block.n - 1
         R, t = S._flat_state(w)
         e, terms, pending = S._evaluate(lbs, R, t)
         e_ref, terms_ref = window_energy(blocks, w)
