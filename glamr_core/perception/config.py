@@ -220,6 +220,14 @@ class Stage1Config:
             23 % further and the bodies reproject 14 % worse; 2 held 25 %, cut the median 7 %
             and the p95 not at all, and moved those figures 5 % and 1 % (docs/stage1.md,
             round 10).
+        landmark_workers: the landmark runs on the tracked people's carried-over ROIs (the
+            first and largest part of a frame's work) run on this many interpreters in as many
+            threads (litert releases the GIL while it runs); the results are the same as one
+            after the other (1, the default). On this 2-core machine, 2 made stage I's wall
+            time per person-frame 7 % shorter in process (median 28.5 -> 26.4 ms) for 9 % more
+            CPU (28.5 -> 31.2 ms), and did not speed up the node graph, whose processes already
+            keep both cores busy (real-time factor 0.63 with 1, 0.61 with 2, one run each;
+            docs/stage1.md, round 11); on a robot with idle cores it shortens stage I's latency.
         landmark_stable_score: pose flag a run must give for the track's period to grow.
         landmark_stable_hits: observed frames in a row (``Track.hits``; a new or recovered
             track starts at 1, skipped frames do not count) before a track may be skipped.
@@ -257,6 +265,7 @@ class Stage1Config:
     track_crop_scale: float = 1.6
     min_pose_score: float = 0.5
     landmark_model: str = "int8mid"
+    landmark_workers: int = 1
     keypoint_format: KeypointFormat = KeypointFormat.COCO17
     max_people: int = 20
     search_lost_s: float = 0.5
@@ -289,6 +298,10 @@ class Stage1Config:
             raise ConfigError(
                 f"Stage1Config.landmark_model must be one of {sorted(LANDMARK_MODEL_NAMES)}, got "
                 f"{self.landmark_model!r}"
+            )
+        if self.landmark_workers < 1:
+            raise ConfigError(
+                f"Stage1Config.landmark_workers must be >= 1, got {self.landmark_workers}"
             )
         if (
             self.edge_tiles_every < 0

@@ -13,6 +13,8 @@ x right, y down, z away from the camera, like the camera frame).
 from __future__ import annotations
 
 import math
+import queue
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -270,6 +272,8 @@ class BlazePoseKeypointModel:
         model_dir: folder with the model files (None: the default cache).
         model: which landmark model file (``LANDMARK_MODELS``' values).
         num_threads: litert threads of each interpreter.
+        workers: landmark interpreters for :meth:`run_many` (each in its own thread; 1: one
+            after the other).
     """
 
     def __init__(
@@ -277,9 +281,28 @@ class BlazePoseKeypointModel:
         model_dir: Path | None = None,
         model: ModelFile | DerivedModelFile = POSE_LANDMARK_FULL_NOSEG,
         num_threads: int = 1,
+        workers: int = 1,
     ) -> None:
         self.detector = BlazePoseDetector(model_dir, num_threads=num_threads)
         self.landmarker = BlazePoseLandmarker(model_dir, num_threads=num_threads, model=model)
+        self._free: queue.SimpleQueue[BlazePoseLandmarker] = queue.SimpleQueue()
+        self._free.put(self.landmarker)
+        for _ in range(workers - 1):
+            self._free.put(BlazePoseLandmarker(model_dir, num_threads=num_threads, model=model))
+        self._pool = ThreadPoolExecutor(workers, "landmarks") if workers > 1 else None
+
+    def _run_free(self, rgb: np.ndarray, roi: PoseRoi) -> PersonKeypoints:
+        lmk = self._free.get()  # an interpreter no other thread is using
+        try:
+            return blazepose_keypoints(lmk.run(rgb, roi))
+        finally:
+            self._free.put(lmk)
+
+    def run_many(self, rgb: np.ndarray, rois: list[PoseRoi]) -> list[PersonKeypoints]:
+        """:meth:`run` on each ROI, in order; on ``workers`` interpreters in parallel."""
+        if self._pool is None or len(rois) < 2:
+            return [self.run(rgb, r) for r in rois]
+        return list(self._pool.map(lambda r: self._run_free(rgb, r), rois))
 
     def detect_crop(
         self, rgb: np.ndarray, cx: float, cy: float, side: float
@@ -300,7 +323,8 @@ class BlazePoseKeypointModel:
 def blazepose_keypoint_model(config: Any) -> BlazePoseKeypointModel:
     """The factory of ``seams.KEYPOINT_MODELS["blazepose"]``: ``config`` a Stage1Config
     (its ``model_dir`` and ``landmark_model``)."""
-    return BlazePoseKeypointModel(config.model_dir, LANDMARK_MODELS[config.landmark_model])
+    return BlazePoseKeypointModel(config.model_dir, LANDMARK_MODELS[config.landmark_model],
+                                  workers=config.landmark_workers)  # fmt: skip
 
 
 def keypoints_coco17(lm: PoseLandmarks) -> FloatArray:

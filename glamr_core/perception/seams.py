@@ -144,7 +144,9 @@ class KeypointModel(Protocol):
         ...
 
     def run(self, rgb: np.ndarray, roi: Any) -> PersonKeypoints:
-        """The keypoints of the person in ``roi`` (a PoseRoi) of an RGB image."""
+        """The keypoints of the person in ``roi`` (a PoseRoi) of an RGB image. A model may also
+        have ``run_many(rgb, rois) -> list[PersonKeypoints]``, the same for several ROIs of one
+        image (in parallel); Stage I uses it where present."""
         ...
 
     def next_roi(self, person: PersonKeypoints) -> Any:

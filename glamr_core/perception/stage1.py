@@ -149,6 +149,17 @@ class Stage1:
         lm = self.keypoint_model.run(rgb, roi)
         return lm if lm.score >= self.config.min_pose_score else None
 
+    def _landmarks_many(self, rgb: np.ndarray, rois: list[PoseRoi]
+                        ) -> list[PersonKeypoints | None]:  # fmt: skip
+        """:meth:`_landmarks_at` on each ROI, in order (the model's ``run_many`` if it has
+        one: BlazePose runs them on ``landmark_workers`` interpreters in parallel)."""
+        many = getattr(self.keypoint_model, "run_many", None)
+        if many is None:
+            return [self._landmarks_at(rgb, r) for r in rois]
+        self.work["landmark"] += len(rois)
+        s = self.config.min_pose_score
+        return [lm if lm.score >= s else None for lm in many(rgb, rois)]
+
     def _detect_then_landmarks(
         self,
         rgb: np.ndarray,
@@ -388,11 +399,13 @@ class Stage1:
                 self._held.add(_uid(track))
                 shift = track.kf.x[4:6] * (self._frames - st.last_frame)
                 held.append(replace(st.landmarks, uv=st.landmarks.uv + shift))
+        # the ROIs first, then all landmark runs at once (in parallel where the model can),
+        # then each track in order as if run one by one
+        todo: list[tuple[Track, FloatArray, PoseRoi | None]] = []
         for track, pred in predicted:
             st = self._state.get(_uid(track))
             if st is None or _uid(track) in self._held:
                 continue
-            lm = None
             if st.landmarks is not None and (
                 st.last_frame == self._frames - 1 or (track.held and track.state == "active")
             ):
@@ -400,10 +413,13 @@ class Stage1:
                 # over the frames since (more than one after skipped frames)
                 roi = self.keypoint_model.next_roi(st.landmarks)
                 v = track.kf.x[4:6] * (self._frames - st.last_frame)
-                roi = PoseRoi(roi.cx + float(v[0]), roi.cy + float(v[1]), roi.side, roi.angle)
-                lm = self._landmarks_at(rgb, roi)
-            elif time_s - track.last_seen_s > c.search_lost_s:
-                continue
+                todo.append((track, pred, PoseRoi(roi.cx + float(v[0]), roi.cy + float(v[1]),
+                                                  roi.side, roi.angle)))  # fmt: skip
+            elif time_s - track.last_seen_s <= c.search_lost_s:
+                todo.append((track, pred, None))
+        found = iter(self._landmarks_many(rgb, [r for _, _, r in todo if r is not None]))
+        for track, pred, roi in todo:
+            lm = None if roi is None else next(found)
             if lm is None or self._is_known(lm, cands + held):
                 search.append((track, pred))  # lost, or its ROI slid onto someone found
             else:

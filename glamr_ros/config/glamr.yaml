@@ -98,6 +98,15 @@ tracker_hmr:
     # all float). On vtest, over five runs each: the same recall, a p95 cost 5-9 ms lower, a few
     # more identity switches (docs/stage1.md, round 7). ``work_costs`` were fitted with "float".
     landmark_model: int8mid
+    # the landmark runs on the tracked people's carried-over ROIs (the first and largest part of a
+    # frame's work) run on this many interpreters in as many threads (litert releases the GIL
+    # while it runs); the results are the same as one after the other (1, the default). On this
+    # 2-core machine, 2 made stage I's wall time per person-frame 7 % shorter in process (median
+    # 28.5 -> 26.4 ms) for 9 % more CPU (28.5 -> 31.2 ms), and did not speed up the node graph,
+    # whose processes already keep both cores busy (real-time factor 0.63 with 1, 0.61 with 2, one
+    # run each; docs/stage1.md, round 11); on a robot with idle cores it shortens stage I's
+    # latency.
+    landmark_workers: 1
     # COCO17 or OPENPOSE18.
     keypoint_format: coco17
     # at most this many people are processed per frame.

@@ -54,6 +54,28 @@ def test_first_frames_people_keypoints_and_smpl() -> None:
         stage.step(np.zeros((10, 10), np.uint8), 0, 0, k)
 
 
+def test_parallel_landmark_runs_give_the_same_observations() -> None:
+    """landmark_workers 2 runs the tracked people's landmark models in two threads: the same
+    people, ids, keypoints and SMPL fits as one after the other, and the same work counts."""
+    k = CameraIntrinsics.default_for(768, 576)
+    frames = [cv2.cvtColor(b, cv2.COLOR_BGR2RGB) for b in iter_frames(VIDEO, 8)]
+    runs = []
+    for workers in (1, 2):
+        stage = Stage1(Stage1Config(landmark_workers=workers))
+        outs = [stage.step(f, i * 100_000_000, i, k) for i, f in enumerate(frames)]
+        runs.append((outs, stage.work))
+    (a, wa), (b, wb) = runs
+    assert wa == wb and wa["landmark"] >= 1
+    assert sum(p.visible for p in a[-1].people) >= 3
+    for fa, fb in zip(a, b, strict=True):
+        assert [p.track_id for p in fa.people] == [p.track_id for p in fb.people]
+        for pa, pb in zip(fa.people, fb.people, strict=True):
+            np.testing.assert_array_equal(pa.keypoints_2d, pb.keypoints_2d)
+            np.testing.assert_array_equal(pa.joints_3d, pb.joints_3d)
+    with pytest.raises(ConfigError, match="landmark_workers"):
+        Stage1Config(landmark_workers=0)
+
+
 def test_the_landmark_schedule_holds_people_on_real_frames_and_keeps_their_ids() -> None:
     """The landmark schedule at period 2 (off by default) on vtest frames 0-11: the three people of
     frame 0 keep their ids to frame 11, every frame reporting each of them either visible
