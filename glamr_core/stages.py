@@ -66,6 +66,7 @@ from glamr_core.optimizer.evidence import (
     RelativeRotation,
 )
 from glamr_core.optimizer.problem import SPHERE_JOINTS
+from glamr_core.optimizer.solver import blas_limit
 from glamr_core.optimizer.uncertainty import central_velocity, root_position_covariances
 from glamr_core.paths import repo_root
 from glamr_core.trajectory import (
@@ -1085,8 +1086,9 @@ def run_batch(frames: list[FrameObservations], config: GlamrConfig | None = None
     out = [FrameWorldPoses(f.stamp_ns, f.frame_index, True, sol.T_world_cam[t].copy(), [])
            for t, f in enumerate(frames)]  # fmt: skip
     normal = sol.stats.normal if sol.stats is not None else None
-    cov = {} if normal is None else root_position_covariances(normal, [
-        (i, ps.start + k) for i, ps in enumerate(sol.persons) for k in range(len(ps.root_p))])
+    with blas_limit(oc.batch_solver.blas_threads):
+        cov = {} if normal is None else root_position_covariances(normal, [
+            (i, ps.start + k) for i, ps in enumerate(sol.persons) for k in range(len(ps.root_p))])
     for i, (ps, inputs) in enumerate(zip(sol.persons, payloads, strict=True)):
         stamps = [frames[ps.start + k].stamp_ns for k in range(len(inputs))]
         for k, inp in enumerate(inputs):

@@ -52,7 +52,7 @@ from glamr_core.optimizer.init import (
     pose,
 )
 from glamr_core.optimizer.problem import SPHERE_JOINTS, empty_window
-from glamr_core.optimizer.solver import SolveStats, solve_window
+from glamr_core.optimizer.solver import SolveStats, blas_limit, solve_window
 from glamr_core.optimizer.uncertainty import (
     VELOCITY_HALF_SPAN,
     central_velocity,
@@ -347,10 +347,11 @@ class CausalOptimizer:
         cov: dict[tuple[int, int], FloatArray] = {}
         upto = frames[-1].index if commit_upto is None else commit_upto
         if stats.normal is not None:  # the frames about to be committed (outputs never change)
-            cov = root_position_covariances(stats.normal, [
-                (col[i], t) for t in range(n_fixed, T)
-                if self.last_committed < frames[t].index <= upto
-                for i in frames[t].people])  # fmt: skip
+            with blas_limit(self.config.solver.blas_threads):
+                cov = root_position_covariances(stats.normal, [
+                    (col[i], t) for t in range(n_fixed, T)
+                    if self.last_committed < frames[t].index <= upto
+                    for i in frames[t].people])  # fmt: skip
             stats.normal = None  # the band is not kept with the statistics
         cR, ct, rR, rp = w.cam_R.numpy(), w.cam_t.numpy(), w.root_R.numpy(), w.root_p.numpy()
         for t in range(n_fixed, T):

@@ -418,8 +418,11 @@ def solve_adam(
 _BLAS: list[Any] = []  # the threadpoolctl controller, made once (it scans the loaded libraries)
 
 
-def _blas_limit(threads: int | None) -> AbstractContextManager[Any]:
-    """A context limiting the BLAS libraries' threads (``None``: no change)."""
+def blas_limit(threads: int | None) -> AbstractContextManager[Any]:
+    """A context limiting the BLAS libraries' threads (``None``: no change). Every banded
+    factorisation of a solve's normal equations belongs inside it (the solve, and the root
+    covariances from its last linearisation): threaded OpenBLAS on these small systems spins
+    its threads, 2-10x slower in wall time and CPU when the cores are busy."""
     if threads is None:
         return nullcontext()
     if not _BLAS:
@@ -435,10 +438,10 @@ def solve_window(
 ) -> SolveStats:
     """Minimise the energy over the free frames of ``w`` (in place) with ``cfg.method``,
     the BLAS library limited to ``cfg.blas_threads`` threads meanwhile."""
-    with _blas_limit(cfg.blas_threads):
+    with blas_limit(cfg.blas_threads):
         if cfg.method == "adam":
             return solve_adam(w, weights, cfg, anchor_weight)
         return solve_lm(w, weights, cfg, anchor_weight)
 
 
-__all__ = ["TERMS", "SolveStats", "solve_adam", "solve_lm", "solve_window"]
+__all__ = ["TERMS", "SolveStats", "blas_limit", "solve_adam", "solve_lm", "solve_window"]

@@ -202,3 +202,29 @@ def test_the_causal_optimizer_keeps_a_bounded_number_of_solve_stats(
         opt.step(t, t, frame_inputs(seq, t))
         solves += list(opt.stats) != before
     assert solves > 3 and len(opt.stats) == 3
+
+
+def test_root_covariances_run_inside_the_solvers_blas_thread_limit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The covariances factorise the window's normal equations again: outside the solver's
+    BLAS limit, threaded OpenBLAS made that the optimizer node's largest CPU cost on a busy
+    machine (session 14: 4 of 20 CPU s sampled in cholesky_banded)."""
+    from threadpoolctl import threadpool_info, threadpool_limits  # type: ignore[import-untyped]
+
+    from glamr_core.optimizer import causal
+
+    seen: list[int] = []
+    inner = causal.root_position_covariances
+
+    def spy(*a: object, **k: object) -> object:
+        seen.extend(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+        return inner(*a, **k)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(causal, "root_position_covariances", spy)
+    seq, _ = make_scene(T=30, n_people=1)
+    with threadpool_limits(2, user_api="blas"):
+        run_causal(seq, CausalConfig(lag=5, stride=5, window=15))
+        outside = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
+    assert seen and set(seen) == {1}, seen
+    assert outside and max(outside) == 2
