@@ -26,6 +26,7 @@ import numpy.typing as npt
 from glamr_core import geometry as geo
 from glamr_core.errors import InputDataError
 from glamr_core.keypoints import OPENPOSE18_NAMES, keypoint_names
+from glamr_core.kinematics import axis_angle_to_matrix as _aa_to_matrix
 from glamr_core.tf_buffer import TfBuffer
 from glamr_core.types import (
     NUM_BETAS,
@@ -417,6 +418,30 @@ _QUAT_CACHE_SIZE = 64
 _QUAT_LOCK = threading.Lock()
 
 
+def _matrix_to_quaternion(m: FloatArray) -> tuple[float, float, float, float]:
+    """geo.matrix_to_quaternion of one (3, 3) rotation in plain numpy (Shepperd's method, the
+    same branch choice; equal to 1e-15): the torch path costs about 0.3 ms of dispatch per
+    call, and every person's body_<id> TF needs one per frame."""
+    m00, m01, m02 = m[0]
+    m10, m11, m12 = m[1]
+    m20, m21, m22 = m[2]
+    four = np.array([1.0 + m00 + m11 + m22, 1.0 + m00 - m11 - m22,
+                     1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22])  # fmt: skip
+    q_abs = np.sqrt(np.maximum(four, 0.0))
+    cand = np.array([
+        [four[0] if four[0] > 0 else 0.0, m21 - m12, m02 - m20, m10 - m01],
+        [m21 - m12, four[1] if four[1] > 0 else 0.0, m10 + m01, m02 + m20],
+        [m02 - m20, m10 + m01, four[2] if four[2] > 0 else 0.0, m12 + m21],
+        [m10 - m01, m20 + m02, m21 + m12, four[3] if four[3] > 0 else 0.0],
+    ])  # fmt: skip
+    i = int(np.argmax(q_abs))
+    wxyz = cand[i] / (2.0 * max(float(q_abs[i]), 0.1))
+    if wxyz[0] < 0:
+        wxyz = -wxyz
+    wxyz = wxyz / max(float(np.sqrt(wxyz @ wxyz)), 1e-12)
+    return float(wxyz[1]), float(wxyz[2]), float(wxyz[3]), float(wxyz[0])
+
+
 def _quaternion(R: FloatArray) -> tuple[float, float, float, float]:
     """geo.matrix_to_quaternion of one (3, 3) float64 rotation, remembered for the last
     :data:`_QUAT_CACHE_SIZE` matrices: a frame's camera pose goes out as a PoseStamped, on /tf
@@ -424,8 +449,7 @@ def _quaternion(R: FloatArray) -> tuple[float, float, float, float]:
     key = np.ascontiguousarray(R, dtype=np.float64).tobytes()
     q = _QUAT_CACHE.get(key)
     if q is None:
-        v = geo.matrix_to_quaternion(np.asarray(R, dtype=np.float64))
-        q = (float(v[0]), float(v[1]), float(v[2]), float(v[3]))
+        q = _matrix_to_quaternion(np.asarray(R, dtype=np.float64))
         with _QUAT_LOCK:  # composed mode: several nodes' threads
             if len(_QUAT_CACHE) >= _QUAT_CACHE_SIZE:
                 _QUAT_CACHE.pop(next(iter(_QUAT_CACHE)))  # the oldest
@@ -668,10 +692,12 @@ def body_frame_pose(h: HumanPose) -> FloatArray:
     joints), x forward (the body's facing direction projected on the ground), z up (REP-103)."""
     j = np.asarray(h.joints, dtype=np.float64)
     origin = 0.5 * (j[1] + j[2])
-    R_root = geo.axis_angle_to_matrix(np.asarray(h.root_orient, dtype=np.float64))
-    yaw = float(geo.heading(R_root))
+    # geo.heading / geo.rotation_z in numpy (one person: torch's dispatch would dominate)
+    R = _aa_to_matrix(np.asarray(h.root_orient, dtype=np.float64))
+    yaw = float(np.arctan2(R[1, 2] - R[0, 0], R[0, 2] + R[1, 0]))
+    c, s = np.cos(yaw), np.sin(yaw)
     T = np.eye(4)
-    T[:3, :3] = geo.rotation_z(np.asarray(yaw))
+    T[:2, :2] = ((c, -s), (s, c))
     T[:3, 3] = origin
     return T
 
@@ -863,8 +889,8 @@ def joint_state_msg(h: HumanPose, stamp_ns: int, frame_id: str,
     rotation is ``Rz(rz) @ Rx(rx) @ Ry(ry)``. No velocity or effort."""
     from glamr_core.export.axes import matrix_to_euler_zxy
 
-    R = geo.axis_angle_to_matrix(np.asarray(h.body_pose, np.float64).reshape(23, 3))
-    ang = np.asarray(matrix_to_euler_zxy(np.asarray(R)), np.float64).reshape(-1)
+    R = _aa_to_matrix(np.asarray(h.body_pose, np.float64).reshape(23, 3))
+    ang = np.asarray(matrix_to_euler_zxy(R), np.float64).reshape(-1)
     return make("sensor_msgs/msg/JointState", header=_header(make, stamp_ns, frame_id),
                 name=list(JOINT_STATE_NAMES), position=ang, velocity=np.zeros(0),
                 effort=np.zeros(0))  # fmt: skip

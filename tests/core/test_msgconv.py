@@ -125,3 +125,27 @@ def test_joint_states_rebuild_the_body_pose() -> None:
     assert m.header.frame_id == "body_a" and C.stamp_ns_of(m) == 7
     R = euler_to_matrix(np.asarray(m.position).reshape(23, 3), "ZXY")
     np.testing.assert_allclose(R, geo.axis_angle_to_matrix(bp), atol=1e-12)
+
+
+def test_numpy_rotation_paths_equal_the_geometry_functions() -> None:
+    """The per-message conversions (quaternions of TF and poses, body_<id> frames) run in
+    numpy, not through geometry's torch dispatch: the same values, also at 180 degrees and at
+    the identity (each Shepperd branch is taken)."""
+    rng = np.random.default_rng(4)
+    aa = np.concatenate([rng.normal(0, 2.0, (400, 3)),
+                         [[np.pi, 0, 0], [0, np.pi, 0], [0, 0, np.pi], [0, 0, 0]]])  # fmt: skip
+    R = geo.axis_angle_to_matrix(aa)
+    q = np.array([C._matrix_to_quaternion(r) for r in R])
+    np.testing.assert_allclose(q, geo.matrix_to_quaternion(R), rtol=0, atol=1e-14)
+    branches = {int(np.argmax([1 + r[0, 0] + r[1, 1] + r[2, 2], 1 + r[0, 0] - r[1, 1] - r[2, 2],
+                               1 - r[0, 0] + r[1, 1] - r[2, 2], 1 - r[0, 0] - r[1, 1] + r[2, 2]]))
+                for r in R}  # fmt: skip
+    assert branches == {0, 1, 2, 3}
+    for k in range(0, 400, 37):
+        h = HumanPose(track_id="7", observed=True, confidence=1.0, body_pose=np.zeros((23, 3)),
+                      root_orient=aa[k], root_position=np.zeros(3), betas=np.zeros(10),
+                      joints=rng.normal(0, 1, (24, 3)))  # fmt: skip
+        T = C.body_frame_pose(h)
+        yaw = float(geo.heading(geo.axis_angle_to_matrix(aa[k])))
+        np.testing.assert_allclose(T[:3, :3], geo.rotation_z(np.asarray(yaw)), atol=1e-14)
+        np.testing.assert_allclose(T[:3, 3], 0.5 * (h.joints[1] + h.joints[2]), atol=0)
