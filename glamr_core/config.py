@@ -23,6 +23,7 @@ import dataclasses
 import difflib
 import enum
 import functools
+import math
 import types
 import typing
 from dataclasses import dataclass, field
@@ -301,6 +302,13 @@ def decode(tp: Any, value: Any, where: str) -> Any:
             raise _fail(where, tp, value)
         return value
     if tp is float:
+        if isinstance(value, str):  # YAML 1.1 reads 1e-5 (an exponent without a dot) as text
+            try:
+                value = float(value)
+            except ValueError:
+                raise _fail(where, tp, value) from None
+            if not math.isfinite(value):
+                raise _fail(where, tp, value, "a finite number")
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise _fail(where, tp, value)
         return float(value)

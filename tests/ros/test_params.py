@@ -100,12 +100,18 @@ def test_overrides_are_checked_before_a_run() -> None:
                                 "optimizer.world_frame:=odom", "bag_player.rate:=2.0",
                                 "tracker_hmr.mode:=live"]), other)  # fmt: skip
     assert ok.optimizer.causal.lag == 5 and ok.infiller.method == "linear"
+    # YAML 1.1 reads 1e-5 as text: a float parameter still takes it
+    tol = params.check_overrides(cfgmod.parse_overrides(
+        ["optimizer.causal.solver.rel_tol:=1e-5", "optimizer.weights.lambda_2d:=2E3"]), other)
+    assert tol.optimizer.causal.solver.rel_tol == 1e-5 and tol.optimizer.weights.lambda_2d == 2000.0
     assert dataclasses.replace(ok, optimizer=GlamrConfig().optimizer,
                                infiller=GlamrConfig().infiller) == GlamrConfig()  # fmt: skip
     bad = {
         "optimzer.causal.lag:=5": "did you mean optimizer",
         "optimizer.weights.lamda_vo:=0": "did you mean weights.lambda_vo",
         "optimizer.causal.lag:=five": "optimizer.causal.lag",
+        "optimizer.causal.solver.rel_tol:=1e-3x": "not a valid float",
+        "optimizer.causal.solver.rel_tol:=nan": "a finite number",
         "infiller.method:=cvea": "choose auto",
         "infiller.lag:=": "empty value",
         "bag_player.rat:=2": "did you mean rate",
