@@ -89,6 +89,45 @@ class DomainLease:
         return f"DomainLease(domain_id={self.domain_id}, held={self._fd is not None})"
 
 
+SHM_DIR = Path("/dev/shm")
+"""Where Fast DDS keeps its shared-memory segments and ports on Linux."""
+
+
+def clean_zombie_shm(shm_dir: Path = SHM_DIR) -> int:
+    """Remove the Fast DDS shared-memory files of processes that are gone; returns how many
+    segments and ports were removed.
+
+    Every Fast DDS segment (``fastrtps_<16 hex>``) and port (``fastrtps_port<N>``) has a lock
+    file (``<name>_el`` or ``_sl``) that its process holds locked while it is alive, so a lock
+    file that can be locked belongs to a dead process (the rule of eProsima's ``fastdds shm
+    clean``, which the pip wheels do not ship). A process killed with SIGKILL, or crashed,
+    never removes its files. Left behind, a dead port whose number a later participant of the
+    same domain gets took reliable messages that never arrived: in this project's test runs a
+    stage node that received nothing after earlier tests had killed graphs (the infiller's
+    "0 frames in"). Called when a domain is leased, before any node of the graph starts."""
+    if not shm_dir.is_dir():
+        return 0
+    removed = 0
+    for lock in sorted(shm_dir.glob("fastrtps_*_[es]l")):
+        base = lock.name[:-3]
+        try:
+            fd = os.open(lock, os.O_RDWR)
+        except OSError:
+            continue  # gone meanwhile, or not ours to open
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                continue  # held: its process is alive
+            for name in (base, lock.name, f"sem.{base}_mutex"):
+                with contextlib.suppress(OSError):
+                    (shm_dir / name).unlink()
+            removed += 1
+        finally:
+            os.close(fd)
+    return removed
+
+
 def lease_domain(lock_dir: Path | None = None) -> DomainLease:
     """Lease a free ROS domain id from :data:`AUTO_DOMAIN_RANGE`.
 
@@ -114,6 +153,7 @@ def lease_domain(lock_dir: Path | None = None) -> DomainLease:
             continue
         os.ftruncate(fd, 0)
         os.write(fd, f"{os.getpid()}\n".encode())
+        clean_zombie_shm()  # a dead graph's ports must not swallow this one's messages
         return DomainLease(domain_id, path, fd)
     raise ConfigError(
         f"all ROS domains {ids[0]}..{ids[-1]} are leased (lock files in {lock_dir}): stop other "
