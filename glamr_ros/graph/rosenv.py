@@ -104,10 +104,24 @@ def clean_zombie_shm(shm_dir: Path = SHM_DIR) -> int:
     never removes its files. Left behind, a dead port whose number a later participant of the
     same domain gets took reliable messages that never arrived: in this project's test runs a
     stage node that received nothing after earlier tests had killed graphs (the infiller's
-    "0 frames in"). Called when a domain is leased, before any node of the graph starts."""
+    "0 frames in"). A port without any lock file has no listener (a listener holds one), and
+    its mutex may be held by a writer that died: it goes too. Called when a domain is leased,
+    before any node of the graph starts."""
     if not shm_dir.is_dir():
         return 0
     removed = 0
+    # a port that no listener holds (no lock file at all): its listener is gone; a writer that
+    # died inside the port's mutex would block every later writer to that port number
+    for port in sorted(shm_dir.glob("fastrtps_port*")):
+        name = port.name
+        if name.endswith(("_el", "_sl")) or any(
+            (shm_dir / f"{name}{k}").exists() for k in ("_el", "_sl")
+        ):
+            continue
+        for f in (name, f"sem.{name}_mutex"):
+            with contextlib.suppress(OSError):
+                (shm_dir / f).unlink()
+        removed += 1
     for lock in sorted(shm_dir.glob("fastrtps_*_[es]l")):
         base = lock.name[:-3]
         try:

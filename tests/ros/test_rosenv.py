@@ -83,23 +83,27 @@ def test_fixed_domain_range_is_checked() -> None:
 
 def test_zombie_fast_dds_files_are_removed_and_live_ones_kept(tmp_path: Path) -> None:
     """A segment or port whose lock file nobody holds belongs to a dead process: it goes, with
-    its lock file and a port's mutex; one whose lock is held (here by this test, as its live
-    process would) stays, and so does a port without a lock file."""
+    its lock file and a port's mutex, and so does a port without any lock file (no listener);
+    one whose lock is held (here by this test, as its live process would) stays."""
     import fcntl
 
     names = ["fastrtps_aaaaaaaaaaaaaaaa", "fastrtps_aaaaaaaaaaaaaaaa_el",
              "fastrtps_bbbbbbbbbbbbbbbb", "fastrtps_bbbbbbbbbbbbbbbb_el",
              "fastrtps_port1234", "fastrtps_port1234_sl", "sem.fastrtps_port1234_mutex",
-             "fastrtps_port1236", "sem.fastrtps_port1236_mutex", "other_file"]  # fmt: skip
+             "fastrtps_port1236", "sem.fastrtps_port1236_mutex",
+             "fastrtps_port1238", "fastrtps_port1238_el", "other_file"]  # fmt: skip
     for n in names:
         (tmp_path / n).write_bytes(b"x")
     held = os.open(tmp_path / "fastrtps_aaaaaaaaaaaaaaaa_el", os.O_RDWR)
-    fcntl.flock(held, fcntl.LOCK_SH)  # a live process's lock
+    port = os.open(tmp_path / "fastrtps_port1238_el", os.O_RDWR)
+    fcntl.flock(held, fcntl.LOCK_SH)  # live processes' locks
+    fcntl.flock(port, fcntl.LOCK_EX)
     try:
-        assert clean_zombie_shm(tmp_path) == 2
+        assert clean_zombie_shm(tmp_path) == 3
     finally:
         os.close(held)
+        os.close(port)
     left = sorted(p.name for p in tmp_path.iterdir())
     assert left == ["fastrtps_aaaaaaaaaaaaaaaa", "fastrtps_aaaaaaaaaaaaaaaa_el",
-                    "fastrtps_port1236", "other_file", "sem.fastrtps_port1236_mutex"]  # fmt: skip
+                    "fastrtps_port1238", "fastrtps_port1238_el", "other_file"]  # fmt: skip
     assert clean_zombie_shm(tmp_path / "missing") == 0
