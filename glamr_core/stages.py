@@ -97,13 +97,16 @@ WEIGHTS_DIR = repo_root() / "glamr_core" / "weights"
 """Where trained stage II / III weights are looked for by default."""
 
 
-def preload() -> None:
-    """Import what the stages' first frame would otherwise import: OpenCV (the Rodrigues
-    conversions below) and torch.fx's symbolic shapes, which torch's attention key-padding-mask
-    check imports on its first call (with sympy: about 0.3 s of CPU and 480 modules). The stage
-    constructors call it, so a node pays for these at start and not in its first window."""
-    import cv2  # noqa: F401
-    import torch.fx.experimental.symbolic_shapes  # noqa: F401
+def preload(opencv: bool = False, attention: bool = False) -> None:
+    """Import what a stage's first frame would otherwise import: ``opencv`` for the Rodrigues
+    conversions below (stages III and IV), ``attention`` for torch.fx's symbolic shapes, which
+    torch's attention key-padding-mask check imports on its first call (stage II's CVAE; with
+    sympy about 0.3 s of CPU and 480 modules). The stage constructors call it with what they
+    use, so a node pays for these at start and not in its first window."""
+    if opencv:
+        import cv2  # noqa: F401
+    if attention:
+        import torch.fx.experimental.symbolic_shapes  # noqa: F401
 
 
 def rotation_to_axis_angle(R: FloatArray) -> FloatArray:
@@ -191,7 +194,7 @@ class InfillerStage:
     """Stage II over frames (module docstring). ``method`` names what runs."""
 
     def __init__(self, config: InfillerStageConfig | None = None) -> None:
-        preload()
+        preload(attention=True)
         self.config = config or InfillerStageConfig()
         self.infiller = make_infiller(self.config)
         self.method = self.infiller.name
@@ -404,7 +407,7 @@ class TrajectoryStage:
     ) -> None:
         """``source``: take the per-person streams from it instead of ``config.method`` (fed
         the stage II motions; no resampling; ``method`` = the source's name)."""
-        preload()
+        preload(opencv=True)
         self.config = config or TrajectoryStageConfig()
         self.body_model = body_model or BodyModel.default(dtype=_f64())
         self._rest0: FloatArray | None = None
@@ -628,7 +631,7 @@ class OptimizerStage:
     def __init__(
         self, config: OptimizerStageConfig | None = None, body_model: BodyModel | None = None
     ) -> None:
-        preload()
+        preload(opencv=True)
         self.config = config or OptimizerStageConfig()
         self.body_model = body_model or BodyModel.default(dtype=_f64())
         self.optimizer: CausalOptimizer | None = None
