@@ -145,20 +145,19 @@ class Stage1:
 
     # ----------------------------------------------------------------------------- helpers
     def _landmarks_at(self, rgb: np.ndarray, roi: PoseRoi) -> PersonKeypoints | None:
-        self.work["landmark"] += 1
-        lm = self.keypoint_model.run(rgb, roi)
-        return lm if lm.score >= self.config.min_pose_score else None
+        return self._landmarks_many(rgb, [roi])[0]
 
     def _landmarks_many(self, rgb: np.ndarray, rois: list[PoseRoi]
                         ) -> list[PersonKeypoints | None]:  # fmt: skip
-        """:meth:`_landmarks_at` on each ROI, in order (the model's ``run_many`` if it has
-        one: BlazePose runs them on ``landmark_workers`` interpreters in parallel)."""
-        many = getattr(self.keypoint_model, "run_many", None)
-        if many is None:
-            return [self._landmarks_at(rgb, r) for r in rois]
+        """The keypoint model on each ROI, in order (its ``run_many`` if it has one: BlazePose
+        runs several on ``landmark_workers`` interpreters in parallel); None where the pose
+        flag is under ``min_pose_score``."""
+        model = self.keypoint_model
+        many = getattr(model, "run_many", None)
+        found = many(rgb, rois) if many is not None else [model.run(rgb, r) for r in rois]
         self.work["landmark"] += len(rois)
         s = self.config.min_pose_score
-        return [lm if lm.score >= s else None for lm in many(rgb, rois)]
+        return [lm if lm.score >= s else None for lm in found]
 
     def _detect_then_landmarks(
         self,
