@@ -62,7 +62,7 @@ from glamr_ros.graph.rosenv import (
     lease_domain,
     ros_log_root,
 )
-from glamr_ros.graph.sigsafe import PARENT_PID_ENV
+from glamr_ros.graph.sigsafe import LOG_FILE_ENV, PARENT_PID_ENV
 
 NodeKind = Literal["node", "entry", "module", "command"]
 OnExit = Literal["continue", "shutdown"]
@@ -484,6 +484,7 @@ class Launch:
             env = self.env.child_env(python=python)
             env.update(extra_env)
             env[PARENT_PID_ENV] = str(os.getpid())  # node_runner: die with this process
+            env[LOG_FILE_ENV] = str(self.log_dir / f"{key}.log")  # its output once we are gone
             self.processes.append(ProcessState(key, nodes, argv, env))
 
     def _command(self, key: str, nodes: tuple[NodeSpec, ...]) -> tuple[list[str], dict[str, str]]:

@@ -41,7 +41,10 @@ dies without stopping them (SIGKILL, a crash, an OOM kill) would leave them runn
 the recorder with its bag never finalised. So every process the launcher starts asks the
 kernel for SIGTERM when its parent dies (``PR_SET_PDEATHSIG``): the nodes stop as on
 SIGTERM, the recorder finalises its bag. The parent's pid travels in :data:`PARENT_PID_ENV`;
-a child whose parent is already gone when it gets there exits at once. (Linux delivers the
+a child whose parent is already gone when it gets there exits at once. The launcher read the
+node's output through a pipe, which is now broken: the stop handlers first point stdout and
+stderr at the node's log file (:func:`reroute_output_if_orphaned`), so the clean-up neither
+fails on EPIPE nor goes unlogged. (Linux delivers the
 signal when the parent *thread* that forked ends: the launcher spawns from its main thread.)
 """
 
@@ -72,6 +75,7 @@ class StopSignals:
             signal.signal(sig, self._handler)
 
     def _handler(self, signum: int, frame: FrameType | None) -> None:
+        reroute_output_if_orphaned()
         if self.event.is_set() and not _Deferral.depth:  # a second one: stop finalising now
             raise KeyboardInterrupt
         self.signum = signum
@@ -113,7 +117,34 @@ def release_signal_handlers() -> None:
 
 PARENT_PID_ENV = "GLAMR_PARENT_PID"
 """Environment variable in which the launcher gives its children its pid."""
+LOG_FILE_ENV = "GLAMR_NODE_LOG"
+"""Environment variable in which the launcher names the log file it writes a child's output to."""
 _PR_SET_PDEATHSIG = 1
+
+
+def reroute_output_if_orphaned() -> bool:
+    """When the launcher is gone, point this process's stdout / stderr (file descriptors 1 and
+    2) at its log file (:data:`LOG_FILE_ENV`, appended; ``/dev/null`` without one) and return
+    True. Called by the stop-signal handlers: the launcher reads a node's output through a
+    pipe, so once it has died (SIGKILL) every later write to that pipe fails with EPIPE, and
+    a ``print`` on the way out (a node's summary, a warning) raised BrokenPipeError in the
+    middle of its clean-up. The clean-up's messages then reach the log too."""
+    parent = os.environ.get(PARENT_PID_ENV, "")
+    if not parent.isdigit() or os.getppid() == int(parent):
+        return False
+    target = os.environ.get(LOG_FILE_ENV) or os.devnull
+    try:
+        fd = os.open(target, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    except OSError:
+        fd = os.open(os.devnull, os.O_WRONLY)
+    for std in (1, 2):
+        with contextlib.suppress(OSError):
+            os.dup2(fd, std)
+    os.close(fd)
+    os.environ[PARENT_PID_ENV] = ""  # done once
+    with contextlib.suppress(Exception):
+        print(f"[{os.getpid()}] the launcher is gone: output goes to this file now", flush=True)
+    return True
 
 
 def die_with_parent(sig: int = signal.SIGTERM) -> None:
@@ -142,6 +173,7 @@ class _Deferral:
 
 def _interrupt(signum: int, frame: FrameType | None) -> None:
     """SIGINT / SIGTERM as KeyboardInterrupt, unless deferred (:func:`stop_signals_deferred`)."""
+    reroute_output_if_orphaned()
     if _Deferral.depth:
         _Deferral.pending = signum
         return

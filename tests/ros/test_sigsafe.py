@@ -84,3 +84,43 @@ def test_recorder_survives_sigint_while_a_new_topic_is_being_subscribed(tmp_path
             rclpy.shutdown(context=context)
     bad = [(d, c, e) for d, c, e in codes if c != 0]
     assert not bad, bad
+
+
+_ORPHAN = """
+import os, sys, time
+from glamr_ros.graph.sigsafe import install_interrupt_handlers
+install_interrupt_handlers()
+try:
+    print("ready", flush=True)
+    while True:
+        time.sleep(0.05)
+except KeyboardInterrupt:
+    print("cleaning up after SIGTERM", flush=True)  # EPIPE here, were the pipe still stdout
+    open(sys.argv[1], "w").write("finalised")
+"""
+
+
+def test_a_node_whose_launcher_died_logs_its_clean_up_instead_of_failing_on_the_pipe(
+    tmp_path: Path,
+) -> None:
+    """A node whose launcher was SIGKILLed writes into the launcher's dead pipe: its clean-up's
+    ``print`` raised BrokenPipeError half-way (a recorder's bag left unfinalised). The stop
+    handler reroutes stdout / stderr to the node's log file first: the clean-up completes,
+    exit 0, and its messages are in the log."""
+    from glamr_ros.graph.sigsafe import LOG_FILE_ENV, PARENT_PID_ENV
+
+    log, marker = tmp_path / "node.log", tmp_path / "done"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), **{LOG_FILE_ENV: str(log),
+               PARENT_PID_ENV: str(os.getpid() + 4_000_000)})  # not this child's parent: gone
+    script = tmp_path / "node.py"  # a file: code run by ``-c`` sets CPython's flag (sigsafe)
+    script.write_text(_ORPHAN)
+    child = subprocess.Popen([PYTHON, str(script), str(marker)], stdout=subprocess.PIPE,
+                             stderr=subprocess.STDOUT, env=env)  # fmt: skip
+    assert child.stdout is not None
+    assert child.stdout.readline().strip() == b"ready"
+    child.stdout.close()  # the launcher is gone: the read end of the node's pipe closes
+    child.send_signal(signal.SIGTERM)
+    assert child.wait(timeout=20) == 0
+    assert marker.read_text() == "finalised"
+    text = log.read_text()
+    assert "the launcher is gone" in text and "cleaning up after SIGTERM" in text, text
