@@ -28,7 +28,11 @@ Protocol
   consumers declared it, and only then sends the first message. A declaration is the
   consumer's promise that its subscriptions exist; the matched count is the player's side of
   the DDS match (a reliable writer delivers only to readers it has matched), so the first
-  message of every declared topic reaches every declared consumer.
+  message of every declared topic reaches every declared consumer. A declaration also holds
+  ``"publishes": {topic: matched subscriptions}`` of the consumer's own publishers and is sent
+  again when a count changes; the player further waits until each consumer's topic has
+  matched as many subscriptions as other consumers declared on it (:func:`chain_shortfalls`),
+  so a stage's first output reaches the next stage and the recorder too.
 - At the end the player waits for all frames to be acked (or ``ack_timeout_s``), then publishes
   a :data:`DONE_TOPIC` ``std_msgs/msg/String`` holding JSON ``{"topic": published count, ...}``
   (transient-local, so a late subscriber gets it), then exits. The recorder stops when it has
@@ -40,6 +44,7 @@ Protocol
 
 from __future__ import annotations
 
+import contextlib
 import json
 import threading
 import time
@@ -110,21 +115,43 @@ def decode_plan(text: str) -> tuple[dict[str, str], str]:
     return {str(k): str(v) for k, v in raw["topics"].items()}, str(raw["qos"])
 
 
-def encode_ready(consumer_id: str, topics: list[str]) -> str:
-    """The ready message's text: ``consumer_id`` has subscriptions on ``topics``."""
-    return json.dumps({"id": consumer_id, "topics": sorted(set(topics))})
+def encode_ready(consumer_id: str, topics: list[str],
+                 publishes: dict[str, int] | None = None) -> str:  # fmt: skip
+    """The ready message's text: ``consumer_id`` has subscriptions on ``topics``; its
+    publishers' matched subscription counts ``publishes`` {topic: matched}."""
+    raw: dict[str, Any] = {"id": consumer_id, "topics": sorted(set(topics))}
+    if publishes:
+        raw["publishes"] = dict(sorted(publishes.items()))
+    return json.dumps(raw)
 
 
-def decode_ready(text: str) -> tuple[str, list[str]]:
-    """Inverse of :func:`encode_ready`: (consumer id, topics)."""
+def decode_ready(text: str) -> tuple[str, list[str], dict[str, int]]:
+    """Inverse of :func:`encode_ready`: (consumer id, topics, publishes)."""
     raw = json.loads(text)
-    return str(raw["id"]), [str(t) for t in raw["topics"]]
+    publishes = {str(t): int(n) for t, n in raw.get("publishes", {}).items()}
+    return str(raw["id"]), [str(t) for t in raw["topics"]], publishes
 
 
 def subscription_needs(declared: dict[str, list[str]], published: list[str]) -> dict[str, int]:
     """How many matched subscriptions each ``published`` topic needs: the number of consumers
     (``declared`` {id: topics}) that declared it. Topics nobody declared need 0."""
     return {t: sum(t in topics for topics in declared.values()) for t in published}
+
+
+def chain_shortfalls(declared: dict[str, list[str]], publishes: dict[str, dict[str, int]]
+                     ) -> dict[str, dict[str, tuple[int, int]]]:  # fmt: skip
+    """Between the consumers themselves (stage -> stage -> recorder): for each consumer's
+    published topic that other consumers declared subscriptions on, (matched, needed) where
+    its publisher has matched fewer subscriptions than the others declared. ``declared`` {id:
+    topics}, ``publishes`` {id: {topic: matched}}. Empty: every declared reader of a
+    consumer's output is matched, so its first message reaches them all."""
+    short: dict[str, dict[str, tuple[int, int]]] = {}
+    for pid, pubs in publishes.items():
+        for topic, matched in pubs.items():
+            need = sum(topic in topics for cid, topics in declared.items() if cid != pid)
+            if matched < need:
+                short.setdefault(pid, {})[topic] = (matched, need)
+    return short
 
 
 def encode_done(counts: dict[str, int]) -> str:
@@ -216,9 +243,21 @@ def ready_qos() -> Any:
     return done_qos()
 
 
+_PROTOCOL_TOPICS = (ACK_TOPIC, DONE_TOPIC, READY_TOPIC, PLAN_TOPIC, "/rosout",
+                    "/parameter_events")  # fmt: skip
+
+WATCH_PERIOD_S = 0.1
+"""How often a declarer checks its node's publishers' matched counts (re-declared on change)."""
+
+
 class ReadyDeclarer:
     """A consumer's start-up declaration: ``ReadyDeclarer(node).declare(topics)`` once the
     subscriptions on ``topics`` exist (see the start-up handshake in the module docstring).
+
+    The declaration also carries the matched subscription count of each of the node's
+    publishers (``publishes``), and is published again whenever one changes (a timer every
+    :data:`WATCH_PERIOD_S`): the player then also waits until every stage's output has matched
+    the consumers that declared it (:func:`chain_shortfalls`), not only its own topics.
 
     Args:
         node: the rclpy node that subscribes.
@@ -233,6 +272,9 @@ class ReadyDeclarer:
         self._node = node
         self._pub = node.create_publisher(String, READY_TOPIC, ready_qos())
         self.declared: list[str] = []
+        self._publishes: dict[str, int] = {}
+        self._timer: Any = None
+        self._lock = threading.Lock()
 
     def declare(self, topics: list[str] | None = None) -> None:
         """Declare subscriptions on ``topics`` (default: every subscription of the node, less
@@ -241,10 +283,35 @@ class ReadyDeclarer:
             topics = [
                 s.topic_name
                 for s in self._node.subscriptions
-                if s.topic_name not in (ACK_TOPIC, DONE_TOPIC, READY_TOPIC, PLAN_TOPIC)
+                if s.topic_name not in _PROTOCOL_TOPICS
             ]
-        self.declared = sorted(set(topics))
-        self._pub.publish(self._string_cls(data=encode_ready(self.consumer_id, self.declared)))
+        with self._lock:
+            self.declared = sorted(set(topics))
+            self._publishes = self.matched_counts()
+            self._send()
+        if self._timer is None:
+            self._timer = self._node.create_timer(WATCH_PERIOD_S, self._watch)
+
+    def matched_counts(self) -> dict[str, int]:
+        """{topic: matched subscriptions} of the node's publishers (less the protocol's)."""
+        counts: dict[str, int] = {}
+        for p in list(self._node.publishers):
+            if p.topic_name not in _PROTOCOL_TOPICS:
+                with contextlib.suppress(Exception):  # a publisher destroyed meanwhile
+                    counts[p.topic_name] = min(counts.get(p.topic_name, 1 << 30),
+                                               p.get_subscription_count())  # fmt: skip
+        return counts
+
+    def _watch(self) -> None:
+        counts = self.matched_counts()
+        with self._lock:
+            if counts != self._publishes:
+                self._publishes = counts
+                self._send()
+
+    def _send(self) -> None:
+        text = encode_ready(self.consumer_id, self.declared, self._publishes)
+        self._pub.publish(self._string_cls(data=text))
 
 
 class Acker:

@@ -17,8 +17,9 @@ Start-up: the player publishes its plan (topics and types) and, before the first
 waits for the ready declarations of ``ready_consumers`` consumers (default: the lockstep
 consumers) and for a matched subscription per declaring consumer on every topic it publishes,
 so no consumer misses the first messages of any topic (:mod:`glamr_ros.graph.lockstep`, start-up
-handshake). ``wait_subscribers`` additionally waits for N matched subscriptions on the frame
-topic (consumers that do not declare).
+handshake); then until every consumer's outputs have matched the consumers that declared them
+(a stage's output, the next stage and the recorder). ``wait_subscribers`` additionally waits
+for N matched subscriptions on the frame topic (consumers that do not declare).
 
 ``loop`` replays the bag until stopped; with ``loop_restamp`` (the default) every pass's header
 stamps, log times and /clock continue after the previous pass's, one frame period later
@@ -259,6 +260,7 @@ class BagPlayer(Node):
         self._plan_pub = self.create_publisher(String, lockstep.PLAN_TOPIC, lockstep.ready_qos())
         self._plan_text = lockstep.encode_plan(plan, cfg.qos)
         self._ready: dict[str, list[str]] = {}
+        self._ready_publishes: dict[str, dict[str, int]] = {}
         self._ready_lock = threading.Lock()
         # one historical sample per consumer arrives at once: keep them all (not only the last)
         ready_sub = lockstep.ready_qos()
@@ -301,9 +303,10 @@ class BagPlayer(Node):
         return None
 
     def _on_ready(self, msg: Any) -> None:
-        consumer, topics = lockstep.decode_ready(msg.data)
+        consumer, topics, publishes = lockstep.decode_ready(msg.data)
         with self._ready_lock:
             self._ready[consumer] = topics
+            self._ready_publishes[consumer] = publishes
 
     def _on_pace(self, data: bytes) -> None:
         assert self.pace is not None
@@ -456,11 +459,40 @@ class BagPlayer(Node):
                 )
             if self._stop.wait(0.005):
                 return
+        chain = self._wait_chain(deadline) if ready_needed else 0
         if any(need.values()):
             matched = ", ".join(f"{t} x{n}" for t, n in sorted(need.items()) if n)
+            between = f"; {chain} topics between the consumers matched" if chain else ""
             self.get_logger().info(
-                f"ready: {sorted(declared) or 'no declarations'}; matched {matched}"
+                f"ready: {sorted(declared) or 'no declarations'}; matched {matched}{between}"
             )
+
+    def _wait_chain(self, deadline: float) -> int:
+        """Wait until each consumer's published topics have matched the other consumers that
+        declared them (stage -> stage -> recorder; :func:`lockstep.chain_shortfalls`): a
+        stage's first output is not sent before its readers can get it. The number of such
+        topics; BagError at ``deadline``."""
+        while True:
+            with self._ready_lock:
+                declared = dict(self._ready)
+                publishes = dict(self._ready_publishes)
+            short = lockstep.chain_shortfalls(declared, publishes)
+            if not short:
+                return sum(
+                    1 for pid, pubs in publishes.items() for t in pubs
+                    if any(t in ts for cid, ts in declared.items() if cid != pid)
+                )  # fmt: skip
+            if time.monotonic() > deadline:
+                text = "; ".join(f"{pid}: {t} matched {have} of {n}"
+                                 for pid, ts in sorted(short.items())
+                                 for t, (have, n) in sorted(ts.items()))  # fmt: skip
+                raise BagError(
+                    f"consumers' outputs not matched by the consumers that declared them after "
+                    f"{self.config.wait_timeout} s ({text}); a QoS mismatch, or discovery "
+                    "between the nodes failing (same ROS_DOMAIN_ID and transport?)"
+                )
+            if self._stop.wait(0.01):
+                return 0
 
     def _play_once(self) -> tuple[int | None, int | None, int]:
         """One pass; returns (first, last log time, frames) of the pass (before the offset)."""

@@ -13,8 +13,10 @@ on /diagnostics), not an error.
 
 Start-up handshake (:mod:`glamr_ros.graph.lockstep`): on the player's plan message the recorder
 subscribes at once to every planned topic it records (types from the plan, no graph
-discovery needed) and declares them on /glamr/lockstep/ready, so the player sends nothing
-before these subscriptions are matched: the first message of every topic is recorded.
+discovery needed) and declares them on /glamr/lockstep/ready, with the stages' topics it
+already records, so the player sends nothing before these subscriptions are matched (its own,
+and the stages' publishers of them): the first message of every topic is recorded. A topic
+subscribed later is added to the declaration.
 
 Log time of each message: ``log_time`` = ``receive`` (the node clock when it arrived, like
 rosbag2; with ``use_sim_time`` that is the player's /clock) or ``header`` (the message's
@@ -155,6 +157,7 @@ class Recorder(Node):
         self._closed = False
         self._last_header_ns: int | None = None
         self._held: list[tuple[str, bytes]] = []  # headerless, before any header stamp
+        self._planned = False  # declared ready (on the player's plan) yet
         self._acker = lockstep.Acker(self, declare=False) if self.config.lockstep else None
         self._ready = self._acker.ready if self._acker else lockstep.ReadyDeclarer(self)
         self.create_subscription(String, lockstep.DONE_TOPIC, self._on_done, lockstep.done_qos())
@@ -241,6 +244,8 @@ class Recorder(Node):
         self.get_logger().info(
             f"recording {topic} ({msgtype}, {kind}{', transient local' if latched else ''})"
         )
+        if self._planned:  # the declaration lists every recorded topic (the player's check)
+            self._ready.declare(sorted(self._subs))
         return True
 
     def _on_plan(self, msg: Any) -> None:
@@ -249,7 +254,8 @@ class Recorder(Node):
         for topic, msgtype in sorted(topics.items()):
             if topic not in self._subs and self._wanted(topic):
                 self._subscribe(topic, msgtype, qos == "best_effort")
-        self._ready.declare([t for t in topics if t in self._subs])
+        self._planned = True
+        self._ready.declare(sorted(self._subs))
 
     def _callback(self, topic: str) -> Any:
         is_frame = topic == self.config.frame_topic

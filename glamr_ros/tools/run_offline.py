@@ -619,8 +619,21 @@ def _loss(info: BagInfo, missing: list[int], timings: dict[str, Any]) -> dict[st
                 why.append(f"{vals[key]} {key} by {name}{reason}")
     if info.check.duplicates:
         why.append(f"{info.check.duplicates} duplicate stamps dropped (not counted as lost)")
+    if not why and missing_stamps:
+        why.append("missing downstream" + _stage_counts(timings))
     return {"frames": len(missing_stamps), "of": of, "share": len(missing_stamps) / of,
-            "why": "; ".join(why) or "missing downstream"}  # fmt: skip
+            "why": "; ".join(why)}  # fmt: skip
+
+
+def _stage_counts(timings: dict[str, Any]) -> str:
+    """Where frames went missing with nothing rejected or dropped: each stage's frames in / out
+    by its last /diagnostics, and how many committed frames this run's own subscription got."""
+    stages = timings.get("stages", {})
+    parts = [f"{name} {vals.get('frames_in', '?')} in / {vals.get('frames_out', '?')} out"
+             for name, vals in stages.items()]  # fmt: skip
+    got = timings.get("committed_received", "?")
+    return (f" (last diagnostics: {', '.join(parts) or 'none'}; {got} committed frames reached "
+            "glamr run's own subscription)")
 
 
 def write_reports(
@@ -730,6 +743,8 @@ def _run(args: argparse.Namespace, stack: contextlib.ExitStack) -> int:
             print("glamr run: the graph has stopped; summarising the committed frames (Ctrl-C "
                   "again to skip)", file=sys.stderr, flush=True)  # fmt: skip
         committed_stamps = timings.pop("committed_stamps", None)
+        if committed_stamps is not None:  # what glamr run's own subscription got (diagnosis)
+            timings["committed_received"] = len(committed_stamps)
         tails = timings.pop("tails", {})
         n_tail = args.interrupt_summary_frames
         if (timings.get("interrupted") and committed_stamps and n_tail > 0

@@ -7,7 +7,14 @@ import time
 
 import pytest
 
-from glamr_ros.graph.lockstep import FlowWindow, decode_done, encode_done
+from glamr_ros.graph.lockstep import (
+    FlowWindow,
+    chain_shortfalls,
+    decode_done,
+    decode_ready,
+    encode_done,
+    encode_ready,
+)
 
 
 def test_window_fills_and_cumulative_ack_frees_it() -> None:
@@ -49,3 +56,17 @@ def test_bad_sizes_and_done_round_trip() -> None:
     with pytest.raises(ValueError):
         FlowWindow(0, 1)
     assert decode_done(encode_done({"/a": 3, "/b": 0})) == {"/a": 3, "/b": 0}
+
+
+def test_ready_round_trip_and_the_check_between_consumers() -> None:
+    text = encode_ready("/stage", ["/in"], {"/out": 1, "/side": 0})
+    assert decode_ready(text) == ("/stage", ["/in"], {"/out": 1, "/side": 0})
+    assert decode_ready(encode_ready("/old", ["/in"])) == ("/old", ["/in"], {})  # no publishers
+    declared = {"/stage": ["/in"], "/next": ["/out"], "/recorder": ["/in", "/out"]}
+    pubs = {"/stage": {"/out": 1, "/side": 0}, "/next": {"/final": 0}}
+    # /out is declared by /next and /recorder but matched once; nobody declared /side, /final
+    assert chain_shortfalls(declared, pubs) == {"/stage": {"/out": (1, 2)}}
+    pubs["/stage"]["/out"] = 3  # more matches than declarations (an undeclared reader): fine
+    assert chain_shortfalls(declared, pubs) == {}
+    # a consumer's own subscription to a topic it publishes does not count (the optimizer's /tf)
+    assert chain_shortfalls({"/opt": ["/tf"]}, {"/opt": {"/tf": 0}}) == {}

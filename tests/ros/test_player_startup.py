@@ -300,3 +300,28 @@ def test_pacing_holds_the_player_pace_window_frames_ahead_of_the_finished_ones(
     assert wall > 4 * 1.5, wall  # frames 4..7 each waited the timeout
     code, rec_out, rec_err = _finish(rec, 60)
     assert code == 0 and "7 frames out" in rec_out, (rec_out, rec_err)
+
+
+@pytest.mark.parametrize("sink_qos", ["best_effort", "reliable"])
+def test_player_waits_until_a_consumers_output_has_matched_the_consumers_that_declared_it(
+    tmp_path: Path, env: dict[str, str], sink_qos: str
+) -> None:
+    """A stage's output must reach the next consumer from its first message, so the player
+    waits until each consumer's published topic has matched the other consumers that declared
+    it (their declarations carry their publishers' matched counts). A best-effort output and a
+    best-effort reader: played, the sink gets every frame. A reliable reader, which never
+    matches a best-effort writer: the player refuses to play and names the stage and topic
+    (before, it played and the sink got nothing)."""
+    write_image_bag(tmp_path / "in", 5, height=8, width=8)
+    chain = _start(["-m", "tests.ros.chain_consumers", IMAGE_TOPIC, sink_qos, "5", "20"], env)
+    player = _start(_glamr("play", str(tmp_path / "in"), "--rate", "0", "--ready-consumers", "2",
+                           "--wait-timeout", "4"), env)  # fmt: skip
+    code, _out, err = _finish(player, 60)
+    ccode, cout, cerr = _finish(chain, 60)
+    if sink_qos == "best_effort":
+        assert code == 0, err
+        assert ccode == 0 and "sink got 5" in cout, cout + cerr
+    else:
+        assert code == 1
+        assert "/chain_stage: /chain/mid matched 0 of 1" in err, err
+        assert ccode == 1, cout
