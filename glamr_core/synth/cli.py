@@ -23,6 +23,7 @@ Example spec::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -65,7 +66,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--spec", type=Path, default=None, help="YAML sequence spec")
     parser.add_argument("--name", default=None)
     parser.add_argument("--seed", type=int, default=None)
-    parser.add_argument("--duration", type=float, default=None, help="seconds")
+    parser.add_argument("--duration", type=float, default=None,
+                        help="seconds; in suite mode with --only, those sequences made this "
+                             "long, each named NAME_<D>s (e.g. walk_2p_60s)")  # fmt: skip
     parser.add_argument("--people", type=int, default=None)
     parser.add_argument("--camera", choices=CAMERA_KINDS, default=None, help="camera path kind")
     add_tf_arguments(parser)
@@ -107,6 +110,26 @@ def single_spec(args: argparse.Namespace) -> SequenceSpec:
         raise ConfigError(f"bad sequence spec: {err}") from err
 
 
+def suite_selection(version: str, only: list[str] | None, duration: float | None
+                    ) -> list[SequenceSpec]:  # fmt: skip
+    """The suite's sequences to build: all, or ``only`` these; with ``duration`` (needs
+    ``only``) each made that many seconds long and named ``NAME_<D>s`` (the same seeds and
+    settings otherwise, e.g. a 1-minute clip for issue 19's offline speed figure)."""
+    specs = suite_specs(version=version)
+    if only:
+        names = {s.name for s in specs}
+        unknown = sorted(set(only) - names)
+        if unknown:
+            raise ConfigError(f"unknown sequences {unknown}; the suite has {sorted(names)}")
+        specs = [s for s in specs if s.name in set(only)]
+        if duration is not None:
+            d = float(duration)
+            specs = [dataclasses.replace(s, name=f"{s.name}_{d:g}s", duration_s=d) for s in specs]
+    elif duration is not None:
+        raise ConfigError("--duration in suite mode needs --only NAME ...")
+    return specs
+
+
 def run(args: argparse.Namespace) -> int:
     if args.list:
         for s in suite_specs():
@@ -132,13 +155,7 @@ def run(args: argparse.Namespace) -> int:
                   f"detected {p.detected.mean():.0%}")  # fmt: skip
         print(f"wrote {bag} ({seq.num_frames} frames, generator {SUITE_VERSION})")
         return 0
-    specs = suite_specs(version=args.suite)
-    if args.only:
-        names = {s.name for s in specs}
-        unknown = sorted(set(args.only) - names)
-        if unknown:
-            raise ConfigError(f"unknown sequences {unknown}; the suite has {sorted(names)}")
-        specs = [s for s in specs if s.name in set(args.only)]
+    specs = suite_selection(args.suite, args.only, args.duration)
     out = args.out or default_suite_dir(args.suite)
     if args.tf and args.out is None:
         out = out.with_name(out.name + "-tf")

@@ -41,6 +41,20 @@ def test_suite_v2_is_v1_with_clip_choice_steering() -> None:
         suite_specs(version="glamr-synth-v9")
 
 
+
+def test_make_synth_duration_lengthens_only_the_chosen_suite_sequences() -> None:
+    """``glamr make-synth --only walk_2p --duration 60``: the same sequence (seed, camera,
+    people, noise) made 60 s long, under its own name; refused without --only."""
+    from glamr_core.synth.cli import suite_selection
+
+    (spec,) = suite_selection(SUITE_VERSIONS[1], ["walk_2p"], 60)
+    base = next(s for s in suite_specs(version=SUITE_VERSIONS[1]) if s.name == "walk_2p")
+    assert spec.name == "walk_2p_60s" and spec.duration_s == 60.0 != base.duration_s
+    assert replace(spec, name=base.name, duration_s=base.duration_s) == base
+    assert [s.name for s in suite_selection(SUITE_VERSIONS[1], ["walk_2p"], None)] == ["walk_2p"]
+    with pytest.raises(ConfigError, match="needs --only"):
+        suite_selection(SUITE_VERSIONS[1], None, 60)
+
 @pytest.mark.slow
 def test_suite_sequence_regenerates_byte_identical(tmp_path: Path) -> None:
     try:
