@@ -47,6 +47,7 @@ from glamr_core import bagio, config, msgconv
 from glamr_core.errors import BagError, GlamrError, GraphError
 from glamr_core.paths import repo_root
 from glamr_core.types import CameraIntrinsics, FrameWorldPoses
+from glamr_ros.graph import lockstep
 from glamr_ros.tools import preflight
 
 if TYPE_CHECKING:
@@ -63,11 +64,13 @@ RESPAWN_UPSTREAM_GONE_S = 300.0
 it ends its stream; the default 20 s was shorter than a restart on a loaded machine (a torch
 node's start-up took 29 s under load 25), so the restarted node's outputs reached nobody."""
 DEFAULT_MAX_LOSS = 0.05
+"""Share of the input frames that may be lost before ``glamr run`` exits 1."""
 INTERRUPT_SUMMARY_FRAMES = 300
 """After an interrupt: the per-frame figures cover the last this many committed frames. Reading
 and scoring cost about 20 ms per frame (10 people, the 2-core machine), so a 30-minute run
 summarised in full would take minutes after Ctrl-C; the counts still cover every frame."""
-"""Share of the input frames that may be lost before ``glamr run`` exits 1."""
+RUN_CONSUMER_ID = "/glamr_run"
+"""Id of ``glamr run``'s own ready declaration (its subscriptions to the committed outputs)."""
 STAGE_INPUTS = {
     "tracker_hmr": None,  # filled with the image topic
     "infiller": "/glamr/observations",
@@ -185,7 +188,8 @@ def graph_description(
         "bag": str(info.path), "out": str(out_bag), "run_dir": str(run_dir),
         "frame_topic": info.frame_topic or "", "infiller_acks": str(info.image_topic is None),
         "respawn": str(respawn and not composed).lower(),
-        "ready": str(len(graph_nodes)),  # the stages + the recorder declare readiness
+        # the stages + the recorder declare readiness, and glamr run's own subscriptions
+        "ready": str(len(graph_nodes) + 1),
     }  # fmt: skip
     args["infiller_acks"] = args["infiller_acks"].lower()
     return graph, play, args
@@ -331,6 +335,10 @@ def run_graph(
             ftype = _msg_class(info.topics[info.frame_topic].msgtype)
             g.node.create_subscription(ftype, info.frame_topic, on_input, RELIABLE, raw=True)
         g.node.create_subscription(String, STREAM_END_TOPIC, on_end, _end_sub_qos())
+        # glamr run's own subscriptions declare too: a matched count is only a number, so an
+        # undeclared reader of /humans/global_poses (this one) could stand in for the recorder
+        # in the player's check of stage IV's output (lockstep, start-up handshake)
+        lockstep.ReadyDeclarer(g.node, RUN_CONSUMER_ID).declare()
         names = [n["name"] for n in graph_d["nodes"] if n["name"] in STAGE_INPUTS]
         for name in names:
             topic = STAGE_INPUTS[name] or info.image_topic
