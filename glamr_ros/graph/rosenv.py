@@ -93,6 +93,30 @@ SHM_DIR = Path("/dev/shm")
 """Where Fast DDS keeps its shared-memory segments and ports on Linux."""
 
 
+def shm_files_in_use(shm_dir: Path = SHM_DIR, proc: Path = Path("/proc")) -> set[str]:
+    """Names of the files in ``shm_dir`` that a live process has open or mapped (from every
+    readable ``/proc/<pid>/fd`` and ``/proc/<pid>/maps``, this process's included)."""
+    prefix = f"{os.path.realpath(shm_dir)}/"
+    used: set[str] = set()
+    for d in proc.iterdir():
+        if not d.name.isdigit():
+            continue
+        with contextlib.suppress(OSError):
+            text = (d / "maps").read_text(errors="replace")
+            if prefix in text:
+                for line in text.splitlines():
+                    i = line.find(prefix)
+                    if i >= 0:
+                        used.add(line[i + len(prefix):].removesuffix(" (deleted)"))
+        with contextlib.suppress(OSError):
+            for fd in os.scandir(d / "fd"):
+                with contextlib.suppress(OSError):
+                    target = os.readlink(fd.path)
+                    if target.startswith(prefix):
+                        used.add(target[len(prefix):])
+    return used
+
+
 def clean_zombie_shm(shm_dir: Path = SHM_DIR) -> int:
     """Remove the Fast DDS shared-memory files of processes that are gone; returns how many
     segments and ports were removed.
@@ -105,11 +129,22 @@ def clean_zombie_shm(shm_dir: Path = SHM_DIR) -> int:
     same domain gets took reliable messages that never arrived: in this project's test runs a
     stage node that received nothing after earlier tests had killed graphs (the infiller's
     "0 frames in"). A port without any lock file has no listener (a listener holds one), and
-    its mutex may be held by a writer that died: it goes too. Called when a domain is leased,
+    its mutex may be held by a writer that died: it goes too.
+
+    Only files that no live process has open or mapped go (:func:`shm_files_in_use`): another
+    graph starting at the same moment (``glamr run-many``, two users' runs) creates a port's
+    file before its lock, and a lock file before it locks it; removed in between, that graph's
+    participant failed to open its port ("open_and_lock_file failed", seen once with two test
+    runs at once) and its nodes never discovered each other. Called when a domain is leased,
     before any node of the graph starts."""
     if not shm_dir.is_dir():
         return 0
+    used = shm_files_in_use(shm_dir)
     removed = 0
+
+    def free(*names: str) -> bool:
+        return not any(n in used for n in names)
+
     # a port that no listener holds (no lock file at all): its listener is gone; a writer that
     # died inside the port's mutex would block every later writer to that port number
     for port in sorted(shm_dir.glob("fastrtps_port*")):
@@ -118,12 +153,16 @@ def clean_zombie_shm(shm_dir: Path = SHM_DIR) -> int:
             (shm_dir / f"{name}{k}").exists() for k in ("_el", "_sl")
         ):
             continue
+        if not free(name, f"sem.{name}_mutex"):
+            continue  # mapped by a live writer, or being created
         for f in (name, f"sem.{name}_mutex"):
             with contextlib.suppress(OSError):
                 (shm_dir / f).unlink()
         removed += 1
     for lock in sorted(shm_dir.glob("fastrtps_*_[es]l")):
         base = lock.name[:-3]
+        if not free(base, lock.name, f"sem.{base}_mutex"):
+            continue  # open or mapped: its process is alive
         try:
             fd = os.open(lock, os.O_RDWR)
         except OSError:

@@ -107,3 +107,28 @@ def test_zombie_fast_dds_files_are_removed_and_live_ones_kept(tmp_path: Path) ->
     assert left == ["fastrtps_aaaaaaaaaaaaaaaa", "fastrtps_aaaaaaaaaaaaaaaa_el",
                     "fastrtps_port1238", "fastrtps_port1238_el", "other_file"]  # fmt: skip
     assert clean_zombie_shm(tmp_path / "missing") == 0
+
+
+def test_fast_dds_files_another_process_has_open_are_kept(tmp_path: Path) -> None:
+    """Another graph starting at the same moment creates a port's file before its lock file,
+    and a lock file before it locks it: files a live process has open or mapped stay (here a
+    child holds them open, unlocked), and go once it has exited."""
+    names = ["fastrtps_port2000", "sem.fastrtps_port2000_mutex",  # lock-less: being created
+             "fastrtps_cccccccccccccccc", "fastrtps_cccccccccccccccc_el"]  # lock not yet taken
+    for n in names:
+        (tmp_path / n).write_bytes(b"x")
+    code = ("import sys, time\n"
+            "fs = [open(p, 'rb') for p in sys.argv[1:]]\n"
+            "print('open', flush=True)\n"
+            "time.sleep(60)\n")  # fmt: skip
+    held = [str(tmp_path / names[0]), str(tmp_path / names[3])]
+    child = subprocess.Popen([sys.executable, "-c", code, *held], stdout=subprocess.PIPE, text=True)
+    try:
+        assert child.stdout is not None and child.stdout.readline().strip() == "open"
+        assert clean_zombie_shm(tmp_path) == 0
+        assert sorted(p.name for p in tmp_path.iterdir()) == sorted(names)
+    finally:
+        child.kill()
+        child.wait()
+    assert clean_zombie_shm(tmp_path) == 2
+    assert list(tmp_path.iterdir()) == []
