@@ -337,7 +337,14 @@ def run_graph(
         g.node.create_subscription(String, STREAM_END_TOPIC, on_end, _end_sub_qos())
         # glamr run's own subscriptions declare too: a matched count is only a number, so an
         # undeclared reader of /humans/global_poses (this one) could stand in for the recorder
-        # in the player's check of stage IV's output (lockstep, start-up handshake)
+        # in the player's check of stage IV's output (lockstep, start-up handshake). A declared
+        # consumer also takes the player's done message (the player waits for every declared
+        # consumer to match it): its counts go into the summary.
+
+        def on_done(msg: Any) -> None:
+            timings["player_done"] = lockstep.decode_done(msg.data)
+
+        g.node.create_subscription(String, lockstep.DONE_TOPIC, on_done, lockstep.done_qos())
         lockstep.ReadyDeclarer(g.node, RUN_CONSUMER_ID).declare()
         names = [n["name"] for n in graph_d["nodes"] if n["name"] in STAGE_INPUTS]
         for name in names:

@@ -379,6 +379,11 @@ def test_relative_out_from_another_folder_and_every_per_person_message_recorded(
     assert len(person) >= 4, ends
     for t in person:
         assert counts.get(t) == ends[t], (t, counts.get(t), ends[t])
+    # every consumer declared ready (glamr run's own subscriptions too) took the player's done
+    # message: no 30 s wait for one that never subscribes to it
+    player_log = (out / "logs" / "player" / "bag_player.log").read_text()
+    assert "WARN" not in player_log, player_log
+    assert s["timings"]["player_done"]["/glamr/observations"] == 60, s["timings"]["player_done"]
 
 
 # -- signals -----------------------------------------------------------------------------------
