@@ -138,17 +138,29 @@ def subscription_needs(declared: dict[str, list[str]], published: list[str]) -> 
     return {t: sum(t in topics for topics in declared.values()) for t in published}
 
 
-def chain_shortfalls(declared: dict[str, list[str]], publishes: dict[str, dict[str, int]]
-                     ) -> dict[str, dict[str, tuple[int, int]]]:  # fmt: skip
+def chain_needs(declared: dict[str, list[str]], publishes: dict[str, dict[str, int]]
+                ) -> dict[str, dict[str, tuple[int, int]]]:  # fmt: skip
     """Between the consumers themselves (stage -> stage -> recorder): for each consumer's
-    published topic that other consumers declared subscriptions on, (matched, needed) where
-    its publisher has matched fewer subscriptions than the others declared. ``declared`` {id:
-    topics}, ``publishes`` {id: {topic: matched}}. Empty: every declared reader of a
-    consumer's output is matched, so its first message reaches them all."""
-    short: dict[str, dict[str, tuple[int, int]]] = {}
+    published topic that other consumers declared subscriptions on, (matched, needed): its
+    publisher's matched subscriptions and how many other consumers declared the topic.
+    ``declared`` {id: topics}, ``publishes`` {id: {topic: matched}}."""
+    needs: dict[str, dict[str, tuple[int, int]]] = {}
     for pid, pubs in publishes.items():
         for topic, matched in pubs.items():
             need = sum(topic in topics for cid, topics in declared.items() if cid != pid)
+            if need:
+                needs.setdefault(pid, {})[topic] = (matched, need)
+    return needs
+
+
+def chain_shortfalls(declared: dict[str, list[str]], publishes: dict[str, dict[str, int]]
+                     ) -> dict[str, dict[str, tuple[int, int]]]:  # fmt: skip
+    """The entries of :func:`chain_needs` whose publisher has matched fewer subscriptions than
+    the other consumers declared. Empty: every declared reader of a consumer's output is
+    matched, so its first message reaches them all."""
+    short: dict[str, dict[str, tuple[int, int]]] = {}
+    for pid, topics in chain_needs(declared, publishes).items():
+        for topic, (matched, need) in topics.items():
             if matched < need:
                 short.setdefault(pid, {})[topic] = (matched, need)
     return short

@@ -478,10 +478,7 @@ class BagPlayer(Node):
                 publishes = dict(self._ready_publishes)
             short = lockstep.chain_shortfalls(declared, publishes)
             if not short:
-                return sum(
-                    1 for pid, pubs in publishes.items() for t in pubs
-                    if any(t in ts for cid, ts in declared.items() if cid != pid)
-                )  # fmt: skip
+                return sum(map(len, lockstep.chain_needs(declared, publishes).values()))
             if time.monotonic() > deadline:
                 text = "; ".join(f"{pid}: {t} matched {have} of {n}"
                                  for pid, ts in sorted(short.items())

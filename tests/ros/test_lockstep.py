@@ -9,6 +9,7 @@ import pytest
 
 from glamr_ros.graph.lockstep import (
     FlowWindow,
+    chain_needs,
     chain_shortfalls,
     decode_done,
     decode_ready,
@@ -66,6 +67,7 @@ def test_ready_round_trip_and_the_check_between_consumers() -> None:
     pubs = {"/stage": {"/out": 1, "/side": 0}, "/next": {"/final": 0}}
     # /out is declared by /next and /recorder but matched once; nobody declared /side, /final
     assert chain_shortfalls(declared, pubs) == {"/stage": {"/out": (1, 2)}}
+    assert chain_needs(declared, pubs) == {"/stage": {"/out": (1, 2)}}  # the topics checked
     pubs["/stage"]["/out"] = 3  # more matches than declarations (an undeclared reader): fine
     assert chain_shortfalls(declared, pubs) == {}
     # a consumer's own subscription to a topic it publishes does not count (the optimizer's /tf)
