@@ -122,6 +122,12 @@ LOG_FILE_ENV = "GLAMR_NODE_LOG"
 _PR_SET_PDEATHSIG = 1
 
 
+def _launcher_pid() -> int | None:
+    """The pid of the launcher that started this process (:data:`PARENT_PID_ENV`), else None."""
+    parent = os.environ.get(PARENT_PID_ENV, "")
+    return int(parent) if parent.isdigit() else None
+
+
 def reroute_output_if_orphaned() -> bool:
     """When the launcher is gone, point this process's stdout / stderr (file descriptors 1 and
     2) at its log file (:data:`LOG_FILE_ENV`, appended; ``/dev/null`` without one) and return
@@ -129,8 +135,8 @@ def reroute_output_if_orphaned() -> bool:
     pipe, so once it has died (SIGKILL) every later write to that pipe fails with EPIPE, and
     a ``print`` on the way out (a node's summary, a warning) raised BrokenPipeError in the
     middle of its clean-up. The clean-up's messages then reach the log too."""
-    parent = os.environ.get(PARENT_PID_ENV, "")
-    if not parent.isdigit() or os.getppid() == int(parent):
+    parent = _launcher_pid()
+    if parent is None or os.getppid() == parent:
         return False
     target = os.environ.get(LOG_FILE_ENV) or os.devnull
     try:
@@ -153,13 +159,13 @@ def die_with_parent(sig: int = signal.SIGTERM) -> None:
     No-op when not started by the launcher (:data:`PARENT_PID_ENV` unset) or not on Linux. A
     process whose launcher is already gone exits with status 1 at once.
     """
-    parent = os.environ.get(PARENT_PID_ENV, "")
-    if not parent.isdigit() or not sys.platform.startswith("linux"):
+    parent = _launcher_pid()
+    if parent is None or not sys.platform.startswith("linux"):
         return
     libc = ctypes.CDLL(None, use_errno=True)
     if libc.prctl(_PR_SET_PDEATHSIG, int(sig), 0, 0, 0) != 0:
         return  # not allowed here: the launcher's own stop is all there is
-    if os.getppid() != int(parent):
+    if os.getppid() != parent:
         print("the launcher that started this process is gone: exiting", file=sys.stderr)
         os._exit(1)
 
