@@ -854,6 +854,12 @@ class OptimizerStage:
     def state_size(self) -> int:
         return 0 if self.optimizer is None else self.optimizer.state_size()
 
+    @property
+    def reentry_restarts(self) -> int:
+        """People seen again off their invented path who restarted there
+        (CausalConfig.reentry_restart_deg)."""
+        return 0 if self.optimizer is None else self.optimizer.reentry_restarts
+
 
 # --------------------------------------------------------------------------------------------
 # In-process chain

@@ -1,7 +1,10 @@
 """Batch / causal G-MPJPE (learned stage III, node defaults + overrides) on synthetic-suite
 sequences, without the benchmark's other rows: a quick weight check (docs/optimizer.md, session 11).
 
-    python scripts/suite_sweep.py --frames 600 [--param optimizer.weights.lambda_2d:=10.0]
+    python scripts/suite_sweep.py --frames 600 [--param optimizer.weights.lambda_2d:=10.0] [--tf]
+
+``--tf``: batch and causal get the true camera as a robot's TF with odometry drift (as
+``glamr bench-pipeline --tf``: 1 % scale error, 3 deg/min yaw drift by default), outputs in odom.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from types import SimpleNamespace
 from glamr_core import evaluation as E
 from glamr_core.bench import pipeline as BP
 from glamr_core.config import GlamrConfig, apply_overrides
+from glamr_core.odometry import add_tf_arguments, tf_drift
 from glamr_core.stages import StreamingChain, run_batch
 
 
@@ -26,25 +30,31 @@ def main() -> None:
     ap.add_argument("--which", default="batch,causal", help="of baseline,batch,causal")
     ap.add_argument("--metrics", nargs="*", default=["w_mpjpe", "wa_mpjpe", "pa_mpjpe_vis", "rte"],
                     help="suite-mean metrics printed beside G-MPJPE")
+    add_tf_arguments(ap)
     a = ap.parse_args()
+    drift = tf_drift(a)
     cfg = apply_overrides(GlamrConfig(), a.param) if a.param else GlamrConfig()
     seqs = BP._sequences(SimpleNamespace(suite=a.suite, suite_dir=None), a.only, a.frames)
     res = {}
     for label in a.which.split(","):
         sc = []
         for name, s in seqs:
+            ev = None if drift is None else BP.tf_evidence(s, drift)
             if label == "batch":
-                fr = run_batch(s.observations, cfg).frames
+                fr = run_batch(s.observations, cfg, camera_evidence=ev).frames
             elif label == "baseline":
                 fr = BP.baseline_linear(s)
             else:
-                fr = StreamingChain(cfg).run(s.observations)
+                fr = StreamingChain(cfg, camera_evidence=ev).run(s.observations)
             sc.append(E.score_sequence(name, [fr], s.ground_truth, 30.0, None))
         agg = E.aggregate_suite(sc).to_dict()
         res[label] = {"all": agg["g_mpjpe"],
                       **{x.name: round(x.total.to_dict()["g_mpjpe"], 1) for x in sc},
                       **{f"all_{k}": agg.get(k) for k in a.metrics}}  # fmt: skip
-    print(json.dumps({"param": a.param, "suite": a.suite, "frames": a.frames, **res}))
+    print(json.dumps({"param": a.param, "suite": a.suite, "frames": a.frames,
+                      "tf": None if drift is None else [drift.scale_error,
+                                                        drift.yaw_drift_deg_per_min],
+                      **res}))  # fmt: skip
 
 
 if __name__ == "__main__":

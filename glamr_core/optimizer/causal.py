@@ -171,6 +171,8 @@ class CausalOptimizer:
         self.gauge_id: str | None = None
         self.gauge_frame = -1
         self.world_frame0 = -1
+        self.reentry_restarts = 0
+        """People restarted on re-entry (CausalConfig.reentry_restart_deg), in all."""
         # the last solves' statistics (bounded: a live stream solves every stride frames for
         # as long as it runs)
         self.stats: deque[SolveStats] = deque(maxlen=STATS_KEPT)
@@ -249,8 +251,36 @@ class CausalOptimizer:
                 cam = initial_camera(index, self._visible(fr, done), None)
         if cam is None:
             cam = DEFAULT_T_WORLD_CAM
+        elif (prev is not None and self.config.reentry_restart_deg > 0
+              and (fixed is not None or (vo is not None and holds_centre(evidence)))):
+            # only where the camera is known without the people (a TF pose, or a measured
+            # rotation about a held centre): otherwise the camera is itself a guess made from
+            # them, and one person's camera-frame root through it says nothing new
+            self._restart_reentries(fr, prev, cont, cam)
         fr.cam_R, fr.cam_t = cam[:3, :3].copy(), cam[:3, 3].copy()
         self.frames.append(fr)
+
+    def _restart_reentries(self, fr: _Frame, prev: _Frame, ids: list[str], cam: FloatArray
+                           ) -> None:  # fmt: skip
+        """CausalConfig.reentry_restart_deg: a continuing person visible now and hidden in the
+        frame before, whose extrapolated root is off stage I's ray by more than the angle,
+        starts a new segment here at stage I's camera-frame root (called only on frames whose
+        camera comes from camera evidence)."""
+        cos_max = float(np.cos(np.radians(self.config.reentry_restart_deg)))
+        c = cam[:3, 3]
+        for tid in ids:
+            q = fr.people[tid]
+            if not q.inp.visible or prev.people[tid].inp.visible:
+                continue
+            W = cam @ pose(q.inp.cam_rot, q.inp.cam_pos)
+            a, b = q.p - c, W[:3, 3] - c
+            na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+            if na <= 0 or nb <= 0 or float(a @ b) >= cos_max * na * nb:
+                continue
+            R0, p0 = own_frame_trajectory(q.inp.ego[None])
+            Ra, pa = align_to(R0, p0, W[:3, :3], W[:3, 3])
+            fr.people[tid] = _PersonFrame(q.inp, True, Ra[0], pa[0], Ra[0].copy(), pa[0].copy())
+            self.reentry_restarts += 1
 
     # ------------------------------------------------------------------ solving
     def _solve(self, commit_upto: int | None = None) -> None:

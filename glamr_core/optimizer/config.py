@@ -51,8 +51,14 @@ class EnergyWeights:
     or pose errors pulling on the root as the full E_2D would."""
     size_sigma: float | None = 1.0
     """Geman-McClure scale of the size term (log size ratio; None = least squares)."""
-    traj_w_rot: float = 1.0
-    """E_traj rotation weight w_r on the 6D difference of camera-frame root orientations."""
+    traj_w_rot: float = 0.3
+    """E_traj rotation weight w_r on the 6D difference of camera-frame root orientations. 0.3
+    (1 before session 16): stage I's orientations of small, distant people lean towards the
+    camera as a group, and at 1 that lean set the camera's pitch (the demo bag: 12.3 deg
+    against the 17.8 deg of stage I's own feet, people reprojected 6.2 / 17.4 px median / p90
+    off their keypoints); at 0.3: 14.5 deg, 5.5 / 12.5 px. The synthetic suites (600 frames,
+    causal G-MPJPE): v2 -4.0 %, held-out kinds -3.1 %, v1 +1.6 %; 0.1 was better on the demo,
+    v2 and held-out, but v1 +16 % (docs/optimizer.md, session 16)."""
     traj_w_trans: float = 0.0
     """E_traj translation weight w_t (paper: 0, camera-frame depth from HMR is too noisy)."""
     traj_w_depth: float = 0.0
@@ -291,6 +297,21 @@ class CausalConfig:
     itself is good to 0.0025). The people and the camera centre stay the solve's; the rotation
     changes by the bias since the last commit (hundredths of a degree). Frames with an absolute
     pose (TF) keep the solve's camera."""
+    reentry_restart_deg: float = 3.0
+    """A person seen again after frames without an observation (stage II invented the motion in
+    between) whose extrapolated root lies more than this angle (degrees, seen from the camera
+    centre) off the ray of stage I's root starts a new trajectory segment there, placed from
+    stage I's camera-frame root like a newly seen person (no E_reg step across it, so the
+    committed path jumps where the invented one was wrong). Without it the robust 2D kernels
+    (``centre_sigma`` 30 px, ``kp_sigma`` 100 px) treat the new observations as outliers and the
+    person stays where the invented path put them: on a fast-panning vtest bag people coming
+    back into view were committed 200-570 px from their keypoints (reprojection median / p90
+    15.4 / 283 px; 8.7 / 27.0 with it). 3 deg is about 30 px at a 600 px focal, the offset
+    kernel's scale; 6 and 10 deg kept less of the gain. Only on frames whose camera is known
+    without the people (a TF pose, or a measured rotation about a held centre): where the
+    camera is fitted to the people themselves, restarting on it made the synthetic suite's
+    one-person sequences worse (v2 causal G-MPJPE +18 %). With TF on suite v2 it costs 1.6 %
+    causal G-MPJPE (921.5 -> 935.9 mm). docs/optimizer.md, session 16. 0 disables it."""
     solver: SolverConfig = field(default_factory=lambda: SolverConfig(max_iters=10, rel_tol=1e-4))
     """Solver for each window: warm-started LM, stopping at a relative decrease of 1e-4 (a
     looser stop costs accuracy: docs/optimizer.md, "Why the defaults")."""

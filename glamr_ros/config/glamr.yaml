@@ -491,6 +491,21 @@ optimizer:
       # changes by the bias since the last commit (hundredths of a degree). Frames with an
       # absolute pose (TF) keep the solve's camera.
       commit_measured_rotation: true
+      # A person seen again after frames without an observation (stage II invented the motion in
+      # between) whose extrapolated root lies more than this angle (degrees, seen from the camera
+      # centre) off the ray of stage I's root starts a new trajectory segment there, placed from
+      # stage I's camera-frame root like a newly seen person (no E_reg step across it, so the
+      # committed path jumps where the invented one was wrong). Without it the robust 2D kernels
+      # (``centre_sigma`` 30 px, ``kp_sigma`` 100 px) treat the new observations as outliers and
+      # the person stays where the invented path put them: on a fast-panning vtest bag people
+      # coming back into view were committed 200-570 px from their keypoints (reprojection median
+      # / p90 15.4 / 283 px; 8.7 / 27.0 with it). 3 deg is about 30 px at a 600 px focal, the
+      # offset kernel's scale; 6 and 10 deg kept less of the gain. Only on frames whose camera is
+      # known without the people (a TF pose, or a measured rotation about a held centre): where
+      # the camera is fitted to the people themselves, restarting on it made the synthetic suite's
+      # one-person sequences worse (v2 causal G-MPJPE +18 %). With TF on suite v2 it costs 1.6 %
+      # causal G-MPJPE (921.5 -> 935.9 mm). docs/optimizer.md, session 16. 0 disables it.
+      reentry_restart_deg: 3.0
       solver:
         # "lm" = Levenberg-Marquardt / IRLS on the banded normal equations (default); "adam" = the
         # paper's first-order Adam (for comparison).
@@ -542,8 +557,14 @@ optimizer:
       lambda_2d_size: 0.0
       # Geman-McClure scale of the size term (log size ratio; None = least squares). (-1: none)
       size_sigma: 1.0
-      # E_traj rotation weight w_r on the 6D difference of camera-frame root orientations.
-      traj_w_rot: 1.0
+      # E_traj rotation weight w_r on the 6D difference of camera-frame root orientations. 0.3 (1
+      # before session 16): stage I's orientations of small, distant people lean towards the
+      # camera as a group, and at 1 that lean set the camera's pitch (the demo bag: 12.3 deg
+      # against the 17.8 deg of stage I's own feet, people reprojected 6.2 / 17.4 px median / p90
+      # off their keypoints); at 0.3: 14.5 deg, 5.5 / 12.5 px. The synthetic suites (600 frames,
+      # causal G-MPJPE): v2 -4.0 %, held-out kinds -3.1 %, v1 +1.6 %; 0.1 was better on the demo,
+      # v2 and held-out, but v1 +16 % (docs/optimizer.md, session 16).
+      traj_w_rot: 0.3
       # E_traj translation weight w_t (paper: 0, camera-frame depth from HMR is too noisy).
       traj_w_trans: 0.0
       # E_traj depth weight (an extension beyond the paper): the relative error ``(z_cam - z_hmr)

@@ -21,6 +21,7 @@ from glamr_core.optimizer import (
     initialise_causal,
     solve_batch,
 )
+from glamr_core.optimizer.evidence import AbsolutePose
 from tests.core.optimizer.synthetic import GroundTruth, make_scene, to_gauge_frame
 
 
@@ -228,3 +229,43 @@ def test_root_covariances_run_inside_the_solvers_blas_thread_limit(
         outside = [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
     assert seen and set(seen) == {1}, seen
     assert outside and max(outside) == 2
+
+
+
+def _reentry_scene() -> tuple[SequenceInput, GroundTruth]:
+    """p1 is hidden for frames 20-49, seen on 50-52 (a glimpse, as during a pan), hidden again;
+    stage II / III invent the wrong motion in the first gap (walking backwards, 3x), so their
+    extrapolated root is about 4.8 m off when they are seen again."""
+    seq, gt = make_scene(T=80, n_people=2, hidden=[(1, 20, 50), (1, 53, 80)], kp_noise=1.0)
+    seq.persons[1].ego[20:50, 0] *= -3.0
+    return seq, gt
+
+
+def _run_reentry(deg: float, tf: bool) -> tuple[np.ndarray, int]:
+    """p1's committed roots and the restarts, with the true camera as TF evidence (the world
+    is then the true one) or without camera evidence (the camera is fitted to the people)."""
+    seq, gt = _reentry_scene()
+    opt = CausalOptimizer(seq.intrinsics, CausalConfig(reentry_restart_deg=deg))
+    out: list[CommittedFrame] = []
+    for t in range(seq.num_frames):
+        ev = (AbsolutePose.from_sigmas(gt.T_world_cam[t], 0.01, 0.005, 0.005),) if tf else ()
+        out += copy.deepcopy(opt.step(t, t, frame_inputs(seq, t), ev))
+    out += opt.finish()
+    assert [f.index for f in out] == list(range(80))
+    return person_track(out, "p1"), opt.reentry_restarts
+
+
+def test_a_person_seen_again_far_from_the_invented_path_restarts_at_the_observation() -> None:
+    _, gt = _reentry_scene()
+    truth = gt.roots[1][1][50:53]
+    root, n = _run_reentry(3.0, tf=True)  # the default
+    assert n == 1
+    # the glimpse: on the observation (stage I's root is exact here) within 5 cm (1.4 cm)
+    err = np.linalg.norm(root[50:53] - truth, axis=-1)
+    assert err.max() < 0.05, err.max()
+    # without the restart the window bends the invented path only part of the way (0.27 m)
+    root, n = _run_reentry(0.0, tf=True)
+    assert n == 0 and np.median(np.linalg.norm(root[50:53] - truth, axis=-1)) > 0.15
+    # without camera evidence the camera is fitted to the people: no restart
+    _, n = _run_reentry(3.0, tf=False)
+    assert n == 0

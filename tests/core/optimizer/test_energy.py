@@ -98,10 +98,13 @@ def test_traj_term_is_6d_distance_of_camera_frame_orientation() -> None:
     w.cam_R[:] = torch.eye(3, dtype=torch.float64)
     th = 0.3
     w.root_R[0, 0] = torch.from_numpy(rotation_z(np.asarray(th)))
-    cfg = only(EnergyWeights(traj_sigma=None), lambda_traj=2.0)
+    cfg = only(EnergyWeights(traj_sigma=None, traj_w_rot=1.0), lambda_traj=2.0)
     assert energy(w, cfg) == pytest.approx(2.0 * 4 * (1 - math.cos(th)), rel=1e-9)
+    # the rotation weight scales it
+    assert energy(w, only(EnergyWeights(traj_sigma=None, traj_w_rot=0.3), lambda_traj=2.0)
+                  ) == pytest.approx(0.3 * 2.0 * 4 * (1 - math.cos(th)), rel=1e-9)  # fmt: skip
     # robust version: each 6D component r costs s^2 r^2 / (s^2 + r^2), bounded for flips
-    robust = only(EnergyWeights(traj_sigma=0.5), lambda_traj=2.0)
+    robust = only(EnergyWeights(traj_sigma=0.5, traj_w_rot=1.0), lambda_traj=2.0)
     r = np.array([math.cos(th) - 1, math.sin(th), -math.sin(th), math.cos(th) - 1])
     assert energy(w, robust) == pytest.approx(2.0 * (0.25 * r**2 / (0.25 + r**2)).sum(), rel=1e-9)
     w.root_R[0, 0] = torch.from_numpy(rotation_z(np.asarray(math.pi)))  # a front/back flip

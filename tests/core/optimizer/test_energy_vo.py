@@ -198,7 +198,9 @@ def test_committed_cameras_take_the_measured_rotation_not_the_peoples_pull() -> 
     assert CausalConfig().commit_measured_rotation
     off = CausalConfig(commit_measured_rotation=False)
     before = _committed_rotation_error(seq, gt, off)
-    assert before > 0.005, before  # the people's pull, integrated (0.013 deg)
+    # the people's pull, integrated: 0.0016 deg (0.013 with E_traj's rotation weight at 1, the
+    # default before session 16), 16x the exact chain's bound below
+    assert before > 1e-3, before
     assert _committed_rotation_error(seq, gt, CausalConfig()) < 1e-4  # arccos round-off
     noisy = _committed_rotation_error(seq, gt, CausalConfig(), noise_deg=0.003)
     assert noisy < 0.003 * np.sqrt(90), noisy
