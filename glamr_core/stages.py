@@ -855,10 +855,10 @@ class OptimizerStage:
         return 0 if self.optimizer is None else self.optimizer.state_size()
 
     @property
-    def reentry_restarts(self) -> int:
-        """People seen again off their invented path who restarted there
-        (CausalConfig.reentry_restart_deg)."""
-        return 0 if self.optimizer is None else self.optimizer.reentry_restarts
+    def reentry_reanchors(self) -> int:
+        """People seen again off their invented path and moved onto the observation
+        (CausalConfig.reentry_reanchor_deg)."""
+        return 0 if self.optimizer is None else self.optimizer.reentry_reanchors
 
 
 # --------------------------------------------------------------------------------------------

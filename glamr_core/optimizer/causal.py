@@ -34,7 +34,7 @@ import numpy as np
 import numpy.typing as npt
 import torch
 
-from glamr_core.geometry import matrix_to_rot6d, project_to_so3
+from glamr_core.geometry import heading, matrix_to_rot6d, project_to_so3, rotation_z
 from glamr_core.optimizer.config import CausalConfig, EnergyWeights
 from glamr_core.optimizer.evidence import (
     CameraEvidence,
@@ -99,6 +99,7 @@ class _PersonFrame:
     committed_R: FloatArray | None = None
     committed_p: FloatArray | None = None
     cov: FloatArray | None = None  # (3, 3) root position, from the latest solve
+    reg_scale: float = 1.0  # multiplier of E_reg's step into this frame (re-anchored gaps)
 
 
 @dataclass
@@ -171,8 +172,8 @@ class CausalOptimizer:
         self.gauge_id: str | None = None
         self.gauge_frame = -1
         self.world_frame0 = -1
-        self.reentry_restarts = 0
-        """People restarted on re-entry (CausalConfig.reentry_restart_deg), in all."""
+        self.reentry_reanchors = 0
+        """People re-anchored on re-entry (CausalConfig.reentry_reanchor_deg), in all."""
         # the last solves' statistics (bounded: a live stream solves every stride frames for
         # as long as it runs)
         self.stats: deque[SolveStats] = deque(maxlen=STATS_KEPT)
@@ -251,22 +252,26 @@ class CausalOptimizer:
                 cam = initial_camera(index, self._visible(fr, done), None)
         if cam is None:
             cam = DEFAULT_T_WORLD_CAM
-        elif (prev is not None and self.config.reentry_restart_deg > 0
+        elif (prev is not None and self.config.reentry_reanchor_deg > 0
               and (fixed is not None or (vo is not None and holds_centre(evidence)))):
             # only where the camera is known without the people (a TF pose, or a measured
             # rotation about a held centre): otherwise the camera is itself a guess made from
             # them, and one person's camera-frame root through it says nothing new
-            self._restart_reentries(fr, prev, cont, cam)
+            self._reanchor_reentries(fr, prev, cont, cam)
         fr.cam_R, fr.cam_t = cam[:3, :3].copy(), cam[:3, 3].copy()
         self.frames.append(fr)
 
-    def _restart_reentries(self, fr: _Frame, prev: _Frame, ids: list[str], cam: FloatArray
-                           ) -> None:  # fmt: skip
-        """CausalConfig.reentry_restart_deg: a continuing person visible now and hidden in the
-        frame before, whose extrapolated root is off stage I's ray by more than the angle,
-        starts a new segment here at stage I's camera-frame root (called only on frames whose
-        camera comes from camera evidence)."""
-        cos_max = float(np.cos(np.radians(self.config.reentry_restart_deg)))
+    def _reanchor_reentries(self, fr: _Frame, prev: _Frame, ids: list[str], cam: FloatArray
+                            ) -> None:  # fmt: skip
+        """CausalConfig.reentry_reanchor_deg: a continuing person visible now and hidden in the
+        frame before, whose extrapolated root is off stage I's ray by more than the angle, is
+        moved onto stage I's camera-frame root (xy and heading); the uncommitted hidden frames
+        before it move by the same correction ramped from 0 after the last committed or
+        visible frame, and E_reg's steps into them and into this frame weigh
+        ``reentry_gap_reg_factor``, so the window bends the invented stretch into the
+        observation. With no such frame (lag 0) the person starts a new segment here instead.
+        Called only on frames whose camera comes from camera evidence."""
+        cos_max = float(np.cos(np.radians(self.config.reentry_reanchor_deg)))
         c = cam[:3, 3]
         for tid in ids:
             q = fr.people[tid]
@@ -277,10 +282,32 @@ class CausalOptimizer:
             na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
             if na <= 0 or nb <= 0 or float(a @ b) >= cos_max * na * nb:
                 continue
-            R0, p0 = own_frame_trajectory(q.inp.ego[None])
-            Ra, pa = align_to(R0, p0, W[:3, :3], W[:3, 3])
-            fr.people[tid] = _PersonFrame(q.inp, True, Ra[0], pa[0], Ra[0].copy(), pa[0].copy())
-            self.reentry_restarts += 1
+            self.reentry_reanchors += 1
+            gap: list[_PersonFrame] = []  # newest first
+            for f in reversed(self.frames):
+                g = f.people.get(tid)
+                if g is None or f.index <= self.last_committed or g.inp.visible or g.is_start:
+                    break
+                gap.append(g)
+            if not gap:
+                R0, p0 = own_frame_trajectory(q.inp.ego[None])
+                Ra, pa = align_to(R0, p0, W[:3, :3], W[:3, 3])
+                fr.people[tid] = _PersonFrame(q.inp, True, Ra[0], pa[0], Ra[0].copy(),
+                                              pa[0].copy())  # fmt: skip
+                continue
+            d = np.array([W[0, 3] - q.p[0], W[1, 3] - q.p[1], 0.0])
+            dphi = float(heading(W[:3, :3]) - heading(q.R))
+            dphi = (dphi + np.pi) % (2.0 * np.pi) - np.pi
+            n = len(gap) + 1
+            factor = self.config.reentry_gap_reg_factor
+            for k, g in enumerate(gap):
+                u = (n - 1 - k) / n
+                g.p = g.p + d * u
+                g.R = np.asarray(rotation_z(np.asarray(dphi * u))) @ g.R
+                g.reg_scale = factor
+            q.p = q.p + d
+            q.R = np.asarray(rotation_z(np.asarray(dphi))) @ q.R
+            q.reg_scale = factor
 
     # ------------------------------------------------------------------ solving
     def _solve(self, commit_upto: int | None = None) -> None:
@@ -336,6 +363,8 @@ class CausalOptimizer:
         visible[cs, ts] = [q.inp.visible for q in qs]
         is_start = np.zeros((P, T), bool)
         is_start[cs, ts] = [q.is_start for q in qs]
+        reg_scale = np.ones((P, T))
+        reg_scale[cs, ts] = [q.reg_scale for q in qs]
         root_R = dense([q.R for q in qs], eye)
         root_p = dense([q.p for q in qs], z3)
         prior_R = dense([q.prior_R for q in qs], eye)
@@ -364,6 +393,8 @@ class CausalOptimizer:
         w.cam_R, w.cam_t, w.root_R, w.root_p = tt(cam_R), tt(cam_t), tt(root_R), tt(root_p)
         w.prior_R, w.prior_p = tt(prior_R), tt(prior_p)
         w.present, w.visible, w.is_start = tt(present), tt(visible), tt(is_start)
+        if (reg_scale != 1.0).any():
+            w.reg_scale = tt(reg_scale)
         w.pts, w.kp, w.conf = tt(pts), tt(kp), tt(conf)
         w.hmr_R, w.hmr_p, w.ego, w.spheres = tt(hmr_R), tt(hmr_p), tt(ego), tt(sph)
         w.gauge = tt(gauge)

@@ -55,8 +55,9 @@ class EnergyWeights:
     """E_traj rotation weight w_r on the 6D difference of camera-frame root orientations. 0.3
     (1 before session 16): stage I's orientations of small, distant people lean towards the
     camera as a group, and at 1 that lean set the camera's pitch (the demo bag: 12.3 deg
-    against the 17.8 deg of stage I's own feet, people reprojected 6.2 / 17.4 px median / p90
-    off their keypoints); at 0.3: 14.5 deg, 5.5 / 12.5 px. The synthetic suites (600 frames,
+    against the 17.8 deg of stage I's own feet; people reprojected 7.8 / 18.5 px median / p90
+    off their keypoints, 6.1 / 13.0 at 0.3; 5.6 / 12.6 with the re-entry re-anchoring of
+    CausalConfig.reentry_reanchor_deg too); at 0.3: 14.5 deg. The synthetic suites (600 frames,
     causal G-MPJPE): v2 -4.0 %, held-out kinds -3.1 %, v1 +1.6 %; 0.1 was better on the demo,
     v2 and held-out, but v1 +16 % (docs/optimizer.md, session 16)."""
     traj_w_trans: float = 0.0
@@ -297,21 +298,28 @@ class CausalConfig:
     itself is good to 0.0025). The people and the camera centre stay the solve's; the rotation
     changes by the bias since the last commit (hundredths of a degree). Frames with an absolute
     pose (TF) keep the solve's camera."""
-    reentry_restart_deg: float = 3.0
+    reentry_reanchor_deg: float = 3.0
     """A person seen again after frames without an observation (stage II invented the motion in
     between) whose extrapolated root lies more than this angle (degrees, seen from the camera
-    centre) off the ray of stage I's root starts a new trajectory segment there, placed from
-    stage I's camera-frame root like a newly seen person (no E_reg step across it, so the
-    committed path jumps where the invented one was wrong). Without it the robust 2D kernels
-    (``centre_sigma`` 30 px, ``kp_sigma`` 100 px) treat the new observations as outliers and the
-    person stays where the invented path put them: on a fast-panning vtest bag people coming
-    back into view were committed 200-570 px from their keypoints (reprojection median / p90
-    15.4 / 283 px; 8.7 / 27.0 with it). 3 deg is about 30 px at a 600 px focal, the offset
-    kernel's scale; 6 and 10 deg kept less of the gain. Only on frames whose camera is known
-    without the people (a TF pose, or a measured rotation about a held centre): where the
-    camera is fitted to the people themselves, restarting on it made the synthetic suite's
-    one-person sequences worse (v2 causal G-MPJPE +18 %). With TF on suite v2 it costs 1.6 %
-    causal G-MPJPE (921.5 -> 935.9 mm). docs/optimizer.md, session 16. 0 disables it."""
+    centre) off the ray of stage I's root is moved onto stage I's camera-frame root (xy and
+    heading) for the warm start; the uncommitted frames of the hidden stretch move with it,
+    ramped from the last committed or visible frame, and E_reg's steps through them weigh
+    ``reentry_gap_reg_factor``, so the window bends the invented path into the observation.
+    Without it the robust 2D kernels (``centre_sigma`` 30 px, ``kp_sigma`` 100 px) treat the
+    new observations as outliers and the person stays where the invented path put them: on a
+    fast-panning vtest bag people coming back into view were committed 200-570 px from their
+    keypoints (reprojection median / p90 15.4 / 283 px; 7.8 / 23.7 with it). 3 deg is about
+    30 px at a 600 px focal, the offset kernel's scale; 6 and 10 deg kept less of the gain.
+    Only on frames whose camera is known without the people (a TF pose, or a measured
+    rotation about a held centre): where the camera is fitted to the people themselves,
+    moving a person onto it made the synthetic suite's one-person sequences worse. With TF on
+    suite v2: causal G-MPJPE 921.5 -> 924.3 mm, W-MPJPE-100 541.9 -> 538.2.
+    docs/optimizer.md, session 16. 0 disables it."""
+    reentry_gap_reg_factor: float = 0.01
+    """Multiplier of E_reg's steps into the re-anchored frames of ``reentry_reanchor_deg`` (the
+    invented stretch and the first frame seen again): their planar step (dx, dy, heading change;
+    height and tilt keep their weight). At 1 the invented path's shape pulls the person back off
+    the observation (fast pan 11.9 / 71.0 px); 0.1: 8.0 / 23.3; 0.01: 7.8 / 23.7."""
     solver: SolverConfig = field(default_factory=lambda: SolverConfig(max_iters=10, rel_tol=1e-4))
     """Solver for each window: warm-started LM, stopping at a relative decrease of 1e-4 (a
     looser stop costs accuracy: docs/optimizer.md, "Why the defaults")."""
@@ -323,6 +331,11 @@ class CausalConfig:
             raise ConfigError(
                 f"CausalConfig.window ({self.window}) must be >= lag + stride "
                 f"({self.lag + self.stride}): every frame must be solved before it is committed"
+            )
+        if min(self.reentry_reanchor_deg, self.reentry_gap_reg_factor) < 0:
+            raise ConfigError(
+                "CausalConfig.reentry_reanchor_deg / reentry_gap_reg_factor must be >= 0, got "
+                f"{self.reentry_reanchor_deg} / {self.reentry_gap_reg_factor}"
             )
         if min(self.lambda_2d_centre, self.lambda_2d_size) < 0:
             raise ConfigError(

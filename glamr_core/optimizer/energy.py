@@ -954,6 +954,10 @@ def build_blocks(
             s_hid = hidden_reg_scale(w.visible, cfg.reg_hidden_factor, cfg.reg_hidden_ramp)[
                 pr, tr
             ].to(dt)
+            s_reg = s.expand(pr.numel(), 11) * s_hid[:, None]
+            if w.reg_scale is not None:  # the planar step (dx, dy, heading change) only
+                s_reg = s_reg.clone()
+                s_reg[:, [0, 1, 9, 10]] *= w.reg_scale[pr, tr].to(dt)[:, None]
             add(
                 "reg",
                 res_reg_ego,
@@ -961,7 +965,7 @@ def build_blocks(
                 torch.stack([pr, pr], 1),
                 torch.stack([tr - 1, tr], 1),
                 (psi_hat[pr, tr],),
-                s.expand(pr.numel(), 11) * s_hid[:, None],
+                s_reg,
             )
             s0 = torch.tensor([wz] + [weta] * 6, dtype=dt)
             add(

@@ -139,6 +139,9 @@ class Window:
     anchor_root_R: Tensor
     anchor_root_p: Tensor
     camera_evidence: list[FrameEvidence] = field(default_factory=list)
+    reg_scale: Tensor | None = None
+    """(P, Tw) multiplier of E_reg's planar step (dx, dy, heading change) into each frame
+    (None: 1 everywhere); height and tilt keep their weight."""
 
     @property
     def num_frames(self) -> int:

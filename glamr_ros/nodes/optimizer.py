@@ -342,7 +342,7 @@ class OptimizerNode(StageNode):
                 "camera_motion_frames": str(self.stage.camera_deltas),
                 "camera_motion_bridged": str(self.stage.bridged),
                 "camera_centre_held_frames": str(self.stage.centre_holds),
-                "reentry_restarts": str(self.stage.reentry_restarts),
+                "reentry_reanchors": str(self.stage.reentry_reanchors),
                 "camera_motion_missing": str(self._cm_missing),
                 "camera_motion_rejected": str(self._cm_rejected),
                 "tf": (f"camera from TF in {self.fixed_frame}" if self.tf_mode else

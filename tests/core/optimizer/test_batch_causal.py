@@ -242,30 +242,34 @@ def _reentry_scene() -> tuple[SequenceInput, GroundTruth]:
 
 
 def _run_reentry(deg: float, tf: bool) -> tuple[np.ndarray, int]:
-    """p1's committed roots and the restarts, with the true camera as TF evidence (the world
+    """p1's committed roots and the re-anchorings, with the true camera as TF evidence (the world
     is then the true one) or without camera evidence (the camera is fitted to the people)."""
     seq, gt = _reentry_scene()
-    opt = CausalOptimizer(seq.intrinsics, CausalConfig(reentry_restart_deg=deg))
+    opt = CausalOptimizer(seq.intrinsics, CausalConfig(reentry_reanchor_deg=deg))
     out: list[CommittedFrame] = []
     for t in range(seq.num_frames):
         ev = (AbsolutePose.from_sigmas(gt.T_world_cam[t], 0.01, 0.005, 0.005),) if tf else ()
         out += copy.deepcopy(opt.step(t, t, frame_inputs(seq, t), ev))
     out += opt.finish()
     assert [f.index for f in out] == list(range(80))
-    return person_track(out, "p1"), opt.reentry_restarts
+    return person_track(out, "p1"), opt.reentry_reanchors
 
 
-def test_a_person_seen_again_far_from_the_invented_path_restarts_at_the_observation() -> None:
+def test_a_person_seen_again_far_from_the_invented_path_is_moved_onto_the_observation() -> None:
     _, gt = _reentry_scene()
     truth = gt.roots[1][1][50:53]
     root, n = _run_reentry(3.0, tf=True)  # the default
     assert n == 1
-    # the glimpse: on the observation (stage I's root is exact here) within 5 cm (1.4 cm)
+    # the glimpse: on the observation (stage I's root is exact here) within 5 cm
     err = np.linalg.norm(root[50:53] - truth, axis=-1)
     assert err.max() < 0.05, err.max()
-    # without the restart the window bends the invented path only part of the way (0.27 m)
+    # the invented stretch's uncommitted frames bend into the observation (steps of 0.3-0.5 m
+    # per frame over the last ~15 frames of the gap) instead of one jump of the whole ~4.8 m
+    step = np.linalg.norm(np.diff(root[30:53, :2], axis=0), axis=-1)
+    assert step.max() < 1.0 and (step > 0.2).sum() >= 8, step
+    # without it the window bends the invented path only part of the way (0.27 m)
     root, n = _run_reentry(0.0, tf=True)
     assert n == 0 and np.median(np.linalg.norm(root[50:53] - truth, axis=-1)) > 0.15
-    # without camera evidence the camera is fitted to the people: no restart
+    # without camera evidence the camera is fitted to the people: not moved
     _, n = _run_reentry(3.0, tf=False)
     assert n == 0
