@@ -35,11 +35,12 @@ def main() -> None:
     drift = tf_drift(a)
     cfg = apply_overrides(GlamrConfig(), a.param) if a.param else GlamrConfig()
     seqs = BP._sequences(SimpleNamespace(suite=a.suite, suite_dir=None), a.only, a.frames)
+    evidence = {name: BP.tf_evidence(s, drift) for name, s in seqs} if drift else {}
     res = {}
     for label in a.which.split(","):
         sc = []
         for name, s in seqs:
-            ev = None if drift is None else BP.tf_evidence(s, drift)
+            ev = evidence.get(name)
             if label == "batch":
                 fr = run_batch(s.observations, cfg, camera_evidence=ev).frames
             elif label == "baseline":

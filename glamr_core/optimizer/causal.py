@@ -144,6 +144,14 @@ STATS_KEPT = 1000
 """How many solves' statistics a CausalOptimizer keeps (``stats``, the newest)."""
 
 
+def _start_at(inp: PersonFrameInput, W: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """A segment's first root (R, p) placed at ``W``, stage I's camera-frame root seen through
+    the frame's camera: its xy and heading, the height and tilt of stage III's own frame."""
+    R0, p0 = own_frame_trajectory(inp.ego[None])
+    Ra, pa = align_to(R0, p0, W[:3, :3], W[:3, 3])
+    return Ra[0], pa[0]
+
+
 class CausalOptimizer:
     """Fixed-lag stage IV smoother with explicit bounded state.
 
@@ -230,12 +238,12 @@ class CausalOptimizer:
             cam = initial_camera(index, self._visible(fr, cont), last_cam)
         done = list(cont)
         for inp in new:
-            R0, p0 = own_frame_trajectory(inp.ego[None])
             recompute = len(self.frames) < 2 and fixed is None
             if fixed is not None and not self.world_defined:  # the fixed frame is the world
                 self.world_defined = True
                 self.world_frame0 = index
             if cam is None or not self.world_defined:
+                R0, p0 = own_frame_trajectory(inp.ego[None])
                 R, p = R0[0], p0[0]
                 self.world_defined = True
                 self.world_frame0 = index
@@ -243,9 +251,7 @@ class CausalOptimizer:
                 self.gauge_frame = index
                 recompute = True
             else:
-                W = cam @ pose(inp.cam_rot, inp.cam_pos)
-                Ra, pa = align_to(R0, p0, W[:3, :3], W[:3, 3])
-                R, p = Ra[0], pa[0]
+                R, p = _start_at(inp, cam @ pose(inp.cam_rot, inp.cam_pos))
             fr.people[inp.track_id] = _PersonFrame(inp, True, R, p, R.copy(), p.copy())
             done.append(inp.track_id)
             if recompute:
@@ -290,14 +296,13 @@ class CausalOptimizer:
                     break
                 gap.append(g)
             if not gap:
-                R0, p0 = own_frame_trajectory(q.inp.ego[None])
-                Ra, pa = align_to(R0, p0, W[:3, :3], W[:3, 3])
-                fr.people[tid] = _PersonFrame(q.inp, True, Ra[0], pa[0], Ra[0].copy(),
-                                              pa[0].copy())  # fmt: skip
+                R, p = _start_at(q.inp, W)
+                fr.people[tid] = _PersonFrame(q.inp, True, R, p, R.copy(), p.copy())
                 continue
             d = np.array([W[0, 3] - q.p[0], W[1, 3] - q.p[1], 0.0])
             dphi = float(heading(W[:3, :3]) - heading(q.R))
-            dphi = (dphi + np.pi) % (2.0 * np.pi) - np.pi
+            dphi = (dphi + np.pi) % (2.0 * np.pi) - np.pi  # geometry.wrap_angle's atan2 moves the
+            # last bits, and the fast-pan figures with them (7.84 -> 7.80 px median)
             n = len(gap) + 1
             factor = self.config.reentry_gap_reg_factor
             for k, g in enumerate(gap):

@@ -956,7 +956,6 @@ def build_blocks(
             ].to(dt)
             s_reg = s.expand(pr.numel(), 11) * s_hid[:, None]
             if w.reg_scale is not None:  # the planar step (dx, dy, heading change) only
-                s_reg = s_reg.clone()
                 s_reg[:, [0, 1, 9, 10]] *= w.reg_scale[pr, tr].to(dt)[:, None]
             add(
                 "reg",

@@ -231,7 +231,6 @@ def test_root_covariances_run_inside_the_solvers_blas_thread_limit(
     assert outside and max(outside) == 2
 
 
-
 def _reentry_scene() -> tuple[SequenceInput, GroundTruth]:
     """p1 is hidden for frames 20-49, seen on 50-52 (a glimpse, as during a pan), hidden again;
     stage II / III invent the wrong motion in the first gap (walking backwards, 3x), so their
