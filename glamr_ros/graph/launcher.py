@@ -21,8 +21,9 @@ Supervision: each process runs in its own session with its output piped; every l
 forwarded as ``[name] line`` and saved to ``<log_dir>/<name>.log``. A node that exits non-zero
 (and has no respawn left) is a failure: the launcher stops all others and exits 1. Stopping
 (Ctrl-C, SIGTERM, a failure, or an ``on_exit: shutdown`` node finishing) sends SIGINT to every
-process group, then SIGTERM after ``shutdown_timeout`` s, then SIGKILL after ``kill_timeout`` s.
-The exit status is 0 only if no node failed and every node stopped on SIGINT. Every child gets
+process group, then SIGTERM after ``shutdown_timeout`` s, then SIGKILL after ``kill_timeout`` s;
+``stop_last`` nodes (recorders) get the same once the others have exited. The exit status
+is 0 only if no node failed and every node stopped on SIGINT. Every child gets
 this process's pid in ``GLAMR_PARENT_PID``; node_runner children then ask the kernel for SIGTERM
 when it dies (:func:`glamr_ros.graph.sigsafe.die_with_parent`), so no node outlives a launcher
 that was killed without stopping them. Spawn from the main thread only (the kernel signals when
@@ -62,7 +63,7 @@ from glamr_ros.graph.rosenv import (
     lease_domain,
     ros_log_root,
 )
-from glamr_ros.graph.sigsafe import LOG_FILE_ENV, PARENT_PID_ENV
+from glamr_ros.graph.sigsafe import DUMP_SIGNAL, LOG_FILE_ENV, PARENT_PID_ENV
 
 NodeKind = Literal["node", "entry", "module", "command"]
 OnExit = Literal["continue", "shutdown"]
@@ -96,6 +97,9 @@ class NodeSpec:
             ``continue``: keep the others running.
         container: nodes of ``node`` kind with the same container name run composed in one
             process (one executor); None = a process of its own.
+        stop_last: when the launch stops, this node's process gets its SIGINT only after every
+            other process has exited (a recorder: it keeps what the others publish while they
+            stop). Ignored for a container that also holds nodes without it.
     """
 
     name: str
@@ -112,6 +116,7 @@ class NodeSpec:
     max_respawns: int = 5
     on_exit: OnExit = "continue"
     container: str | None = None
+    stop_last: bool = False
 
 
 @dataclass(frozen=True)
@@ -204,7 +209,7 @@ def _require(cond: bool, where: str, msg: str) -> None:
 _NODE_KEYS = {
     "name", "node", "entry", "module", "command", "namespace", "parameters", "parameter_files",
     "remappings", "args", "env", "respawn", "respawn_delay", "max_respawns", "on_exit",
-    "container",
+    "container", "stop_last",
 }  # fmt: skip
 _TOP_KEYS = {
     "version", "arguments", "mode", "executor", "shutdown_timeout", "kill_timeout",
@@ -263,6 +268,8 @@ def _parse_node(
     )
     respawn = bool(raw.get("respawn", False))
     _require(not (respawn and container), where, "composed nodes cannot respawn")
+    stop_last = raw.get("stop_last", False)
+    _require(isinstance(stop_last, bool), where, "'stop_last' must be true or false")
     files = tuple(
         (p if p.is_absolute() else base / p).resolve()
         for p in (Path(str(f)) for f in raw.get("parameter_files", []) or [])
@@ -284,6 +291,7 @@ def _parse_node(
         max_respawns=int(raw.get("max_respawns", 5)),
         on_exit=on_exit,
         container=container,
+        stop_last=stop_last,
     )
 
 
@@ -403,6 +411,10 @@ class ProcessState:
     @property
     def on_exit(self) -> OnExit:
         return "shutdown" if any(n.on_exit == "shutdown" for n in self.nodes) else "continue"
+
+    @property
+    def stop_last(self) -> bool:
+        return all(n.stop_last for n in self.nodes)
 
 
 def _params_file(path: Path, params: Mapping[str, Any]) -> Path:
@@ -656,31 +668,51 @@ class Launch:
             alive = [p for p in alive if p.popen is not None and p.popen.poll() is None]
         return alive
 
+    STOP_LAST_GRACE_S = 0.3
+    """Seconds between the last of the other processes exiting and the ``stop_last`` ones'
+    SIGINT: what the others published just before they exited is still being delivered."""
+
+    def _stop_wave(self, alive: list[ProcessState], reason: str) -> None:
+        """SIGINT to ``alive``, then SIGTERM after shutdown_timeout, then SIGKILL."""
+        if not alive:
+            return
+        self._say("launch", f"stopping ({reason}): SIGINT to {', '.join(p.name for p in alive)}")
+        self._signal_all(alive, signal.SIGINT)
+        alive = self._wait_exit(alive, self.spec.shutdown_timeout)
+        if alive:
+            names = ", ".join(p.name for p in alive)
+            self._say(
+                "launch",
+                f"{names} still running {self.spec.shutdown_timeout:g} s after SIGINT: SIGTERM",
+            )
+            self.unclean += [f"{p.name} needed SIGTERM" for p in alive]
+            self._signal_all(alive, signal.SIGTERM)
+            alive = self._wait_exit(alive, self.spec.kill_timeout)
+        if alive:
+            names = ", ".join(p.name for p in alive)
+            self._say("launch", f"{names} ignored SIGTERM: their tracebacks to their logs "
+                      f"({DUMP_SIGNAL.name}), then SIGKILL")  # fmt: skip
+            self._signal_all(alive, DUMP_SIGNAL)
+            time.sleep(0.5)
+            self._signal_all(alive, signal.SIGKILL)
+            self._wait_exit(alive, 5.0)
+
     def stop(self, reason: str = "stop requested") -> int:
-        """Stop every process: SIGINT, then SIGTERM, then SIGKILL. Returns the exit status."""
+        """Stop every process: SIGINT, then SIGTERM, then SIGKILL. Returns the exit status.
+
+        Processes whose nodes are all ``stop_last`` go in a second wave, once the others have
+        exited (a recorder then has every message the others published while stopping)."""
         if not self._stopping:
             self._stopping = True
             self._stop_reason = reason
             alive = self.running
-            if alive:
-                self._say(
-                    "launch", f"stopping ({reason}): SIGINT to {', '.join(p.name for p in alive)}"
-                )
-            self._signal_all(alive, signal.SIGINT)
-            alive = self._wait_exit(alive, self.spec.shutdown_timeout)
-            if alive:
-                names = ", ".join(p.name for p in alive)
-                self._say(
-                    "launch",
-                    f"{names} still running {self.spec.shutdown_timeout:g} s after SIGINT: SIGTERM",
-                )
-                self.unclean += [f"{p.name} needed SIGTERM" for p in alive]
-                self._signal_all(alive, signal.SIGTERM)
-                alive = self._wait_exit(alive, self.spec.kill_timeout)
-            if alive:
-                self._say("launch", f"{', '.join(p.name for p in alive)} ignored SIGTERM: SIGKILL")
-                self._signal_all(alive, signal.SIGKILL)
-                self._wait_exit(alive, 5.0)
+            first = [p for p in alive if not p.stop_last]
+            last = [p for p in alive if p.stop_last]
+            self._stop_wave(first, reason)
+            if first and last:
+                time.sleep(self.STOP_LAST_GRACE_S)
+            self._stop_wave([p for p in last if p.popen is not None and p.popen.poll() is None],
+                            reason + ", the others have stopped" if first else reason)  # fmt: skip
             for proc in self.processes:
                 proc.respawn_at = None
                 if proc.popen is not None and proc.returncode is None:

@@ -98,10 +98,18 @@ def install_stop_handlers() -> StopSignals:
     return STOP
 
 
+DUMP_SIGNAL = signal.SIGUSR1
+"""On this signal a node process prints every thread's traceback and runs on: the launcher sends
+it before SIGKILL, so a node that hung while stopping leaves in its log where it hung."""
+
+
 def enable_faulthandler() -> None:
-    """Print Python tracebacks of all threads on SIGSEGV/SIGFPE/SIGABRT/SIGBUS/SIGILL."""
+    """Print Python tracebacks of all threads on SIGSEGV/SIGFPE/SIGABRT/SIGBUS/SIGILL, and on
+    :data:`DUMP_SIGNAL` (without stopping)."""
     if not faulthandler.is_enabled():
         faulthandler.enable(file=sys.stderr, all_threads=True)
+    with contextlib.suppress(ValueError, RuntimeError, OSError):  # not the main thread, etc.
+        faulthandler.register(DUMP_SIGNAL, file=sys.stderr, all_threads=True, chain=False)
 
 
 def release_signal_handlers() -> None:

@@ -23,6 +23,7 @@ nodes:
       log_time: header
       # no topics: every topic the player plays (its plan) or the graph shows
     on_exit: shutdown
+    stop_last: true
   - name: bag_player
     node: bag_player
     parameters:

@@ -30,6 +30,7 @@ nodes:
   - name: recorder
     node: recorder
     parameters: {out: $(arg out), log_time: header, stop_on_done: false, lockstep: false, max_idle: 5.0}
+    stop_last: true  # on Ctrl-C it keeps what the stages publish while they stop
   - name: tracker_hmr
     node: tracker_hmr
     respawn: $(arg respawn)

@@ -58,3 +58,24 @@ class Failer(Node):
         if self.raise_error:
             raise RuntimeError("failer: deliberate error in a callback")
         self.exit_code = self.code
+
+
+class Hanger(Node):
+    """Hangs in a callback with SIGINT and SIGTERM ignored, the way a node stuck in a native call
+    while stopping looks to the launcher (publishes ``hanging`` on ``report`` first)."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("hanger", **kwargs)
+        self.pub = self.create_publisher(String, "report", LATCHED)
+        self.timer = self.create_timer(0.2, self.hang_in_a_callback)
+
+    def hang_in_a_callback(self) -> None:
+        import signal
+        import time
+
+        self.timer.cancel()
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        self.pub.publish(String(data="hanging"))
+        while True:
+            time.sleep(0.1)

@@ -492,8 +492,10 @@ def test_a_looped_bag_runs_on_as_one_stream_and_ctrl_c_stops_it(tmp_path: Path) 
     assert s["duplicate_frames"] == 0
     # the counts cover every committed frame, the per-frame figures the last 10 (a long run
     # interrupted must not spend minutes summarising)
-    # (from glamr run's own count; the recorder stopped within a frame or two of it)
-    assert abs(s["frames_out"] - _readable(out / "outputs")["/humans/global_poses"]) <= 2
+    # (glamr run's own count; the recorder is stopped last, so it has every one of them: CI
+    # once saw 1045 against 1040 when all nodes got SIGINT at once)
+    recorded = _readable(out / "outputs")["/humans/global_poses"]
+    assert s["frames_out"] == recorded, (s["frames_out"], recorded)
     w = s["figures_over"]
     assert w["of"] == s["frames_out"] and w["frames"] == 10, w
     assert max(p["frames"] for p in s["people"].values()) <= w["frames"], s["people"]
@@ -539,8 +541,14 @@ def test_a_person_who_left_has_their_topics_retired_and_nothing_is_lost(tmp_path
     assert int(vals[-1]["person_topics_retired"]) == 1, vals[-1]
     assert int(vals[-1]["person_topics_open"]) == 1, vals[-1]
     log = (out / "logs" / "graph" / "recorder.log").read_text()
-    gone = [ln for ln in log.splitlines() if "stopped recording /humans/bodies/" in ln]
-    assert len(gone) == 3, gone  # roi, skeleton2d, joint_states of the one who left
+    gone = [ln.split("stopped recording /humans/bodies/")[1].split(":")[0]
+            for ln in log.splitlines() if "stopped recording /humans/bodies/" in ln]  # fmt: skip
+    # first roi, skeleton2d, joint_states of the one who left; then maybe the other person's,
+    # once the stages have stopped (the recorder is stopped last and sees their publishers go)
+    left = {g.split("/")[0] for g in gone[:3]}
+    assert len(left) == 1 and {g.split("/")[1] for g in gone[:3]} == {
+        "roi", "skeleton2d", "joint_states"}, gone  # fmt: skip
+    assert all(not g.startswith(f"{next(iter(left))}/") for g in gone[3:]), gone
 
 
 # -- more cases (issue 20's list and a few of our own) ------------------------------------------

@@ -276,6 +276,62 @@ def test_a_node_ignoring_sigint_is_terminated_and_reported(ros_graph: GraphFacto
 
 
 @pytest.mark.ros
+def test_a_stop_last_node_is_stopped_after_the_others_have_exited(
+    ros_graph: GraphFactory, tmp_path: Path
+) -> None:
+    """A recorder (``stop_last``) must still run while the stages stop: they may publish a
+    last result. A node taking 1 s to stop has exited before the stop_last one gets SIGINT."""
+    slow = (
+        "import signal, sys, time\n"
+        "def stop(*_):\n"
+        "    time.sleep(1.0)\n"
+        f"    open({str(tmp_path / 'slow_exit')!r}, 'w').write(repr(time.time()))\n"
+        "    sys.exit(0)\n"
+        "signal.signal(signal.SIGINT, stop)\n"
+        "while True: time.sleep(0.05)\n"
+    )
+    sink = (
+        "import signal, sys, time\n"
+        "def stop(*_):\n"
+        f"    open({str(tmp_path / 'sink_sigint')!r}, 'w').write(repr(time.time()))\n"
+        "    sys.exit(0)\n"
+        "signal.signal(signal.SIGINT, stop)\n"
+        "while True: time.sleep(0.05)\n"
+    )
+    graph = ros_graph({"nodes": [
+        {"name": "sink", "command": [PYTHON, "-c", sink], "stop_last": True},
+        {"name": "slow", "command": [PYTHON, "-c", slow]},
+    ]})  # fmt: skip
+    time.sleep(1.0)
+    assert graph.stop() == 0
+    slow_exit = float((tmp_path / "slow_exit").read_text())
+    sink_sigint = float((tmp_path / "sink_sigint").read_text())
+    assert sink_sigint > slow_exit, (sink_sigint, slow_exit)
+
+
+def test_stop_last_must_be_a_boolean() -> None:
+    with pytest.raises(ConfigError, match="'stop_last' must be true or false"):
+        parse_launch({"version": 1, "nodes": [
+            {"name": "a", "command": ["true"], "stop_last": "yes"}]})  # fmt: skip
+
+
+@pytest.mark.ros
+def test_a_node_hung_while_stopping_leaves_its_tracebacks_in_its_log(
+    ros_graph: GraphFactory,
+) -> None:
+    """Before SIGKILL the launcher asks a hung node for its threads' tracebacks: CI once saw a
+    node ignore SIGINT and SIGTERM with nothing in its log, so nobody could tell where it hung."""
+    hanger = {"name": "hanger", "node": "tests.ros.graph_nodes:Hanger"}
+    graph = ros_graph({"shutdown_timeout": 1.0, "kill_timeout": 1.0, "nodes": [hanger]})
+    graph.collect("/report", String, 1)
+    assert graph.stop() == 1
+    assert graph.launch is not None
+    assert graph.launch.unclean[0] == "hanger needed SIGTERM", graph.launch.unclean
+    log = "\n".join(graph.lines("hanger"))
+    assert "hang_in_a_callback" in log, log
+
+
+@pytest.mark.ros
 def test_an_unknown_node_class_fails_at_start_with_the_reason(ros_graph: GraphFactory) -> None:
     graph = ros_graph({"nodes": [{"name": "ghost", "node": "tests.ros.graph_nodes:NoSuchNode"}]})
     assert graph.wait(timeout=30) == 1
