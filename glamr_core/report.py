@@ -118,9 +118,44 @@ def project_joints(
     return uv, front
 
 
+Box = tuple[int, int, int, int]
+"""x0, y0, x1, y1 of a label, pixels."""
+
+
+def place_label(anchor: tuple[int, int], size: tuple[int, int], taken: list[Box],
+                image_size: tuple[int, int]) -> tuple[int, int]:  # fmt: skip
+    """Where a label of ``size`` (w, h) goes near ``anchor`` (a head, in pixels): the first
+    of a few spots around it (above right, then further above / below, then left) that covers
+    no label in ``taken`` and stays in the image; the first spot when all are taken. Returns
+    the text origin (bottom left) and appends its box to ``taken``."""
+    w, h = size
+    x, y = anchor
+    W, H = image_size
+    spots = [(x + 4, y - 8)]
+    for k in range(1, 6):
+        spots += [(x + 4, y - 8 - k * (h + 4)), (x + 4, y + 8 + h + (k - 1) * (h + 4))]
+    spots += [(x - 4 - w, y - 8), (x - 4 - w, y - 8 - (h + 4)), (x - 4 - w, y + 8 + h)]
+
+    def box(o: tuple[int, int]) -> Box:
+        return (o[0], o[1] - h, o[0] + w, o[1] + 3)
+
+    def free(b: Box) -> bool:
+        inside = b[0] >= 0 and b[1] >= 0 and b[2] <= W and b[3] <= H
+        return inside and all(b[2] <= t[0] or t[2] <= b[0] or b[3] <= t[1] or t[3] <= b[1]
+                              for t in taken)  # fmt: skip
+
+    origin = next((o for o in spots if free(box(o))), spots[0])
+    taken.append(box(origin))
+    return origin
+
+
 def draw_bodies(image: npt.NDArray[np.uint8], frame: FrameWorldPoses, intr: CameraIntrinsics
                 ) -> npt.NDArray[np.uint8]:  # fmt: skip
-    """Draw every person's reprojected skeleton on a BGR image (in place; returned)."""
+    """Draw every person's reprojected skeleton on a BGR image (in place; returned): thick
+    lines for people seen in this frame, thin ones for infilled people, each labelled by its
+    track id near the head (labels placed so they do not cover each other)."""
+    taken: list[Box] = []
+    labels: list[tuple[str, tuple[int, int], tuple[int, int, int]]] = []
     for h in frame.humans:
         uv, front = project_joints(np.asarray(h.joints), frame.T_world_cam, intr)
         col = colour_bgr(h.track_id)
@@ -131,11 +166,14 @@ def draw_bodies(image: npt.NDArray[np.uint8], frame: FrameWorldPoses, intr: Came
             a = tuple(round(x) for x in uv[j])
             b = tuple(round(x) for x in uv[p])
             cv2.line(image, a, b, col, thick, cv2.LINE_AA)  # type: ignore[arg-type]
-        if front[15]:
+        if front[15] and np.isfinite(uv[15]).all():
             x, y = (round(v) for v in uv[15])
-            label = h.track_id if h.observed else f"{h.track_id} (infilled)"
-            cv2.putText(image, label, (x + 4, y - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45, col, 1,
-                        cv2.LINE_AA)  # fmt: skip
+            labels.append((h.track_id if h.observed else f"{h.track_id} (infilled)", (x, y), col))
+    # seen people's labels first: they get the spots next to their heads
+    for text, anchor, col in sorted(labels, key=lambda t: t[0].endswith("(infilled)")):
+        (w, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
+        org = place_label(anchor, (w, th), taken, (image.shape[1], image.shape[0]))
+        cv2.putText(image, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.45, col, 1, cv2.LINE_AA)
     return image
 
 

@@ -140,3 +140,24 @@ def test_scene_scale_compares_the_camera_and_depth_with_stage_one() -> None:
     assert sc["depth_vs_stage1"]["person_frames"] == 60
     w = F.world_figures(frames, obs)
     assert w["scene_scale"] == sc and "pitched down 20.0 deg" in F.figures_line(w)
+
+
+def test_overlay_labels_of_people_standing_together_do_not_cover_each_other() -> None:
+    """The demo's group at the sign drew four "(infilled)" labels on top of each other."""
+    from glamr_core.report import place_label
+
+    taken: list[tuple[int, int, int, int]] = []
+    boxes = []
+    for _ in range(5):  # five heads within a few pixels
+        place_label((300, 200), (90, 12), taken, (640, 480))
+        boxes.append(taken[-1])
+    for i, a in enumerate(boxes):
+        assert min(a[0], a[1]) >= 0 and a[2] <= 640 and a[3] <= 480
+        for b in boxes[i + 1:]:
+            assert a[2] <= b[0] or b[2] <= a[0] or a[3] <= b[1] or b[3] <= a[1], (a, b)
+    # the first label goes where it always went: right of and above the head
+    assert boxes[0][0] == 304 and boxes[0][3] == 200 - 8 + 3
+    # at the image's top edge the label moves below the head instead of leaving the image
+    edge: list[tuple[int, int, int, int]] = []
+    place_label((300, 5), (90, 12), edge, (640, 480))
+    assert edge[0][1] >= 0
