@@ -16,6 +16,7 @@ bag: glamr_core.synth.bags.read_result_bag), nothing ROS:
 from __future__ import annotations
 
 import colorsys
+import re
 import zlib
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
@@ -52,6 +53,11 @@ def camera_rotation_errors(
     return out
 
 
+def _natural_key(track_id: str) -> tuple[object, ...]:
+    """Sort key: "2" before "10", "p2" before "p10"."""
+    return tuple(int(t) if t.isdigit() else t for t in re.split(r"(\d+)", track_id))
+
+
 def plot_top_down(frames: Sequence[FrameWorldPoses], path: Path, title: str = "") -> Path:
     """Top-down PNG of the people's pelvis tracks and the camera path (world xy, metres)."""
     import matplotlib
@@ -61,14 +67,21 @@ def plot_top_down(frames: Sequence[FrameWorldPoses], path: Path, title: str = ""
 
     fig, ax = plt.subplots(figsize=(7, 7), dpi=110)
     tracks: dict[str, list[FloatArray]] = {}
+    seen: dict[str, list[bool]] = {}
     for f in frames:
         for h in f.humans:
             tracks.setdefault(h.track_id, []).append(np.asarray(h.root_position))
-    for pid, pts in sorted(tracks.items()):
-        p = np.stack(pts)
+            seen.setdefault(h.track_id, []).append(bool(h.observed))
+    for pid in sorted(tracks, key=_natural_key):
+        p = np.stack(tracks[pid])
         b, g, r = colour_bgr(pid)
         c = (r / 255, g / 255, b / 255)
-        ax.plot(p[:, 0], p[:, 1], "-", color=c, lw=1.5, label=f"person {pid}")
+        # the whole path dotted; solid between frames in which the person was seen
+        ax.plot(p[:, 0], p[:, 1], ":", color=c, lw=1.0)
+        obs = np.asarray(seen[pid])
+        solid = p[:, :2].copy()
+        solid[~obs] = np.nan
+        ax.plot(solid[:, 0], solid[:, 1], "-", color=c, lw=1.5, label=f"person {pid}")
         ax.plot(p[0, 0], p[0, 1], "o", color=c, ms=4)
     if frames:
         T = np.stack([f.T_world_cam for f in frames])
@@ -98,6 +111,8 @@ def plot_top_down(frames: Sequence[FrameWorldPoses], path: Path, title: str = ""
     ax.set_ylabel("world y (m)")
     ax.grid(True, alpha=0.3)
     ax.set_title(title or "people and camera, top-down (world frame, z up)")
+    ax.text(0.99, 0.01, "solid: seen, dotted: infilled, dot: first frame", ha="right",
+            va="bottom", transform=ax.transAxes, fontsize=7, alpha=0.7)  # fmt: skip
     if len(tracks) <= 12:
         ax.legend(loc="best", fontsize=8)
     path.parent.mkdir(parents=True, exist_ok=True)

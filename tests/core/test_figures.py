@@ -161,3 +161,9 @@ def test_overlay_labels_of_people_standing_together_do_not_cover_each_other() ->
     edge: list[tuple[int, int, int, int]] = []
     place_label((300, 5), (90, 12), edge, (640, 480))
     assert edge[0][1] >= 0
+
+
+def test_top_down_legend_lists_track_ids_in_numeric_order() -> None:
+    from glamr_core.report import _natural_key
+
+    assert sorted(["10", "2", "1", "p10", "p2"], key=_natural_key) == ["1", "2", "10", "p2", "p10"]
