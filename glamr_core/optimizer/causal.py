@@ -408,7 +408,11 @@ class CausalOptimizer:
         w.anchor_cam_R, w.anchor_cam_t = tt(a_cR), tt(a_ct)
         w.anchor_root_R, w.anchor_root_p = tt(a_rR), tt(a_rp)
         w.camera_evidence = [f.evidence for f in frames]  # frames are consecutive
-        stats = solve_window(w, self.weights, self.config.solver, self.config.anchor_weight)
+        weights = self.weights
+        posed = self.config.lambda_2d_centre_with_pose
+        if posed is not None and all(absolute_pose(f.evidence) is not None for f in frames):
+            weights = replace(weights, lambda_2d_centre=posed)
+        stats = solve_window(w, weights, self.config.solver, self.config.anchor_weight)
         self.stats.append(stats)
         cov: dict[tuple[int, int], FloatArray] = {}
         upto = frames[-1].index if commit_upto is None else commit_upto

@@ -287,6 +287,13 @@ class CausalConfig:
     """Replaces EnergyWeights.lambda_2d_size in the causal windows: E_2D's size cue (the depth
     at which stage I's body looks as large as it does). Without it the offset term alone lets
     the scene shrink (the demo's people at 0.57x stage I's depth)."""
+    lambda_2d_centre_with_pose: float | None = 0.0
+    """Replaces ``lambda_2d_centre`` in a window whose every frame has an absolute camera pose
+    (a robot's TF). The offset term keeps the bodies on their image rays while the camera's
+    pitch is solved from the people; with the camera known, E_2D does that already, and the
+    offset's pull on each person's mean keypoint residual moves the root with stage I's pose and
+    size errors (suite v2 with TF, exact camera: committed roots of visible people 0.21 -> 0.12 m
+    median; docs/optimizer.md, session 17). None = ``lambda_2d_centre`` everywhere."""
     commit_measured_rotation: bool = True
     """A committed frame whose camera rotation was measured (E_vo's RelativeRotation, relative
     to the frame before, itself committed) is committed with exactly that rotation after the
@@ -337,6 +344,10 @@ class CausalConfig:
                 "CausalConfig.reentry_reanchor_deg / reentry_gap_reg_factor must be >= 0, got "
                 f"{self.reentry_reanchor_deg} / {self.reentry_gap_reg_factor}"
             )
+        if self.lambda_2d_centre_with_pose is not None and not (
+                self.lambda_2d_centre_with_pose >= 0):  # fmt: skip
+            raise ConfigError("CausalConfig.lambda_2d_centre_with_pose must be >= 0 or None, "
+                              f"got {self.lambda_2d_centre_with_pose}")  # fmt: skip
         if min(self.lambda_2d_centre, self.lambda_2d_size) < 0:
             raise ConfigError(
                 "CausalConfig.lambda_2d_centre / lambda_2d_size must be >= 0, got "

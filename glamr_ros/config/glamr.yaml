@@ -480,6 +480,13 @@ optimizer:
       # which stage I's body looks as large as it does). Without it the offset term alone lets the
       # scene shrink (the demo's people at 0.57x stage I's depth).
       lambda_2d_size: 100000.0
+      # Replaces ``lambda_2d_centre`` in a window whose every frame has an absolute camera pose (a
+      # robot's TF). The offset term keeps the bodies on their image rays while the camera's pitch
+      # is solved from the people; with the camera known, E_2D does that already, and the offset's
+      # pull on each person's mean keypoint residual moves the root with stage I's pose and size
+      # errors (suite v2 with TF, exact camera: committed roots of visible people 0.21 -> 0.12 m
+      # median; docs/optimizer.md, session 17). None = ``lambda_2d_centre`` everywhere. (-1: none)
+      lambda_2d_centre_with_pose: 0.0
       # A committed frame whose camera rotation was measured (E_vo's RelativeRotation, relative to
       # the frame before, itself committed) is committed with exactly that rotation after the
       # previous committed camera, where the solve kept it within ``vo_sigma`` (6D) of the

@@ -231,6 +231,45 @@ def test_root_covariances_run_inside_the_solvers_blas_thread_limit(
     assert outside and max(outside) == 2
 
 
+@pytest.mark.parametrize(("posed", "tf_frames", "expected"), [
+    (0.0, "all", 0.0),     # the default: a robot's TF on every frame -> no offset term
+    (0.0, "some", 100.0),  # a window with a frame without a pose keeps the offset term
+    (0.0, "none", 100.0),
+    (None, "all", 100.0),  # switched off
+    (7.0, "all", 7.0),
+])  # fmt: skip
+def test_windows_whose_camera_is_known_solve_without_the_offset_term(
+    monkeypatch: pytest.MonkeyPatch, posed: float | None, tf_frames: str, expected: float
+) -> None:
+    """The E_2D offset term keeps bodies on their rays while the camera is solved from the
+    people; with an absolute camera pose on every frame of a window it weighs
+    ``lambda_2d_centre_with_pose`` (suite v2 with TF: causal G-MPJPE 924 -> 863 mm)."""
+    from glamr_core.optimizer import causal
+
+    used: list[float] = []
+    inner = causal.solve_window
+
+    def spy(w: object, weights: EnergyWeights, *a: object) -> object:
+        used.append(weights.lambda_2d_centre)
+        return inner(w, weights, *a)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(causal, "solve_window", spy)
+    seq, gt = make_scene(T=30, n_people=1)
+    cfg = CausalConfig(lag=5, stride=5, window=15, lambda_2d_centre_with_pose=posed)
+    opt = CausalOptimizer(seq.intrinsics, cfg)
+    for t in range(seq.num_frames):
+        has = tf_frames == "all" or (tf_frames == "some" and t % 4)
+        ev = (AbsolutePose.from_sigmas(gt.T_world_cam[t], 0.01, 0.005, 0.005),) if has else ()
+        opt.step(t, t, frame_inputs(seq, t), ev)
+    assert used and set(used) == {expected}, used
+    assert opt.weights.lambda_2d_centre == 100.0  # the optimizer's own weights are not changed
+
+
+def test_a_negative_offset_weight_with_pose_is_refused() -> None:
+    with pytest.raises(ConfigError, match="lambda_2d_centre_with_pose"):
+        CausalConfig(lambda_2d_centre_with_pose=-1.0)
+
+
 def _reentry_scene() -> tuple[SequenceInput, GroundTruth]:
     """p1 is hidden for frames 20-49, seen on 50-52 (a glimpse, as during a pan), hidden again;
     stage II / III invent the wrong motion in the first gap (walking backwards, 3x), so their
