@@ -170,7 +170,7 @@ def draw_bodies(image: npt.NDArray[np.uint8], frame: FrameWorldPoses, intr: Came
     lines for people seen in this frame, thin ones for infilled people, each labelled by its
     track id near the head (labels placed so they do not cover each other)."""
     taken: list[Box] = []
-    labels: list[tuple[str, tuple[int, int], tuple[int, int, int]]] = []
+    labels: list[tuple[bool, str, tuple[int, int], tuple[int, int, int]]] = []
     for h in frame.humans:
         uv, front = project_joints(np.asarray(h.joints), frame.T_world_cam, intr)
         col = colour_bgr(h.track_id)
@@ -183,9 +183,10 @@ def draw_bodies(image: npt.NDArray[np.uint8], frame: FrameWorldPoses, intr: Came
             cv2.line(image, a, b, col, thick, cv2.LINE_AA)  # type: ignore[arg-type]
         if front[15] and np.isfinite(uv[15]).all():
             x, y = (round(v) for v in uv[15])
-            labels.append((h.track_id if h.observed else f"{h.track_id} (infilled)", (x, y), col))
+            text = h.track_id if h.observed else f"{h.track_id} (infilled)"
+            labels.append((bool(h.observed), text, (x, y), col))
     # seen people's labels first: they get the spots next to their heads
-    for text, anchor, col in sorted(labels, key=lambda t: t[0].endswith("(infilled)")):
+    for _, text, anchor, col in sorted(labels, key=lambda t: not t[0]):
         (w, th), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, 0.45, 1)
         org = place_label(anchor, (w, th), taken, (image.shape[1], image.shape[0]))
         cv2.putText(image, text, org, cv2.FONT_HERSHEY_SIMPLEX, 0.45, col, 1, cv2.LINE_AA)

@@ -63,20 +63,22 @@ def main() -> None:
             sc = E.score_sequence(name, [frames], s.ground_truth, 30.0, None)
             gm.setdefault(name, {})[label] = round(float(sc.total.to_dict()["g_mpjpe"] or 0.0), 1)
         gi = E._index_frames(s.ground_truth, committed_only=False)
+        gt_frames = [gi[k] for k in sorted(gi)]
         pids = sorted({h.track_id for f in s.ground_truth for h in f.humans})
+        truth = {pid: E._person_arrays(gt_frames, pid) for pid in pids}
         for label, frames in runs.items():
             r = E._index_frames(frames, committed_only=True)
             for pid in pids:
-                st, g = E._person_arrays([gi[k] for k in sorted(gi)], pid)
-                since = _since_seen(g.observed)
+                st, g_all = truth[pid]
+                since = _since_seen(g_all.observed)
                 keep = np.array([i for i, k in enumerate(st) if k in r and any(
                     h.track_id == pid for h in r[k].humans)], dtype=np.int64)  # fmt: skip
                 _, p = E._person_arrays([r[st[i]] for i in keep], pid)
-                g = E._take(g, keep)
+                g = E._take(g_all, keep)
                 dxy = np.linalg.norm(p.root_position[:, :2] - g.root_position[:, :2], axis=1)
                 hp = np.asarray(geo.heading(geo.axis_angle_to_matrix(p.root_orient)))
                 hg = np.asarray(geo.heading(geo.axis_angle_to_matrix(g.root_orient)))
-                dh = np.degrees(np.abs((hp - hg + np.pi) % (2 * np.pi) - np.pi))
+                dh = np.degrees(np.abs(np.asarray(geo.wrap_angle(hp - hg))))
                 for lo, hi in BINS:
                     m = (since[keep] >= lo) & (since[keep] <= hi)
                     key = f"{label}|{lo}-{hi if hi < 10**9 else ''}"

@@ -172,6 +172,10 @@ class CausalOptimizer:
             lambda_2d_centre=self.config.lambda_2d_centre,
             lambda_2d_size=self.config.lambda_2d_size,
         )
+        posed = self.config.lambda_2d_centre_with_pose
+        self._weights_posed = (None if posed is None
+                               else replace(self.weights, lambda_2d_centre=posed))  # fmt: skip
+        """The weights of a window with an absolute camera pose on every frame."""
         self.frames: deque[_Frame] = deque()
         self.last_committed = -1
         self.newest = -1
@@ -409,9 +413,9 @@ class CausalOptimizer:
         w.anchor_root_R, w.anchor_root_p = tt(a_rR), tt(a_rp)
         w.camera_evidence = [f.evidence for f in frames]  # frames are consecutive
         weights = self.weights
-        posed = self.config.lambda_2d_centre_with_pose
-        if posed is not None and all(absolute_pose(f.evidence) is not None for f in frames):
-            weights = replace(weights, lambda_2d_centre=posed)
+        if self._weights_posed is not None and all(
+                absolute_pose(f.evidence) is not None for f in frames):  # fmt: skip
+            weights = self._weights_posed
         stats = solve_window(w, weights, self.config.solver, self.config.anchor_weight)
         self.stats.append(stats)
         cov: dict[tuple[int, int], FloatArray] = {}

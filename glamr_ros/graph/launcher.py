@@ -711,7 +711,7 @@ class Launch:
             self._stop_wave(first, reason)
             if first and last:
                 time.sleep(self.STOP_LAST_GRACE_S)
-            self._stop_wave([p for p in last if p.popen is not None and p.popen.poll() is None],
+            self._stop_wave([p for p in self.running if p.stop_last],
                             reason + ", the others have stopped" if first else reason)  # fmt: skip
             for proc in self.processes:
                 proc.respawn_at = None
