@@ -140,26 +140,31 @@ Box = tuple[int, int, int, int]
 def place_label(anchor: tuple[int, int], size: tuple[int, int], taken: list[Box],
                 image_size: tuple[int, int]) -> tuple[int, int]:  # fmt: skip
     """Where a label of ``size`` (w, h) goes near ``anchor`` (a head, in pixels): the first
-    of a few spots around it (above right, then further above / below, then left) that covers
-    no label in ``taken`` and stays in the image; the first spot when all are taken. Returns
-    the text origin (bottom left) and appends its box to ``taken``."""
+    of the spots around it (above right, then further above / below, then the same on the left)
+    that covers no label in ``taken`` and stays in the image. When every spot is taken, the
+    spot in the image that covers the least label area (the first spot if none is in the
+    image). Returns the text origin (bottom left) and appends its box to ``taken``."""
     w, h = size
     x, y = anchor
     W, H = image_size
-    spots = [(x + 4, y - 8)]
-    for k in range(1, 6):
-        spots += [(x + 4, y - 8 - k * (h + 4)), (x + 4, y + 8 + h + (k - 1) * (h + 4))]
-    spots += [(x - 4 - w, y - 8), (x - 4 - w, y - 8 - (h + 4)), (x - 4 - w, y + 8 + h)]
+    spots: list[tuple[int, int]] = []
+    for left in (x + 4, x - 4 - w):
+        spots.append((left, y - 8))
+        for k in range(1, 6):
+            spots += [(left, y - 8 - k * (h + 4)), (left, y + 8 + h + (k - 1) * (h + 4))]
 
     def box(o: tuple[int, int]) -> Box:
         return (o[0], o[1] - h, o[0] + w, o[1] + 3)
 
-    def free(b: Box) -> bool:
-        inside = b[0] >= 0 and b[1] >= 0 and b[2] <= W and b[3] <= H
-        return inside and all(b[2] <= t[0] or t[2] <= b[0] or b[3] <= t[1] or t[3] <= b[1]
-                              for t in taken)  # fmt: skip
+    def inside(b: Box) -> bool:
+        return b[0] >= 0 and b[1] >= 0 and b[2] <= W and b[3] <= H
 
-    origin = next((o for o in spots if free(box(o))), spots[0])
+    def covered(b: Box) -> int:
+        return sum(max(0, min(b[2], t[2]) - max(b[0], t[0]))
+                   * max(0, min(b[3], t[3]) - max(b[1], t[1])) for t in taken)  # fmt: skip
+
+    in_image = [o for o in spots if inside(box(o))]
+    origin = min(in_image, key=lambda o: covered(box(o))) if in_image else spots[0]
     taken.append(box(origin))
     return origin
 

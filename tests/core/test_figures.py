@@ -167,3 +167,19 @@ def test_top_down_legend_lists_track_ids_in_numeric_order() -> None:
     from glamr_core.report import _natural_key
 
     assert sorted(["10", "2", "1", "p10", "p2"], key=_natural_key) == ["1", "2", "10", "p2", "p10"]
+
+
+def test_a_label_at_the_image_edge_beside_others_finds_a_free_spot() -> None:
+    """Demo frame 60 (384 px wide): "3 (infilled)" at x 307 did not fit on the right, every
+    left spot tried covered another label, and it was drawn over track 5's label."""
+    from glamr_core.report import place_label
+
+    taken: list[tuple[int, int, int, int]] = []
+    for anchor, size in (((219, 84), (10, 10)), ((220, 86), (10, 10)), ((282, 101), (10, 10)),
+                         ((309, 103), (10, 10)), ((204, 78), (75, 10)),
+                         ((307, 97), (75, 10))):  # fmt: skip
+        place_label(anchor, size, taken, (384, 288))
+    last = taken[-1]
+    assert last[2] <= 384
+    for b in taken[:-1]:
+        assert last[2] <= b[0] or b[2] <= last[0] or last[3] <= b[1] or b[3] <= last[1], (last, b)
