@@ -1089,7 +1089,8 @@ def run_batch(frames: list[FrameObservations], config: GlamrConfig | None = None
         ))  # fmt: skip
         payloads.append(inputs)
     seq = SequenceInput(frames[0].intrinsics, len(frames), persons,
-                        camera_evidence_series(frames, stage4, camera_evidence))  # fmt: skip
+                        camera_evidence_series(frames, stage4, camera_evidence),
+                        [f.stamp_ns for f in frames])  # fmt: skip
     oc = cfg.optimizer
     sol = solve_batch(seq, oc.weights, oc.batch_solver, init=oc.batch_init, causal=oc.causal)
     out = [FrameWorldPoses(f.stamp_ns, f.frame_index, True, sol.T_world_cam[t].copy(), [])

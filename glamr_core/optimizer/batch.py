@@ -44,6 +44,13 @@ class SequenceInput:
     camera_evidence: list[FrameEvidence] | None = None
     """Per frame, the camera evidence items (glamr_core.optimizer.evidence: e.g. the measured
     rotation since the previous frame, for E_vo and the camera initialisation); None = none."""
+    stamps_ns: list[int] | None = None
+    """Per frame, the image stamp (ns): the times of the causal initialisation (its hidden
+    people move at a velocity in m/s). None = frames 1/30 s apart."""
+
+    def stamp_ns(self, t: int) -> int:
+        """Frame ``t``'s stamp (ns)."""
+        return round(t * 1e9 / 30.0) if self.stamps_ns is None else int(self.stamps_ns[t])
 
     def evidence(self, t: int) -> FrameEvidence:
         """Frame ``t``'s camera evidence (empty when there is none)."""
@@ -55,6 +62,9 @@ class SequenceInput:
         return any(absolute_pose(self.evidence(t)) is not None for t in range(self.num_frames))
 
     def validate(self) -> None:
+        if self.stamps_ns is not None and len(self.stamps_ns) != self.num_frames:
+            raise InputDataError(f"SequenceInput: stamps_ns must have one stamp per frame "
+                                 f"({self.num_frames}), got {len(self.stamps_ns)}")  # fmt: skip
         if self.camera_evidence is not None and len(self.camera_evidence) != self.num_frames:
             raise InputDataError(
                 f"SequenceInput: camera_evidence must have one entry per frame "
@@ -219,7 +229,7 @@ def initialise_causal(
     opt = CausalOptimizer(seq.intrinsics, causal or CausalConfig(), weights)
     committed = []
     for t in range(seq.num_frames):
-        committed += opt.step(t, t, frame_inputs(seq, t), seq.evidence(t))
+        committed += opt.step(t, seq.stamp_ns(t), frame_inputs(seq, t), seq.evidence(t))
     committed += opt.finish()
     by_t = {f.index: f for f in committed}
     if seq.has_fixed_frame():  # both are in the fixed frame already: no alignment

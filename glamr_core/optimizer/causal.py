@@ -18,6 +18,11 @@ camera-yaw / person-heading mode random-walk (the observations only fix relative
 0.2-0.6 m root error after 5 s against 0.02 m for a lagged re-solve of the whole past. Keeping
 the recent committed frames free within W removes most of that (see docs/optimizer.md).
 
+Hidden people: after a person was seen, frames without an observation move them at the
+velocity fitted to their visible roots before (``CausalConfig.hidden_motion``, on frames with a
+TF camera pose), not along stage II / III's extrapolated walk; the window has no later
+observation to interpolate to, as the batch method has.
+
 People: a person seen for the first time (or again after having been absent from the input)
 starts a new segment whose start xy / heading are free (aligned from the camera at that frame
 for the initial value); the first person ever seen defines the world frame.
@@ -100,6 +105,17 @@ class _PersonFrame:
     committed_p: FloatArray | None = None
     cov: FloatArray | None = None  # (3, 3) root position, from the latest solve
     reg_scale: float = 1.0  # multiplier of E_reg's step into this frame (re-anchored gaps)
+    # CausalConfig.hidden_motion "constant_velocity", hidden frames only: the world xy velocity
+    # (m/s) and heading held since the last visible frame, and the psi the window uses instead
+    # of stage III's
+    hold_v: FloatArray | None = None
+    hold_h: float = 0.0
+    ego_model: FloatArray | None = None
+
+    @property
+    def ego(self) -> FloatArray:
+        """The psi of this frame's E_reg step and warm start."""
+        return self.inp.ego if self.ego_model is None else self.ego_model
 
 
 @dataclass
@@ -142,6 +158,17 @@ class CommittedFrame:
 
 STATS_KEPT = 1000
 """How many solves' statistics a CausalOptimizer keeps (``stats``, the newest)."""
+
+
+def held_motion_psi(ego: FloatArray, v: FloatArray, h: float, dt: float) -> FloatArray:
+    """Stage III's psi ``ego`` (11,) with its planar step replaced by the world xy velocity ``v``
+    (m/s) over ``dt`` seconds, seen from heading ``h`` (rad), and no heading change."""
+    psi = np.array(ego, dtype=np.float64)
+    sx, sy = float(v[0]) * dt, float(v[1]) * dt
+    c, s = float(np.cos(h)), float(np.sin(h))
+    psi[0], psi[1] = c * sx + s * sy, -s * sx + c * sy
+    psi[9], psi[10] = 1.0, 0.0
+    return psi
 
 
 def _start_at(inp: PersonFrameInput, W: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -214,15 +241,18 @@ class CausalOptimizer:
                 new.append(inp)
         if ext:  # every continuing root and its prior by one EgoToGlobal step, in one call
             n = len(ext)
+            held = [self._held_motion(inp, q, stamp_ns, fixed is not None) for inp, q in ext]
+            egos = [inp.ego if m is None else m[2] for (inp, _), m in zip(ext, held, strict=True)]
             R2, p2 = extend_roots(
                 np.stack([q.R for _, q in ext] + [q.prior_R for _, q in ext]),
                 np.stack([q.p for _, q in ext] + [q.prior_p for _, q in ext]),
-                np.stack([inp.ego for inp, _ in ext] * 2),
+                np.stack(egos * 2),
             )
             for k, (inp, _) in enumerate(ext):
-                fr.people[inp.track_id] = _PersonFrame(
-                    inp, False, R2[k], p2[k], R2[n + k], p2[n + k]
-                )
+                q = _PersonFrame(inp, False, R2[k], p2[k], R2[n + k], p2[n + k])
+                if (m := held[k]) is not None:
+                    q.hold_v, q.hold_h, q.ego_model = m
+                fr.people[inp.track_id] = q
         cam: FloatArray | None
         anyone = any(inp.visible for inp in people)
         vo_rot = vo if vo is not None and self.weights.lambda_vo > 0 else None
@@ -270,6 +300,82 @@ class CausalOptimizer:
             self._reanchor_reentries(fr, prev, cont, cam)
         fr.cam_R, fr.cam_t = cam[:3, :3].copy(), cam[:3, 3].copy()
         self.frames.append(fr)
+
+    # ------------------------------------------------------------------ hidden frames
+    def _fit_velocity(self, k: int, track_id: str) -> FloatArray:
+        """World xy velocity (m/s) of ``track_id`` at ``self.frames[k]``: the line fit of its
+        current roots on the frames it was visible in over the ``hidden_velocity_span_s``
+        before, within its segment, capped at ``hidden_max_speed``; zero with fewer than two.
+        Hidden frames are left out: a re-anchored stretch (reentry_reanchor_deg) is bent onto
+        the next observation and read 2.5 m/s against the walk's 0.8 on suite v2's orbit."""
+        frames, span = self.frames, self.config.hidden_velocity_span_s
+        t0 = frames[k].stamp_ns
+        ts: list[float] = []
+        xs: list[FloatArray] = []
+        for j in range(k, -1, -1):
+            q = frames[j].people.get(track_id)
+            dt = (t0 - frames[j].stamp_ns) * 1e-9
+            if q is None or dt > span + 1e-6:
+                break
+            if q.inp.visible:
+                ts.append(-dt)
+                xs.append(q.p[:2])
+            if q.is_start:
+                break
+        v = np.zeros(2)
+        if len(ts) >= 2:
+            t = np.asarray(ts) - np.mean(ts)
+            den = float(t @ t)
+            if den > 0:
+                v = t @ (np.stack(xs) - np.mean(xs, axis=0)) / den
+        speed, cap = float(np.linalg.norm(v)), self.config.hidden_max_speed
+        return v * (cap / speed) if speed > cap else v
+
+    def _held_motion(self, inp: PersonFrameInput, prev_q: _PersonFrame, stamp_ns: int,
+                     posed: bool) -> tuple[FloatArray, float, FloatArray] | None:  # fmt: skip
+        """CausalConfig.hidden_motion "constant_velocity": for a continuing person hidden in the
+        frame being appended, (velocity, heading, psi) carried from the frame before (hidden)
+        or fitted at it (visible, or hidden with nothing carried); None to use stage III's.
+        ``posed``: the frame has an absolute camera pose (hidden_motion_needs_pose)."""
+        if (inp.visible or self.config.hidden_motion != "constant_velocity"
+                or (self.config.hidden_motion_needs_pose and not posed)):  # fmt: skip
+            return None
+        if prev_q.hold_v is not None and not prev_q.inp.visible:
+            v, h = prev_q.hold_v, prev_q.hold_h
+        else:
+            v, h = self._fit_velocity(len(self.frames) - 1, inp.track_id), float(heading(prev_q.R))
+        dt = max(stamp_ns - self.frames[-1].stamp_ns, 0) * 1e-9  # equal stamps: no step
+        return v, h, held_motion_psi(inp.ego, v, h, dt)
+
+    def _refit_held_motion(self) -> None:
+        """Before a solve: the uncommitted hidden frames' held motion from the current solution
+        of the person's last visible frame, where it is still held (the windows refine it);
+        a stretch whose last visible frame has left keeps what it carries."""
+        if self.config.hidden_motion != "constant_velocity":
+            return
+        state: dict[str, int | tuple[FloatArray, float]] = {}  # last visible k, or the motion
+        frames = self.frames
+        for k, f in enumerate(frames):
+            for tid, q in f.people.items():
+                if q.inp.visible or q.is_start:
+                    state[tid] = k
+                    continue
+                st = state.get(tid)
+                if isinstance(st, int):
+                    st = (self._fit_velocity(st, tid), float(heading(frames[st].people[tid].R)))
+                elif st is None:  # its last visible frame has left: keep what it carries
+                    if q.hold_v is not None:
+                        state[tid] = (q.hold_v, q.hold_h)
+                    continue
+                posed = not self.config.hidden_motion_needs_pose or (
+                    absolute_pose(f.evidence) is not None)  # fmt: skip
+                if f.index > self.last_committed and k > 0 and posed:
+                    dt = max(f.stamp_ns - frames[k - 1].stamp_ns, 0) * 1e-9
+                    q.hold_v, q.hold_h = st
+                    q.ego_model = held_motion_psi(q.inp.ego, st[0], st[1], dt)
+                elif q.hold_v is not None:
+                    st = (q.hold_v, q.hold_h)
+                state[tid] = st
 
     def _reanchor_reentries(self, fr: _Frame, prev: _Frame, ids: list[str], cam: FloatArray
                             ) -> None:  # fmt: skip
@@ -327,6 +433,7 @@ class CausalOptimizer:
             return
         if self.world_frame0 < 0:
             return  # nobody seen yet: the camera keeps its default pose
+        self._refit_held_motion()
         frames = [f for f in frames if f.index >= self.world_frame0]
         W = self.config.window
         n_fixed = 0 if len(frames) <= W else 2
@@ -384,7 +491,7 @@ class CausalOptimizer:
         conf = np.where(cf >= self.weights.kp_min_conf, cf, 0.0) * visible[..., None]
         hmr_R = dense([q.inp.cam_rot for q in qs], eye)
         hmr_p = dense([q.inp.cam_pos for q in qs], z3)
-        ego = dense([q.inp.ego for q in qs], np.zeros(11))
+        ego = dense([q.ego for q in qs], np.zeros(11))
         sph = dense([q.inp.spheres_local for q in qs], np.zeros((S, 3)))
         gauge = np.zeros(P, bool)
         a_rR, a_rp = dense([], eye), dense([], z3)

@@ -327,6 +327,29 @@ class CausalConfig:
     invented stretch and the first frame seen again): their planar step (dx, dy, heading change;
     height and tilt keep their weight). At 1 the invented path's shape pulls the person back off
     the observation (fast pan 11.9 / 71.0 px); 0.1: 8.0 / 23.3; 0.01: 7.8 / 23.7."""
+    hidden_motion: Literal["constant_velocity", "stage3"] = "constant_velocity"
+    """How the window moves a person through frames without an observation after they were
+    seen. "constant_velocity": E_reg's planar step (dx, dy, heading change) of each such frame is
+    the person's world velocity at their last visible frame (a line fit over
+    ``hidden_velocity_span_s``), heading held; height, tilt and body pose stay stage II / III's.
+    "stage3": stage III's psi, as the paper (its batch method interpolates between the
+    observations around a gap; the causal window has only the past, and stage II / III's
+    invented walk went 4.7 m wrong after 120 hidden frames, farther than holding the person
+    still). Suite v2 with the exact camera, root xy median / p90 after 31-60 hidden frames:
+    1.01 / 1.79 m with stage3, 0.31 / 0.71 with a constant velocity; after 61-120: 1.97 / 4.28
+    and 0.62 / 1.37 (docs/optimizer.md, session 18)."""
+    hidden_motion_needs_pose: bool = True
+    """``hidden_motion`` "constant_velocity" only on frames with an absolute camera pose (a
+    robot's TF); stage III's psi on the others. Measured (causal G-MPJPE, 600 frames, session
+    18): with TF, v2 +0.3 %, held-out kinds -3 %, v1 -14 %; where the camera is fitted to the
+    people, v2 -20 % but held-out kinds +10 % and v1 +37 %, so it is not used there until that
+    is understood."""
+    hidden_velocity_span_s: float = 0.5
+    """Seconds of the person's track before they were last seen over which the velocity of
+    ``hidden_motion`` is fitted (within the current segment)."""
+    hidden_max_speed: float = 2.5
+    """m/s cap of that velocity (a brisk walk is 1.5-2 m/s), against a fit over a few frames of
+    depth noise."""
     solver: SolverConfig = field(default_factory=lambda: SolverConfig(max_iters=10, rel_tol=1e-4))
     """Solver for each window: warm-started LM, stopping at a relative decrease of 1e-4 (a
     looser stop costs accuracy: docs/optimizer.md, "Why the defaults")."""
@@ -359,3 +382,11 @@ class CausalConfig:
             )
         if self.anchor_weight < 0:
             raise ConfigError(f"CausalConfig.anchor_weight must be >= 0, got {self.anchor_weight}")
+        if self.hidden_motion not in ("constant_velocity", "stage3"):
+            raise ConfigError("CausalConfig.hidden_motion must be 'constant_velocity' or "
+                              f"'stage3', got {self.hidden_motion!r}")  # fmt: skip
+        if not (self.hidden_velocity_span_s > 0 and self.hidden_max_speed >= 0):
+            raise ConfigError(
+                "CausalConfig.hidden_velocity_span_s must be > 0 and hidden_max_speed >= 0, got "
+                f"{self.hidden_velocity_span_s} / {self.hidden_max_speed}"
+            )

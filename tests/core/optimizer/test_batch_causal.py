@@ -40,7 +40,7 @@ def run_causal(seq: SequenceInput, cfg: CausalConfig, upto: int | None = None
     T = seq.num_frames if upto is None else upto
     for t in range(T):
         people = frame_inputs(seq, t)
-        out += copy.deepcopy(opt.step(t, t, people))
+        out += copy.deepcopy(opt.step(t, t * 33_333_333, people))  # 30 fps
     if upto is None:
         out += opt.finish()
     return out
@@ -281,9 +281,11 @@ def _reentry_scene() -> tuple[SequenceInput, GroundTruth]:
 
 def _run_reentry(deg: float, tf: bool) -> tuple[np.ndarray, int]:
     """p1's committed roots and the re-anchorings, with the true camera as TF evidence (the world
-    is then the true one) or without camera evidence (the camera is fitted to the people)."""
+    is then the true one) or without camera evidence (the camera is fitted to the people).
+    Through stage III's invented path (hidden_motion "stage3"): what the re-anchoring repairs."""
     seq, gt = _reentry_scene()
-    opt = CausalOptimizer(seq.intrinsics, CausalConfig(reentry_reanchor_deg=deg))
+    opt = CausalOptimizer(seq.intrinsics, CausalConfig(reentry_reanchor_deg=deg,
+                                                       hidden_motion="stage3"))  # fmt: skip
     out: list[CommittedFrame] = []
     for t in range(seq.num_frames):
         ev = (AbsolutePose.from_sigmas(gt.T_world_cam[t], 0.01, 0.005, 0.005),) if tf else ()
@@ -311,3 +313,53 @@ def test_a_person_seen_again_far_from_the_invented_path_is_moved_onto_the_observ
     # without camera evidence the camera is fitted to the people: not moved
     _, n = _run_reentry(3.0, tf=False)
     assert n == 0
+
+
+@pytest.mark.parametrize("fps", [30.0, 10.0])
+def test_a_hidden_person_moves_on_at_their_last_seen_velocity(fps: float) -> None:
+    """hidden_motion "constant_velocity" (the default): through frames without an observation
+    the window moves the person at the velocity fitted before the gap, not along stage III's
+    invented path (here walking backwards at 3x); "stage3" follows the invention. The walk
+    turns at 0.15 rad/s, so a straight line is 0.1 m off after the 40 hidden frames at 30 fps."""
+    seq, gt = make_scene(T=80, n_people=2, hidden=[(1, 20, 60)])
+    seq.persons[1].ego[20:60, 0] *= -3.0
+    truth = gt.roots[1][1]
+    dt_ns = round(1e9 / fps)
+    err = {}
+    for mode in ("constant_velocity", "stage3"):
+        opt = CausalOptimizer(seq.intrinsics, CausalConfig(hidden_motion=mode))  # type: ignore[arg-type]
+        out: list[CommittedFrame] = []
+        for t in range(seq.num_frames):
+            ev = (AbsolutePose.from_sigmas(gt.T_world_cam[t], 0.01, 0.005, 0.005),)
+            out += copy.deepcopy(opt.step(t, t * dt_ns, frame_inputs(seq, t), ev))
+        out += opt.finish()
+        root = person_track(out, "p1")
+        err[mode] = np.linalg.norm(root[20:50, :2] - truth[20:50, :2], axis=-1)
+        if mode == "constant_velocity":
+            # the committed hidden steps are the last seen velocity: equal steps on a line
+            steps = np.diff(root[20:50, :2], axis=0)
+            assert np.abs(steps - steps.mean(0)).max() < 0.01, steps
+            step_before = (truth[19, :2] - truth[4, :2]) / 15  # the walk's, per frame
+            assert np.linalg.norm(steps.mean(0) - step_before) < 0.05 * np.linalg.norm(step_before)
+    assert err["constant_velocity"].max() < 0.25, err["constant_velocity"]
+    assert err["stage3"].max() > 1.0, err["stage3"]
+
+
+def test_bad_hidden_motion_settings_are_refused() -> None:
+    with pytest.raises(ConfigError, match="hidden_motion"):
+        CausalConfig(hidden_motion="kalman")  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match="hidden_velocity_span_s"):
+        CausalConfig(hidden_velocity_span_s=0.0)
+
+
+def test_without_a_camera_pose_the_hidden_stretch_keeps_stage_iii_unless_asked() -> None:
+    """hidden_motion_needs_pose (default): where the camera is fitted to the people, stage III's
+    path, exactly; with the gate off the constant velocity applies there too."""
+    seq, _ = make_scene(T=60, n_people=2, hidden=[(1, 20, 45)])
+    seq.persons[1].ego[20:45, 0] *= -3.0
+    runs = {}
+    for key, cfg in {"stage3": CausalConfig(hidden_motion="stage3"), "default": CausalConfig(),
+                     "ungated": CausalConfig(hidden_motion_needs_pose=False)}.items():
+        runs[key] = person_track(run_causal(seq, cfg), "p1")
+    assert np.array_equal(runs["default"], runs["stage3"])
+    assert np.abs(runs["ungated"] - runs["stage3"]).max() > 0.5
