@@ -535,8 +535,9 @@ optimizer:
       # ``hidden_motion`` "constant_velocity" only on frames with an absolute camera pose (a
       # robot's TF); stage III's psi on the others. Measured (causal G-MPJPE, 600 frames, session
       # 18): with TF, v2 +0.3 %, held-out kinds -3 %, v1 -14 %; where the camera is fitted to the
-      # people, v2 -20 % but held-out kinds +10 % and v1 +37 %, so it is not used there until that
-      # is understood.
+      # people, v2 -20 % but held-out kinds +10 % and v1 +37 %, so it is not used there. Likely
+      # cause (one sequence traced): without camera evidence there is no re-entry re-anchoring,
+      # and a person extrapolated far off stays there after being seen again (v1 pan_2p: 15-18 m).
       hidden_motion_needs_pose: true
       # Seconds of the person's track before they were last seen over which the velocity of
       # ``hidden_motion`` is fitted (within the current segment).
