@@ -626,7 +626,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     v.add_argument(
         "--allow-degenerate", action="store_true",
         help=f"build even if the zoom exceeds {MAX_ZOOM:g} or consecutive frames overlap less "
-             f"than {100 * MIN_OVERLAP:.0f} % (refused otherwise, with the --focal that fits)",
+             f"than {100 * MIN_OVERLAP:.0f} %% (refused otherwise, with the --focal that fits)",
     )  # fmt: skip
     add_tf_arguments(parser)
     parser.add_argument("--tf-height", type=float, default=1.2,
