@@ -7,9 +7,9 @@ record of a ``glamr run`` outputs bag; prints summary.json's world figures and a
 
 from __future__ import annotations
 
+import argparse
 import hashlib
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,13 +20,17 @@ from glamr_core.stages import StreamingChain
 
 
 def main() -> None:
-    got = figures.stage1_from_bag(Path(sys.argv[1]))
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("outputs", type=Path, help="a glamr run outputs bag (/glamr/observations)")
+    ap.add_argument("overrides", nargs="*", help="NODE.PATH:=VALUE parameter overrides")
+    a = ap.parse_args()
+    got = figures.stage1_from_bag(a.outputs)
     if got is None:
-        raise SystemExit(f"{sys.argv[1]} has no /glamr/observations")
+        raise SystemExit(f"{a.outputs} has no /glamr/observations")
     obs, deltas = got
     for f in obs:
         f.camera_delta = deltas.get(f.stamp_ns)
-    cfg = apply_overrides(GlamrConfig(), sys.argv[2:]) if sys.argv[2:] else GlamrConfig()
+    cfg = apply_overrides(GlamrConfig(), a.overrides) if a.overrides else GlamrConfig()
     out = StreamingChain(cfg, message_precision=True).run(obs)
     w = figures.world_figures(out, obs, deltas)
     h = hashlib.sha256()
@@ -35,7 +39,7 @@ def main() -> None:
         for p in f.humans:
             h.update(p.track_id.encode())
             h.update(np.asarray(p.joints, np.float64).tobytes())
-    print(json.dumps({"output_sha256": h.hexdigest()[:16], "overrides": sys.argv[2:], **w}))
+    print(json.dumps({"output_sha256": h.hexdigest()[:16], "overrides": a.overrides, **w}))
 
 
 if __name__ == "__main__":
