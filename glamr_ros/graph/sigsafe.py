@@ -57,6 +57,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from types import FrameType
 
@@ -176,6 +177,22 @@ def die_with_parent(sig: int = signal.SIGTERM) -> None:
     if os.getppid() != parent:
         print("the launcher that started this process is gone: exiting", file=sys.stderr)
         os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent,), name="glamr-parent-watch",
+                     daemon=True).start()  # fmt: skip
+
+
+PARENT_POLL_S = 0.2
+"""How often a node process checks that its launcher is alive (:func:`_watch_parent`)."""
+
+
+def _watch_parent(parent: int) -> None:
+    """Reroute this process's output to its log as soon as the launcher is gone, without waiting
+    for the stop signal's Python handler: a recorder once ended after its launcher's SIGKILL
+    with an empty bag and nothing in its log (CI, session 18), so whatever it wrote on the way
+    out had gone to the dead pipe."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_S)
+    reroute_output_if_orphaned()
 
 
 class _Deferral:

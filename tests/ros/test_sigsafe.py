@@ -8,6 +8,7 @@ within 0.5 s.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import random
 import signal
@@ -124,3 +125,47 @@ def test_a_node_whose_launcher_died_logs_its_clean_up_instead_of_failing_on_the_
     assert marker.read_text() == "finalised"
     text = log.read_text()
     assert "the launcher is gone" in text and "cleaning up after SIGTERM" in text, text
+
+
+_CHILD = r"""
+import signal, sys, time
+signal.signal(signal.SIGTERM, signal.SIG_IGN)  # outlive PR_SET_PDEATHSIG: only the watch reroutes
+from glamr_ros.graph import sigsafe
+sigsafe.die_with_parent()
+print("ready", flush=True)
+time.sleep(3.0)
+print("written after the launcher died", flush=True)
+"""
+
+_PARENT = r"""
+import os, subprocess, sys
+env = dict(os.environ, GLAMR_PARENT_PID=str(os.getpid()), GLAMR_NODE_LOG=sys.argv[1])
+child = subprocess.Popen([sys.executable, "-c", sys.argv[2]], env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True)
+print(child.pid, flush=True)
+assert child.stdout.readline().strip() == "ready"
+os._exit(0)  # a launcher killed mid-run: the child's pipe has no reader any more
+"""
+
+
+def test_a_node_writes_to_its_log_once_the_launcher_is_gone_even_without_a_signal(
+    tmp_path: Path,
+) -> None:
+    """sigsafe.die_with_parent watches the launcher: once it is gone the node's stdout / stderr
+    go to its log file (GLAMR_NODE_LOG) without waiting for a stop signal's handler (here the
+    child ignores SIGTERM, so only the watch can do it)."""
+    log = tmp_path / "node.log"
+    path = os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])
+    env = dict(os.environ, PYTHONPATH=path)
+    parent = subprocess.run([PYTHON, "-c", _PARENT, str(log), _CHILD], env=env, text=True,
+                            capture_output=True, timeout=60)  # fmt: skip
+    assert parent.returncode == 0, parent.stderr
+    child_pid = int(parent.stdout.split()[0])
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline and "written after" not in (
+            log.read_text() if log.exists() else ""):  # fmt: skip
+        time.sleep(0.2)
+    text = log.read_text() if log.exists() else ""
+    with contextlib.suppress(ProcessLookupError):
+        os.kill(child_pid, signal.SIGKILL)
+    assert "the launcher is gone" in text and "written after the launcher died" in text, text
