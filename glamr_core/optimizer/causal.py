@@ -162,8 +162,10 @@ STATS_KEPT = 1000
 
 def held_motion_psi(ego: FloatArray, v: FloatArray, h: float, dt: float) -> FloatArray:
     """Stage III's psi ``ego`` (11,) with its planar step replaced by the world xy velocity ``v``
-    (m/s) over ``dt`` seconds, seen from heading ``h`` (rad), and no heading change."""
+    (m/s) over ``dt`` seconds (none for ``dt`` <= 0: equal or unordered stamps), seen from
+    heading ``h`` (rad), and no heading change."""
     psi = np.array(ego, dtype=np.float64)
+    dt = max(dt, 0.0)
     sx, sy = float(v[0]) * dt, float(v[1]) * dt
     c, s = float(np.cos(h)), float(np.sin(h))
     psi[0], psi[1] = c * sx + s * sy, -s * sx + c * sy
@@ -241,7 +243,7 @@ class CausalOptimizer:
                 new.append(inp)
         if ext:  # every continuing root and its prior by one EgoToGlobal step, in one call
             n = len(ext)
-            held = [self._held_motion(inp, q, stamp_ns, fixed is not None) for inp, q in ext]
+            held = [self._held_motion(inp, q, stamp_ns, evidence) for inp, q in ext]
             egos = [inp.ego if m is None else m[2] for (inp, _), m in zip(ext, held, strict=True)]
             R2, p2 = extend_roots(
                 np.stack([q.R for _, q in ext] + [q.prior_R for _, q in ext]),
@@ -331,20 +333,27 @@ class CausalOptimizer:
         speed, cap = float(np.linalg.norm(v)), self.config.hidden_max_speed
         return v * (cap / speed) if speed > cap else v
 
-    def _held_motion(self, inp: PersonFrameInput, prev_q: _PersonFrame, stamp_ns: int,
-                     posed: bool) -> tuple[FloatArray, float, FloatArray] | None:  # fmt: skip
-        """CausalConfig.hidden_motion "constant_velocity": for a continuing person hidden in the
-        frame being appended, (velocity, heading, psi) carried from the frame before (hidden)
-        or fitted at it (visible, or hidden with nothing carried); None to use stage III's.
-        ``posed``: the frame has an absolute camera pose (hidden_motion_needs_pose)."""
-        if (inp.visible or self.config.hidden_motion != "constant_velocity"
-                or (self.config.hidden_motion_needs_pose and not posed)):  # fmt: skip
+    def _holds_motion(self, evidence: FrameEvidence) -> bool:
+        """Whether CausalConfig.hidden_motion's held velocity applies on a frame with this camera
+        evidence ("constant_velocity", and an absolute pose where hidden_motion_needs_pose)."""
+        c = self.config
+        return c.hidden_motion == "constant_velocity" and (
+            not c.hidden_motion_needs_pose or absolute_pose(evidence) is not None)
+
+    def _held_motion(
+        self, inp: PersonFrameInput, prev_q: _PersonFrame, stamp_ns: int, evidence: FrameEvidence
+    ) -> tuple[FloatArray, float, FloatArray] | None:
+        """For a continuing person hidden in the frame being appended (camera ``evidence``),
+        where :meth:`_holds_motion`: (velocity, heading, psi) carried from the frame before
+        (hidden) or fitted at it (visible, or hidden with nothing carried); None to use stage
+        III's."""
+        if inp.visible or not self._holds_motion(evidence):
             return None
         if prev_q.hold_v is not None and not prev_q.inp.visible:
             v, h = prev_q.hold_v, prev_q.hold_h
         else:
             v, h = self._fit_velocity(len(self.frames) - 1, inp.track_id), float(heading(prev_q.R))
-        dt = max(stamp_ns - self.frames[-1].stamp_ns, 0) * 1e-9  # equal stamps: no step
+        dt = (stamp_ns - self.frames[-1].stamp_ns) * 1e-9
         return v, h, held_motion_psi(inp.ego, v, h, dt)
 
     def _refit_held_motion(self) -> None:
@@ -367,10 +376,8 @@ class CausalOptimizer:
                     if q.hold_v is not None:
                         state[tid] = (q.hold_v, q.hold_h)
                     continue
-                posed = not self.config.hidden_motion_needs_pose or (
-                    absolute_pose(f.evidence) is not None)  # fmt: skip
-                if f.index > self.last_committed and k > 0 and posed:
-                    dt = max(f.stamp_ns - frames[k - 1].stamp_ns, 0) * 1e-9
+                if f.index > self.last_committed and k > 0 and self._holds_motion(f.evidence):
+                    dt = (f.stamp_ns - frames[k - 1].stamp_ns) * 1e-9
                     q.hold_v, q.hold_h = st
                     q.ego_model = held_motion_psi(q.inp.ego, st[0], st[1], dt)
                 elif q.hold_v is not None:
