@@ -34,37 +34,41 @@ from glamr_ros.graph.sigsafe import (
     enable_faulthandler,
     install_interrupt_handlers,
     release_signal_handlers,
+    stop_requested,
     stop_signals_deferred,
+    stop_signals_polled,
 )
 
 EXECUTOR_ENV = "GLAMR_EXECUTOR"
-"""Environment variable: ``events`` gives single-node processes rclpy's EventsExecutor instead
-of the default SingleThreadedExecutor (:func:`single_executor`)."""
+"""Environment variable: ``wait_set`` gives single-node processes rclpy's SingleThreadedExecutor
+instead of the default EventsExecutor (:func:`single_executor`)."""
 
 
-def single_executor() -> Any:
-    """The executor of a process that spins its nodes on one thread: rclpy's
-    SingleThreadedExecutor by default; ``GLAMR_EXECUTOR=events`` gives rclpy's EventsExecutor
-    (rclpy.experimental), which keeps its wait set in C++ and dispatches each ready callback
-    from an event queue. The SingleThreadedExecutor rebuilds its wait set in Python on every
-    wait: measured on this machine 106 us of CPU per message received by a node with 15
-    subscriptions and 2 timers, against 12 us with the events executor
-    (docs/streaming_speed.md). It is not the default: the stop signal's KeyboardInterrupt
-    (glamr_ros.graph.sigsafe), raised inside a callback such as a stage's end-of-stream timer,
-    is logged by the EventsExecutor as a FATAL "Exception in 'timers' callback" with a stack
-    in the node logs (seen on every demo run's infiller, traj_pred, optimizer and player),
-    while the SingleThreadedExecutor lets it reach node_runner's clean stop."""
+def single_executor(context: Any = None) -> Any:
+    """The executor of a process that spins its nodes on one thread: rclpy's EventsExecutor
+    (rclpy.experimental, in rclpy since 7.1.4) by default; ``GLAMR_EXECUTOR=wait_set`` gives
+    the SingleThreadedExecutor (also where the EventsExecutor cannot be imported).
+
+    The EventsExecutor keeps its wait set in C++ and dispatches each ready callback from an
+    event queue; the SingleThreadedExecutor rebuilds its wait set in Python on every wait:
+    106 us of CPU per message received by a node with 15 subscriptions and 2 timers, against
+    12 us (docs/streaming_speed.md). On the demo bag the graph's real-time factor went from
+    0.77-0.93 x to 1.12 x (docs/streaming_speed.md, session 19). It became the default once the
+    nodes stopped raising inside callbacks: a stop signal is a polled flag while spinning
+    (:func:`glamr_ros.graph.sigsafe.stop_signals_polled`) and a node that is done sets
+    ``exit_code`` instead of raising SystemExit, because the EventsExecutor logs any exception
+    from a callback as FATAL with a stack."""
     import os
 
     from rclpy.executors import SingleThreadedExecutor
 
-    if os.environ.get(EXECUTOR_ENV, "wait_set") == "events":
+    if os.environ.get(EXECUTOR_ENV, "events") != "wait_set":
         try:
             from rclpy.experimental.events_executor import EventsExecutor
         except ImportError:
-            return SingleThreadedExecutor()
-        return EventsExecutor()
-    return SingleThreadedExecutor()
+            return SingleThreadedExecutor(context=context)
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 def node_cli_args(node: dict[str, Any]) -> list[str]:
@@ -87,9 +91,10 @@ def spin_until_done(executor: Any, nodes: Sequence[Any], finishers: Sequence[boo
     raise ``SystemExit(code)`` from a callback (seen with a single-threaded executor only). The
     loop ends when a node reports a non-zero code (that code), when a node whose ``finishers``
     flag is set reports 0, when every node with ``exit_code`` has reported, or when the context
-    shuts down (SIGINT/SIGTERM: 0, also when the signal lands between the loop's check and the
-    executor's wait, which then fails on the invalid context). Other exceptions from callbacks
-    propagate.
+    shuts down, or on SIGINT/SIGTERM (0; while the loop runs a stop signal is a flag it polls,
+    :func:`glamr_ros.graph.sigsafe.stop_signals_polled`; also 0 when the context is shut down
+    between the loop's check and the executor's wait, which then fails on the invalid context).
+    Other exceptions from callbacks propagate.
     """
     from rclpy.utilities import ok
 
@@ -99,21 +104,22 @@ def spin_until_done(executor: Any, nodes: Sequence[Any], finishers: Sequence[boo
         for node, fin in zip(nodes, finishers, strict=True)
         if hasattr(node, "exit_code")
     ]
-    while ok(context=context):
-        finished = [(node.exit_code, fin) for node, fin in watched if node.exit_code is not None]
-        for code, fin in finished:
-            if code != 0 or fin:
-                return int(code)
-        if watched and len(finished) == len(watched):
-            return 0
-        try:
-            executor.spin_once(timeout_sec=0.1)
-        except SystemExit as stop:
-            return stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
-        except Exception:
-            if not ok(context=context):
-                return 0  # shut down while spin_once set up its wait (RCLError: invalid context)
-            raise
+    with stop_signals_polled():
+        while ok(context=context) and not stop_requested():
+            done = [(node.exit_code, fin) for node, fin in watched if node.exit_code is not None]
+            for code, fin in done:
+                if code != 0 or fin:
+                    return int(code)
+            if watched and len(done) == len(watched):
+                return 0
+            try:
+                executor.spin_once(timeout_sec=0.1)
+            except SystemExit as stop:
+                return stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+            except Exception:
+                if not ok(context=context):
+                    return 0  # shut down while spin_once set up its wait (RCLError)
+                raise
     return 0
 
 
@@ -136,6 +142,7 @@ def node_main(cls: type[Any]) -> NodeMain:
         from rclpy.utilities import try_shutdown
 
         enable_faulthandler()
+        install_interrupt_handlers()  # SIGTERM stops as SIGINT; both polled while spinning
         rclpy.init(args=args)
         executor = single_executor()
         node = None

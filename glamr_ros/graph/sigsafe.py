@@ -202,11 +202,23 @@ class _Deferral:
     pending: int | None = None
 
 
+class _Polled:
+    """State of :func:`stop_signals_polled`."""
+
+    depth = 0
+    signum: int | None = None
+
+
 def _interrupt(signum: int, frame: FrameType | None) -> None:
-    """SIGINT / SIGTERM as KeyboardInterrupt, unless deferred (:func:`stop_signals_deferred`)."""
+    """SIGINT / SIGTERM as KeyboardInterrupt, unless deferred (:func:`stop_signals_deferred`) or
+    polled (:func:`stop_signals_polled`)."""
     reroute_output_if_orphaned()
     if _Deferral.depth:
         _Deferral.pending = signum
+        return
+    if _Polled.depth:
+        if _Polled.signum is None:
+            _Polled.signum = signum
         return
     raise KeyboardInterrupt
 
@@ -231,6 +243,31 @@ def stop_signals_deferred() -> Iterator[None]:
         yield
     finally:
         _Deferral.depth -= 1
+
+
+@contextlib.contextmanager
+def stop_signals_polled() -> Iterator[None]:
+    """While the block runs (an executor's spin loop), SIGINT / SIGTERM only set a flag that the
+    loop polls (:func:`stop_requested`) instead of raising KeyboardInterrupt wherever the main
+    thread happens to be. The main thread runs the executor's callbacks, and rclpy's
+    EventsExecutor (the default, :func:`glamr_ros.graph.node_runner.single_executor`) logs an
+    exception raised inside a callback as FATAL with a stack, although the stop is a clean one.
+    A callback that blocks for long (a stage waiting for its readers' acks at the end) polls
+    :func:`stop_requested` itself. The flag holds the signals received inside the outermost
+    such block (it is cleared when that block is entered)."""
+    if not _Polled.depth:
+        _Polled.signum = None
+    _Polled.depth += 1
+    try:
+        yield
+    finally:
+        _Polled.depth -= 1
+
+
+def stop_requested() -> bool:
+    """True once a stop signal arrived that was turned into a flag: inside
+    :func:`stop_signals_polled`, or by :data:`STOP` where :func:`install_stop_handlers` ran."""
+    return _Polled.signum is not None or STOP.requested
 
 
 def deferred_signal() -> int | None:

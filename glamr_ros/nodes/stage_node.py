@@ -54,6 +54,7 @@ from std_msgs.msg import String
 
 from glamr_core.errors import GlamrError, InputDataError
 from glamr_ros.graph import lockstep, params
+from glamr_ros.graph.sigsafe import stop_requested
 
 STREAM_END_TOPIC = "/glamr/stream_end"
 """Each stage publishes std_msgs/String JSON {output topic: messages published} here after its
@@ -463,8 +464,8 @@ class StageNode(Node):
                 self._promised_last = n
 
     def _check_end(self) -> None:
-        if self.exit_code is not None:
-            raise SystemExit(self.exit_code)
+        if self.exit_code is not None:  # the spin loop sees it and ends (no raise in a callback)
+            return
         with self._cond:
             busy = self._busy or bool(self._queue)
         if self._flushed or busy:
@@ -522,6 +523,8 @@ class StageNode(Node):
         from rclpy.duration import Duration
 
         for pub in list(self.publishers):
+            if stop_requested():  # stopped while lingering: exit now
+                return
             try:
                 pub.wait_for_all_acked(Duration(seconds=5.0))
             except Exception as err:  # best effort: report, go on exiting

@@ -50,7 +50,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import try_shutdown
@@ -64,10 +64,10 @@ from glamr_ros.graph.lockstep import QOS_DEPTH
 from glamr_ros.graph.params import declare_config
 from glamr_ros.graph.rosenv import FASTDDS_PROFILE
 from glamr_ros.graph.sigsafe import (
-    STOP,
     enable_faulthandler,
     install_stop_handlers,
     release_signal_handlers,
+    stop_requested,
 )
 
 DEFAULT_FRAME_TOPIC = "/camera/image_raw"
@@ -581,9 +581,8 @@ class BagPlayer(Node):
         )
 
     def _check_finished(self) -> None:
-        if self.exit_code is not None:
+        if self.exit_code is not None:  # the spin loop sees exit_code and ends
             self.print_summary()
-            raise SystemExit(self.exit_code)
 
     def print_summary(self) -> None:
         """Print :meth:`summary` to stdout once (also under the launcher)."""
@@ -597,6 +596,8 @@ class BagPlayer(Node):
         return f"{self.frames_in} frames in ({per})"
 
     def destroy_node(self) -> None:
+        if self.exit_code is not None:  # the spin loop may end before _check_finished ran
+            self.print_summary()
         self._stop.set()
         if hasattr(self, "_thread") and self._thread.is_alive():
             self._thread.join(timeout=5.0)
@@ -605,17 +606,23 @@ class BagPlayer(Node):
 
 
 def spin_until_exit(node: Node) -> int:
-    """Spin ``node`` until it raises SystemExit (its exit code) or SIGINT / SIGTERM (130).
+    """Spin ``node`` on :func:`glamr_ros.graph.node_runner.single_executor` until it sets its
+    ``exit_code`` (or raises SystemExit), or until SIGINT / SIGTERM (130).
 
     Stop signals: the :data:`glamr_ros.graph.sigsafe.STOP` flag (polled every 0.1 s) where the
     process installed it, else rclpy's KeyboardInterrupt / ExternalShutdownException. rclpy's
     signal handling is released before the executor goes away (an rclpy 7.1 use-after-free on
     Ctrl-C otherwise, see :mod:`glamr_ros.graph.sigsafe`): call it once per process, at the end.
     """
-    executor = SingleThreadedExecutor()
+    from glamr_ros.graph.node_runner import single_executor
+
+    executor = single_executor()
     try:
         executor.add_node(node)
-        while not STOP.requested:  # SIGINT / SIGTERM (install_stop_handlers); else rclpy's
+        while not stop_requested():  # SIGINT / SIGTERM (install_stop_handlers); else rclpy's
+            code = getattr(node, "exit_code", None)
+            if code is not None:
+                return int(code)
             executor.spin_once(timeout_sec=0.1)
         return 130
     except SystemExit as stop:

@@ -60,6 +60,8 @@ class FrameSink(Node):
         self.sizes: list[int] = []
         self.recv: list[int] = []
         self.promised: int | None = None
+        self.exit_code: int | None = None
+        """0 once every promised frame arrived, 1 when the input went idle short of them."""
         self._last = time.monotonic()
         self.create_subscription(
             _msg_class(msgtype), topic, self._on_frame, lockstep.data_qos(), raw=True
@@ -90,7 +92,7 @@ class FrameSink(Node):
         complete = len(self.stamps) >= self.promised
         if complete or time.monotonic() - self._last > self.idle_timeout_s:
             self.write_report()
-            raise SystemExit(0 if complete else 1)
+            self.exit_code = 0 if complete else 1  # the spin loop sees it and ends
 
     def write_report(self) -> None:
         """Write the JSON report (see the module docstring)."""

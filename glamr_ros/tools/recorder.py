@@ -304,8 +304,8 @@ class Recorder(Node):
         return max(counts.values(), default=0)
 
     def _check_stop(self) -> None:
-        if self.exit_code is not None:
-            raise SystemExit(self.exit_code)
+        if self.exit_code is not None:  # the spin loop sees exit_code and ends
+            return
         cfg = self.config
         idle = time.monotonic() - self._last_msg
         if cfg.expected_frames and self.frames_out >= cfg.expected_frames:
@@ -325,8 +325,8 @@ class Recorder(Node):
                     self.finish(1)
         elif cfg.max_idle and idle > cfg.max_idle:
             self.finish(0)
-        if self.exit_code is not None:
-            raise SystemExit(self.exit_code)
+        if self.exit_code is not None:  # the spin loop sees exit_code and ends
+            return
 
     def finish(self, code: int) -> None:
         """Finalise the bag (idempotent) and set the exit code."""

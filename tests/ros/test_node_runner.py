@@ -63,3 +63,55 @@ def test_a_finishing_node_ends_the_loop_with_its_code(context: Any) -> None:
         node.exit_code = 3
 
     assert spin_until_done(_Executor(context, finish), [node], [False]) == 3
+
+
+@pytest.mark.ros
+def test_a_stop_signal_inside_a_callback_is_a_flag_the_loop_ends_on(context: Any) -> None:
+    """SIGINT while a callback runs: the callback finishes (no KeyboardInterrupt raised inside
+    it, which the EventsExecutor logs as FATAL), and the loop ends with 0 at its next check."""
+    import os
+    import signal
+
+    from glamr_ros.graph.sigsafe import install_interrupt_handlers, stop_requested
+
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    calls: list[str] = []
+
+    def interrupted(ctx: Any) -> None:
+        calls.append("before")
+        os.kill(os.getpid(), signal.SIGINT)
+        for _ in range(1000):  # the handler runs between these bytecodes
+            pass
+        calls.append("after")
+
+    try:
+        install_interrupt_handlers()
+        assert spin_until_done(_Executor(context, interrupted), [], []) == 0
+        assert calls == ["before", "after"] and stop_requested()
+        with pytest.raises(KeyboardInterrupt):  # outside the spin loop it still raises
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):
+                pass
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+
+
+@pytest.mark.ros
+def test_single_node_processes_spin_the_events_executor_unless_told_otherwise(
+    context: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from rclpy.executors import SingleThreadedExecutor
+
+    from glamr_ros.graph.node_runner import EXECUTOR_ENV, single_executor
+
+    monkeypatch.delenv(EXECUTOR_ENV, raising=False)
+    events = single_executor(context)
+    monkeypatch.setenv(EXECUTOR_ENV, "wait_set")
+    wait_set = single_executor(context)
+    try:
+        assert type(events).__name__ == "EventsExecutor"  # a pybind11 class in rclpy 7.1
+        assert isinstance(wait_set, SingleThreadedExecutor)
+    finally:
+        events.shutdown()
+        wait_set.shutdown()
