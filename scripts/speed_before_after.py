@@ -238,6 +238,9 @@ def main() -> int:
             arc = subprocess.run(["git", "archive", sha, "glamr_core", "glamr_ros"], cwd=ROOT,
                                  check=True, capture_output=True).stdout  # fmt: skip
             subprocess.run(["tar", "-x", "-C", str(tree)], input=arc, check=True)
+        cache = tree / "data_cache"  # model files (BlazePose) are not in git: share this tree's
+        if not cache.exists() and (ROOT / "data_cache").is_dir():
+            cache.symlink_to(ROOT / "data_cache", target_is_directory=True)
         return sha, tree
 
     sha, base = export(a.base)
