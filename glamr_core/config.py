@@ -135,14 +135,26 @@ class OptimizerStageConfig:
     covariance_scale: float = 0.126
     """Calibration factor of the published root-position covariance (HumanPose
     position_covariance = this x the residual variance x the root block of stage IV's inverse
-    normal matrix, glamr_core.optimizer.uncertainty, + ``covariance_floor_m``^2 I); fitted
-    with the floor on pan_1p, orbit_1p, walk_2p of the synthetic suite v2 with TF by ``glamr
-    bench-uncertainty`` (docs/results/uncertainty_calibration.md; refitted in session 13 for
-    the causal windows' E_2D offset / size terms: 0.141 / 0.17 m before)."""
+    normal matrix, glamr_core.optimizer.uncertainty, + ``covariance_floor_m``^2 I, + the
+    hidden growth ``covariance_hidden_growth_mps``); fitted with the floor on pan_1p, orbit_1p,
+    walk_2p of the synthetic suite v2 with TF by ``glamr bench-uncertainty``
+    (docs/results/uncertainty_calibration.md; refitted in session 13 for the causal windows'
+    E_2D offset / size terms: 0.141 / 0.17 m before)."""
     covariance_floor_m: float = 0.18
     """Standard deviation (m) added in quadrature on each axis of the published root-position
     covariance (+ this^2 I): the error the normal equations cannot see (monocular depth, stage
     III's bias, conditioning on frozen frames); fitted with ``covariance_scale``."""
+    covariance_hidden_growth_mps: float = 0.2
+    """Growth (m/s) of the published root-position standard deviation on each horizontal axis
+    (world x, y) while a person is not seen: + (this x time_since_seen)^2 on the x and y
+    diagonal of a hidden person-frame (a person extrapolated at a velocity known to about this
+    much). Without it (before session 19) the causal ellipses of people hidden for over 2 s
+    held 4-18 % of their errors within 2 sigma (suite v2 with TF, held-out sequences): the
+    causal windows condition on their frozen frames, so their normal equations do not see how
+    far a hidden person drifted. 0.2 is the growth of ``glamr bench-uncertainty``'s
+    scale + floor + growth fit on the fit sequences; the scale and the floor were kept, so the
+    term only adds variance to hidden frames and no ellipse got smaller
+    (docs/results/uncertainty_calibration.md). 0 = off."""
     batch_init: BatchInit = "best"
     """Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper'
     (the paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM
@@ -157,6 +169,9 @@ class OptimizerStageConfig:
             )
         if not self.covariance_floor_m >= 0.0:
             raise ConfigError(f"covariance_floor_m must be >= 0, got {self.covariance_floor_m}")
+        if not self.covariance_hidden_growth_mps >= 0.0:
+            raise ConfigError("covariance_hidden_growth_mps must be >= 0, got "
+                              f"{self.covariance_hidden_growth_mps}")
         if not self.covariance_scale > 0.0:
             raise ConfigError(f"covariance_scale must be > 0, got {self.covariance_scale}")
         if not 0.0 <= self.confidence_decay <= 1.0:

@@ -732,8 +732,9 @@ class OptimizerStage:
         seen by stage I and not infilled; confidence = stage I's when observed, else 0.5
         decaying by ``confidence_decay`` per frame since the person was last seen. For
         planners: ``velocity`` as given; ``covariance`` (unscaled, glamr_core.optimizer.
-        uncertainty) times ``covariance_scale`` plus ``covariance_floor_m``^2 I;
-        ``time_since_seen`` from the stamps of this
+        uncertainty) times ``covariance_scale`` plus ``covariance_floor_m``^2 I, plus
+        (``covariance_hidden_growth_mps`` x ``time_since_seen``)^2 on the horizontal (x, y)
+        diagonal while the person is hidden; ``time_since_seen`` from the stamps of this
         person's committed frames so far (call in time order per person; needs ``stamp_ns``)."""
         obs = pay.motion.observation
         conf = (float(obs.confidence) if visible
@@ -747,6 +748,8 @@ class OptimizerStage:
         c = self.config
         cov = (None if covariance is None else covariance * c.covariance_scale
                + c.covariance_floor_m**2 * np.eye(3))  # fmt: skip
+        if cov is not None and seen:  # hidden: extrapolated, drifting
+            cov[[0, 1], [0, 1]] += (c.covariance_hidden_growth_mps * seen) ** 2
         return HumanPose(
             track_id=track_id, observed=bool(visible), confidence=conf,
             body_pose=pay.motion.body_pose.copy(), root_orient=rotation_to_axis_angle(R),

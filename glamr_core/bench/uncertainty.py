@@ -73,7 +73,8 @@ def person_frames(frames: list[FrameWorldPoses], gt: list[FrameWorldPoses], alig
                   ) -> dict[str, FloatArray]:  # fmt: skip
     """Every committed person-frame with a covariance, matched to the truth by track id (a
     re-entry suffix ``#n`` dropped): 2D errors (n, 2), 2 x 2 covariances (n, 2, 2), estimated
-    and true horizontal velocities (n, 2). ``align``: first rotate / shift the estimate so that
+    and true horizontal velocities (n, 2), seconds since the person was last seen (n,; 0 when
+    observed). ``align``: first rotate / shift the estimate so that
     the first person's first frame matches the truth in xy and yaw (stage IV's own world)."""
     from glamr_core.geometry import axis_angle_to_matrix
 
@@ -101,13 +102,14 @@ def person_frames(frames: list[FrameWorldPoses], gt: list[FrameWorldPoses], alig
             c, s = np.cos(a), np.sin(a)
             Rz = np.array([[c, -s], [s, c]])
             shift = tp[:2] - Rz @ h.root_position[:2]
-    err, cov, ve, vt = [], [], [], []
+    err, cov, ve, vt, seen = [], [], [], [], []
     for f in frames:
         for h in f.humans:
             tid = h.track_id.split("#")[0]
             t = truth.get(tid, {}).get(f.stamp_ns)
             if t is None or h.position_covariance is None:
                 continue
+            seen.append(0.0 if h.observed or h.time_since_seen is None else h.time_since_seen)
             err.append(Rz @ h.root_position[:2] + shift - t[1][:2])
             cov.append(Rz @ h.position_covariance[:2, :2] @ Rz.T)
             v = h.velocity if h.velocity is not None else np.zeros(3)
@@ -115,13 +117,24 @@ def person_frames(frames: list[FrameWorldPoses], gt: list[FrameWorldPoses], alig
             vt.append(true_v[(tid, f.stamp_ns)])
     z = np.zeros((0, 2))
     return {"err": np.array(err) if err else z, "cov": np.array(cov) if cov else z[:, :, None],
-            "v_est": np.array(ve) if ve else z, "v_true": np.array(vt) if vt else z}  # fmt: skip
+            "v_est": np.array(ve) if ve else z, "v_true": np.array(vt) if vt else z,
+            "seen": np.array(seen, np.float64)}  # fmt: skip
 
 
-def _model(raw: FloatArray, scale: float, floor: float) -> FloatArray:
-    """The published covariance model: scale x the normal equations' + floor^2 I."""
-    out: FloatArray = raw * scale + floor**2 * np.eye(raw.shape[-1])
+def _model(raw: FloatArray, scale: float, floor: float, growth: float = 0.0,
+           seen: FloatArray | None = None) -> FloatArray:  # fmt: skip
+    """The published covariance model (glamr_core.stages.OptimizerStage.human, on the ground
+    plane): scale x the normal equations' + floor^2 I + (growth x seconds since seen)^2 I."""
+    var = np.full(raw.shape[0], floor**2)
+    if growth and seen is not None:
+        var = var + (growth * seen) ** 2
+    out: FloatArray = raw * scale + var[:, None, None] * np.eye(raw.shape[-1])
     return out
+
+
+def _loss(err: FloatArray, cov: FloatArray) -> float:
+    one, two = ellipse_shares(err, cov)
+    return float((one - ONE_SIGMA_2D) ** 2 + (two - TWO_SIGMA_2D) ** 2)
 
 
 def fit_scale_floor(err: FloatArray, raw: FloatArray) -> tuple[float, float]:
@@ -130,18 +143,37 @@ def fit_scale_floor(err: FloatArray, raw: FloatArray) -> tuple[float, float]:
     best = (float("inf"), 1.0, 0.0)
     for f in np.arange(0.0, 0.6001, 0.01):
         for c in np.logspace(-2, 2, 81):
-            one, two = ellipse_shares(err, _model(raw, float(c), float(f)))
-            loss = (one - ONE_SIGMA_2D) ** 2 + (two - TWO_SIGMA_2D) ** 2
+            loss = _loss(err, _model(raw, float(c), float(f)))
             if loss < best[0]:
                 best = (loss, float(c), float(f))
     return best[1], best[2]
 
 
-def _stats(pf: dict[str, FloatArray], scale: float, floor: float = 0.0) -> dict[str, Any]:
+def fit_scale_floor_growth(err: FloatArray, raw: FloatArray, seen: FloatArray
+                           ) -> tuple[float, float, float]:  # fmt: skip
+    """(scale, floor m, growth m/s) of :func:`_model` whose 1-sigma / 2-sigma shares on
+    ``err`` come closest to the ideal (grid: scale 10^-2 .. 10^2, floor 0 .. 0.4 m, growth
+    0 .. 1 m/s)."""
+    best = (float("inf"), 1.0, 0.0, 0.0)
+    for g in np.arange(0.0, 1.0001, 0.05):
+        for f in np.arange(0.0, 0.4001, 0.02):
+            for c in np.logspace(-2, 2, 41):
+                loss = _loss(err, _model(raw, float(c), float(f), float(g), seen))
+                if loss < best[0]:
+                    best = (loss, float(c), float(f), float(g))
+    return best[1], best[2], best[3]
+
+
+HIDDEN_SPLIT_S = 2.0
+"""Person-frames hidden for longer than this are reported apart (the extrapolated ones)."""
+
+
+def _stats(pf: dict[str, FloatArray], scale: float, floor: float = 0.0, growth: float = 0.0
+           ) -> dict[str, Any]:  # fmt: skip
     n = int(pf["err"].shape[0])
     if n == 0:
         return {"n": 0}
-    cov = _model(pf["raw"], scale, floor)
+    cov = _model(pf["raw"], scale, floor, growth, pf["seen"])
     one, two = ellipse_shares(pf["err"], cov)
     d2 = mahalanobis2(pf["err"], cov)
     verr = np.linalg.norm(pf["v_est"] - pf["v_true"], axis=1)
@@ -188,16 +220,22 @@ def run(args: argparse.Namespace) -> int:
             t0 = time.perf_counter()
             pf = person_frames(fn(seq), seq.ground_truth, align=drift is None)
             oc = cfg.optimizer  # back to the normal equations' covariance (glamr_core.stages)
-            pf["raw"] = (pf["cov"] - oc.covariance_floor_m**2 * np.eye(2)) / oc.covariance_scale
+            pub = _model(np.zeros_like(pf["cov"]), 1.0, oc.covariance_floor_m,
+                         oc.covariance_hidden_growth_mps, pf["seen"])  # fmt: skip
+            pf["raw"] = (pf["cov"] - pub) / oc.covariance_scale
             per[label][name] = pf
             print(f"  {label} {name}: {pf['err'].shape[0]} person-frames, "
                   f"{time.perf_counter() - t0:.0f} s", file=sys.stderr)  # fmt: skip
     fit_pool = _pool([per[m][n] for m in per for n in fit_names if n in per[m]])
     scale = fit_scale(fit_pool["err"], fit_pool["raw"]) if fit_pool else 1.0
     s2, f2 = fit_scale_floor(fit_pool["err"], fit_pool["raw"]) if fit_pool else (1.0, 0.0)
+    s3, f3, g3 = (fit_scale_floor_growth(fit_pool["err"], fit_pool["raw"], fit_pool["seen"])
+                  if fit_pool else (1.0, 0.0, 0.0))  # fmt: skip
     oc = cfg.optimizer
-    models = {"published": (oc.covariance_scale, oc.covariance_floor_m),
-              "one scale": (scale, 0.0), "scale + floor": (s2, f2)}  # fmt: skip
+    models = {"published": (oc.covariance_scale, oc.covariance_floor_m,
+                            oc.covariance_hidden_growth_mps),
+              "one scale": (scale, 0.0, 0.0), "scale + floor": (s2, f2, 0.0),
+              "scale + floor + growth": (s3, f3, g3)}  # fmt: skip
     rows: list[dict[str, Any]] = []
     for label in per:
         for name in fit_names + held:
@@ -211,31 +249,47 @@ def run(args: argparse.Namespace) -> int:
             if pool:
                 rows.append({"method": label, "sequence": f"all {role}", "role": role,
                              **{k: _stats(pool, *m) for k, m in models.items()}})
+            if pool and role == "held out":  # seen, briefly hidden, extrapolated
+                for part, keep in (
+                    ("seen", pool["seen"] <= 0.0),
+                    (f"hidden <= {HIDDEN_SPLIT_S:g} s",
+                     (pool["seen"] > 0.0) & (pool["seen"] <= HIDDEN_SPLIT_S)),
+                    (f"hidden > {HIDDEN_SPLIT_S:g} s", pool["seen"] > HIDDEN_SPLIT_S),
+                ):
+                    sub_pool = {k: v[keep] for k, v in pool.items()}
+                    rows.append({"method": label, "sequence": f"all held out, {part}",
+                                 "role": role,
+                                 **{k: _stats(sub_pool, *m) for k, m in models.items()}})
     frame = ("odom (TF with " f"{drift.scale_error:.0%} scale error, "
              f"{drift.yaw_drift_deg_per_min:g} deg/min yaw drift; no alignment)"
              if drift is not None else "stage IV's world, aligned at the first person's start")
     head = ("| method | sequence | role | person-frames | as published: 1 / 2 sigma | one "
-            "scale: 1 / 2 sigma | scale + floor: 1 / 2 sigma | error m (median) | major sigma m "
-            "(median, scale + floor) | velocity error m/s (median / p90) | true speed m/s |")
-    lines = [head, "|" + "---|" * 11]
+            "scale: 1 / 2 sigma | scale + floor: 1 / 2 sigma | scale + floor + growth: 1 / 2 "
+            "sigma | error m (median) | major sigma m (median, as published) | velocity error "
+            "m/s (median / p90) | true speed m/s |")
+    lines = [head, "|" + "---|" * 12]
 
     def pair(x: dict[str, Any]) -> str:
         return f"{x['within_1sigma']:.1%} / {x['within_2sigma']:.1%}"
 
     for r in rows:
         a, b, c = r["published"], r["one scale"], r["scale + floor"]
+        d = r["scale + floor + growth"]
         if a.get("n", 0) == 0:
             continue
         name = f"**{r['sequence']}**" if r["sequence"].startswith("all") else r["sequence"]
         lines.append(
             f"| {r['method']} | {name} | {r['role']} | {a['n']} | {pair(a)} | {pair(b)} | "
-            f"{pair(c)} | {a['error_m_median']:.3f} | {c['sigma_major_m_median']:.3f} | "
+            f"{pair(c)} | {pair(d)} | {a['error_m_median']:.3f} | "
+            f"{a['sigma_major_m_median']:.3f} | "
             f"{a['velocity_error_mps_median']:.3f} / {a['velocity_error_mps_p90']:.3f} | "
             f"{a['true_speed_mps_median']:.2f} |")  # fmt: skip
     t = "\n".join(lines)
     fits = (f"published: optimizer.covariance_scale {oc.covariance_scale:g}, "
-            f"covariance_floor_m {oc.covariance_floor_m:g} (as run); one scale fitted: "
-            f"{scale:.4g}; scale + floor fitted: {s2:.4g}, {f2:.2f} m")
+            f"covariance_floor_m {oc.covariance_floor_m:g}, covariance_hidden_growth_mps "
+            f"{oc.covariance_hidden_growth_mps:g} (as run); one scale fitted: {scale:.4g}; "
+            f"scale + floor fitted: {s2:.4g}, {f2:.2f} m; scale + floor + growth fitted: "
+            f"{s3:.4g}, {f3:.2f} m, {g3:.2f} m/s")
     print(fits)
     print(t)
     md = [
@@ -247,7 +301,9 @@ def run(args: argparse.Namespace) -> int:
         "86.5 % within 2 sigma). Covariance models, each fitted on the fit sequences only "
         "(batch and causal pooled) and applied to the normal equations' covariance C "
         "(glamr_core.optimizer.uncertainty): 'one scale' c C (median d^2 = 2 ln 2), 'scale + "
-        "floor' c C + f^2 I (the 1 / 2 sigma shares closest to the ideal on a grid), 'as "
+        "floor' c C + f^2 I (the 1 / 2 sigma shares closest to the ideal on a grid), 'scale + "
+        "floor + growth' c C + (f^2 + (g t)^2) I with t the seconds since the person was last "
+        "seen (the same, a 3-parameter grid), 'as "
         f"published' the configuration run. Fits: {fits}. Velocity error: norm of the "
         "horizontal velocity error against the true velocity (+-1 frame difference of the truth). "
         f"Load average at start {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores.", "", t, "",

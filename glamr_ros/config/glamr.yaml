@@ -737,8 +737,9 @@ optimizer:
       blas_threads: 1
     # Calibration factor of the published root-position covariance (HumanPose position_covariance
     # = this x the residual variance x the root block of stage IV's inverse normal matrix,
-    # glamr_core.optimizer.uncertainty, + ``covariance_floor_m``^2 I); fitted with the floor on
-    # pan_1p, orbit_1p, walk_2p of the synthetic suite v2 with TF by ``glamr bench-uncertainty``
+    # glamr_core.optimizer.uncertainty, + ``covariance_floor_m``^2 I, + the hidden growth
+    # ``covariance_hidden_growth_mps``); fitted with the floor on pan_1p, orbit_1p, walk_2p of the
+    # synthetic suite v2 with TF by ``glamr bench-uncertainty``
     # (docs/results/uncertainty_calibration.md; refitted in session 13 for the causal windows'
     # E_2D offset / size terms: 0.141 / 0.17 m before).
     covariance_scale: 0.126
@@ -746,6 +747,17 @@ optimizer:
     # covariance (+ this^2 I): the error the normal equations cannot see (monocular depth, stage
     # III's bias, conditioning on frozen frames); fitted with ``covariance_scale``.
     covariance_floor_m: 0.18
+    # Growth (m/s) of the published root-position standard deviation on each horizontal axis
+    # (world x, y) while a person is not seen: + (this x time_since_seen)^2 on the x and y
+    # diagonal of a hidden person-frame (a person extrapolated at a velocity known to about this
+    # much). Without it (before session 19) the causal ellipses of people hidden for over 2 s held
+    # 4-18 % of their errors within 2 sigma (suite v2 with TF, held-out sequences): the causal
+    # windows condition on their frozen frames, so their normal equations do not see how far a
+    # hidden person drifted. 0.2 is the growth of ``glamr bench-uncertainty``'s scale + floor +
+    # growth fit on the fit sequences; the scale and the floor were kept, so the term only adds
+    # variance to hidden frames and no ellipse got smaller
+    # (docs/results/uncertainty_calibration.md). 0 = off.
+    covariance_hidden_growth_mps: 0.2
     # Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper' (the
     # paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM from both,
     # the lower final energy kept; docs/optimizer.md).

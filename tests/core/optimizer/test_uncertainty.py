@@ -4,7 +4,9 @@ calibration check, each on a case with a known answer; and the stage IV outputs 
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
+from glamr_core.errors import ConfigError
 from glamr_core.optimizer import uncertainty as U
 
 
@@ -124,3 +126,35 @@ def test_time_since_seen_and_covariance_scale_in_the_stage_outputs() -> None:
     assert seen == [0.0, 0.5, 1.5, 0.0]
     out = stage.human("a", True, R, p, pay, stamp_ns=3, covariance=np.eye(3))  # type: ignore[arg-type]
     np.testing.assert_allclose(out.position_covariance, 3.25 * np.eye(3))
+
+
+def test_a_hidden_persons_covariance_grows_with_the_time_since_seen_on_the_ground_plane() -> None:
+    from types import SimpleNamespace
+
+    from glamr_core.config import OptimizerStageConfig
+    from glamr_core.stages import OptimizerStage
+
+    cfg = OptimizerStageConfig(covariance_scale=2.0, covariance_floor_m=0.1,
+                               covariance_hidden_growth_mps=0.3)  # fmt: skip
+    stage = OptimizerStage(cfg)
+    pay = SimpleNamespace(motion=SimpleNamespace(observation=SimpleNamespace(confidence=0.9),
+                                                 body_pose=np.zeros((23, 3)), betas=np.zeros(10)),
+                          since_visible=0, joints_local=np.zeros((24, 3)))  # fmt: skip
+    R, p, c = np.eye(3), np.zeros(3), 0.01 * np.eye(3)
+    base = 2.0 * c + 0.1**2 * np.eye(3)
+    covs = [stage.human("a", vis, R, p, pay, stamp_ns=s,  # type: ignore[arg-type]
+                        covariance=c).position_covariance
+            for vis, s in ((True, 0), (False, 1_000_000_000), (False, 3_000_000_000),
+                           (True, 4_000_000_000))]  # fmt: skip
+    np.testing.assert_allclose(covs[0], base)  # seen: no growth
+    np.testing.assert_allclose(covs[3], base)
+    for cov, t in ((covs[1], 1.0), (covs[2], 3.0)):
+        np.testing.assert_allclose(cov, base + np.diag([(0.3 * t) ** 2, (0.3 * t) ** 2, 0.0]))
+    off = OptimizerStage(OptimizerStageConfig(covariance_scale=2.0, covariance_floor_m=0.1,
+                                              covariance_hidden_growth_mps=0.0))  # fmt: skip
+    off.human("a", True, R, p, pay, stamp_ns=0, covariance=c)  # type: ignore[arg-type]
+    hidden = off.human("a", False, R, p, pay, stamp_ns=3_000_000_000,  # type: ignore[arg-type]
+                       covariance=c)
+    np.testing.assert_allclose(hidden.position_covariance, base)
+    with pytest.raises(ConfigError, match="covariance_hidden_growth_mps"):
+        OptimizerStageConfig(covariance_hidden_growth_mps=-0.1)
