@@ -277,12 +277,16 @@ class CausalConfig:
     E_reg): the window commits frames of a gap before the gap's end is observed, so a cheap
     path there only lets the last ``lag`` frames of the gap kink when the person reappears
     (docs/optimizer.md, "Why the defaults")."""
-    lambda_2d_centre: float = 100.0
+    lambda_2d_centre: float = 150.0
     """Replaces EnergyWeights.lambda_2d_centre in the causal windows: E_2D's per-person offset
     (each body on its image rays). With ``lambda_2d_size`` it brings the committed output near
     stage I's 2D keypoints (the demo bag: 16.0 / 34.4 px median / p90 without, 6.2 / 14.4
-    with; 1000 gives 4.3 / 11.5 but doubles the committed roots' frame-to-frame jitter at
-    commit boundaries); docs/optimizer.md, session 13."""
+    with at session 13). The strongest tie the committed roots' smoothness allows: a stronger
+    one passes the keypoints' noise to the roots at commit boundaries
+    (test_world_frame_continuous_across_window_boundaries: 10 mm above the truth's largest
+    second difference allowed; 8.3 mm at 100, 9.6 at 150, 10.4 at 200, 14.0 at 1000). 100
+    before session 19; 150 moved the demo from 5.55 / 12.6 to 4.8 / 10.6 px and a tilt + pan
+    vtest bag from 7.5 / 21.9 to 7.2 / 21.8 px (docs/optimizer.md, session 19)."""
     lambda_2d_size: float = 1e5
     """Replaces EnergyWeights.lambda_2d_size in the causal windows: E_2D's size cue (the depth
     at which stage I's body looks as large as it does). Without it the offset term alone lets

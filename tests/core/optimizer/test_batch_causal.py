@@ -231,11 +231,14 @@ def test_root_covariances_run_inside_the_solvers_blas_thread_limit(
     assert outside and max(outside) == 2
 
 
+_OFFSET = CausalConfig().lambda_2d_centre  # the causal windows' offset weight (150)
+
+
 @pytest.mark.parametrize(("posed", "tf_frames", "expected"), [
-    (0.0, "all", 0.0),     # the default: a robot's TF on every frame -> no offset term
-    (0.0, "some", 100.0),  # a window with a frame without a pose keeps the offset term
-    (0.0, "none", 100.0),
-    (None, "all", 100.0),  # switched off
+    (0.0, "all", 0.0),       # the default: a robot's TF on every frame -> no offset term
+    (0.0, "some", _OFFSET),  # a window with a frame without a pose keeps the offset term
+    (0.0, "none", _OFFSET),
+    (None, "all", _OFFSET),  # switched off
     (7.0, "all", 7.0),
 ])  # fmt: skip
 def test_windows_whose_camera_is_known_solve_without_the_offset_term(
@@ -262,7 +265,7 @@ def test_windows_whose_camera_is_known_solve_without_the_offset_term(
         ev = (AbsolutePose.from_sigmas(gt.T_world_cam[t], 0.01, 0.005, 0.005),) if has else ()
         opt.step(t, t, frame_inputs(seq, t), ev)
     assert used and set(used) == {expected}, used
-    assert opt.weights.lambda_2d_centre == 100.0  # the optimizer's own weights are not changed
+    assert opt.weights.lambda_2d_centre == _OFFSET  # the optimizer's own weights are unchanged
 
 
 def test_a_negative_offset_weight_with_pose_is_refused() -> None:
