@@ -53,7 +53,8 @@ def single_executor(context: Any = None) -> Any:
     event queue; the SingleThreadedExecutor rebuilds its wait set in Python on every wait:
     106 us of CPU per message received by a node with 15 subscriptions and 2 timers, against
     12 us (docs/streaming_speed.md). On the demo bag the graph's real-time factor went from
-    0.77-0.93 x to 1.12 x (docs/streaming_speed.md, session 19). It became the default once the
+    0.73 x to 0.82 x in one run alternating the two (0.77-0.93 x and 1.14 x in single runs;
+    docs/streaming_speed.md, session 19). It became the default once the
     nodes stopped raising inside callbacks: a stop signal is a polled flag while spinning
     (:func:`glamr_ros.graph.sigsafe.stop_signals_polled`) and a node that is done sets
     ``exit_code`` instead of raising SystemExit, because the EventsExecutor logs any exception

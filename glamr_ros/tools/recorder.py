@@ -325,8 +325,6 @@ class Recorder(Node):
                     self.finish(1)
         elif cfg.max_idle and idle > cfg.max_idle:
             self.finish(0)
-        if self.exit_code is not None:  # the spin loop sees exit_code and ends
-            return
 
     def finish(self, code: int) -> None:
         """Finalise the bag (idempotent) and set the exit code."""
