@@ -137,16 +137,27 @@ def _loss(err: FloatArray, cov: FloatArray) -> float:
     return float((one - ONE_SIGMA_2D) ** 2 + (two - TWO_SIGMA_2D) ** 2)
 
 
+def _grid_fit(err: FloatArray, raw: FloatArray, seen: FloatArray | None,
+              growths: FloatArray, floors: FloatArray, scales: FloatArray
+              ) -> tuple[float, float, float]:  # fmt: skip
+    """(scale, floor, growth) on the grid whose :func:`_model` brings the 1-sigma / 2-sigma
+    shares on ``err`` closest to the ideal (the first best in growth, floor, scale order)."""
+    best = (float("inf"), 1.0, 0.0, 0.0)
+    for g in growths:
+        for f in floors:
+            for c in scales:
+                loss = _loss(err, _model(raw, float(c), float(f), float(g), seen))
+                if loss < best[0]:
+                    best = (loss, float(c), float(f), float(g))
+    return best[1], best[2], best[3]
+
+
 def fit_scale_floor(err: FloatArray, raw: FloatArray) -> tuple[float, float]:
     """(scale, floor m) of :func:`_model` whose 1-sigma / 2-sigma shares on ``err`` come
     closest to the ideal (least squares over a grid: scale 10^-2 .. 10^2, floor 0 .. 0.6 m)."""
-    best = (float("inf"), 1.0, 0.0)
-    for f in np.arange(0.0, 0.6001, 0.01):
-        for c in np.logspace(-2, 2, 81):
-            loss = _loss(err, _model(raw, float(c), float(f)))
-            if loss < best[0]:
-                best = (loss, float(c), float(f))
-    return best[1], best[2]
+    c, f, _ = _grid_fit(err, raw, None, np.zeros(1), np.arange(0.0, 0.6001, 0.01),
+                        np.logspace(-2, 2, 81))  # fmt: skip
+    return c, f
 
 
 def fit_scale_floor_growth(err: FloatArray, raw: FloatArray, seen: FloatArray
@@ -154,14 +165,8 @@ def fit_scale_floor_growth(err: FloatArray, raw: FloatArray, seen: FloatArray
     """(scale, floor m, growth m/s) of :func:`_model` whose 1-sigma / 2-sigma shares on
     ``err`` come closest to the ideal (grid: scale 10^-2 .. 10^2, floor 0 .. 0.4 m, growth
     0 .. 1 m/s)."""
-    best = (float("inf"), 1.0, 0.0, 0.0)
-    for g in np.arange(0.0, 1.0001, 0.05):
-        for f in np.arange(0.0, 0.4001, 0.02):
-            for c in np.logspace(-2, 2, 41):
-                loss = _loss(err, _model(raw, float(c), float(f), float(g), seen))
-                if loss < best[0]:
-                    best = (loss, float(c), float(f), float(g))
-    return best[1], best[2], best[3]
+    return _grid_fit(err, raw, seen, np.arange(0.0, 1.0001, 0.05), np.arange(0.0, 0.4001, 0.02),
+                     np.logspace(-2, 2, 41))  # fmt: skip
 
 
 HIDDEN_SPLIT_S = 2.0
