@@ -215,6 +215,10 @@ class CausalOptimizer:
         self.world_frame0 = -1
         self.reentry_reanchors = 0
         """People re-anchored on re-entry (CausalConfig.reentry_reanchor_deg), in all."""
+        self._reentry_pending: set[str] = set()
+        """People seen again on a frame whose camera was not known without the people (e.g. one
+        frame where the image could not decide that the centre held): their re-entry is checked
+        on the next frame whose camera is, while they stay visible."""
         # the last solves' statistics (bounded: a live stream solves every stride frames for
         # as long as it runs)
         self.stats: deque[SolveStats] = deque(maxlen=STATS_KEPT)
@@ -294,12 +298,19 @@ class CausalOptimizer:
                 cam = initial_camera(index, self._visible(fr, done), None)
         if cam is None:
             cam = DEFAULT_T_WORLD_CAM
-        elif (prev is not None and self.config.reentry_reanchor_deg > 0
-              and (fixed is not None or (vo is not None and holds_centre(evidence)))):
+        elif prev is not None and self.config.reentry_reanchor_deg > 0:
             # only where the camera is known without the people (a TF pose, or a measured
             # rotation about a held centre): otherwise the camera is itself a guess made from
-            # them, and one person's camera-frame root through it says nothing new
-            self._reanchor_reentries(fr, prev, cont, cam)
+            # them, and one person's camera-frame root through it says nothing new. A re-entry
+            # on a frame without that waits for the next frame with it (while still visible).
+            seen_again = {t for t in cont
+                          if fr.people[t].inp.visible and not prev.people[t].inp.visible}
+            self._reentry_pending = {t for t in self._reentry_pending | seen_again
+                                     if t in fr.people and fr.people[t].inp.visible}
+            if fixed is not None or (vo is not None and holds_centre(evidence)):
+                self._reanchor_reentries(fr, [t for t in cont if t in self._reentry_pending],
+                                         cam)
+                self._reentry_pending = set()
         fr.cam_R, fr.cam_t = cam[:3, :3].copy(), cam[:3, 3].copy()
         self.frames.append(fr)
 
@@ -384,34 +395,36 @@ class CausalOptimizer:
                     st = (q.hold_v, q.hold_h)
                 state[tid] = st
 
-    def _reanchor_reentries(self, fr: _Frame, prev: _Frame, ids: list[str], cam: FloatArray
-                            ) -> None:  # fmt: skip
-        """CausalConfig.reentry_reanchor_deg: a continuing person visible now and hidden in the
-        frame before, whose extrapolated root is off stage I's ray by more than the angle, is
-        moved onto stage I's camera-frame root (xy and heading); the uncommitted hidden frames
-        before it move by the same correction ramped from 0 after the last committed or
-        visible frame, and E_reg's steps into them and into this frame weigh
-        ``reentry_gap_reg_factor``, so the window bends the invented stretch into the
-        observation. With no such frame (lag 0) the person starts a new segment here instead.
-        Called only on frames whose camera comes from camera evidence."""
+    def _reanchor_reentries(self, fr: _Frame, ids: list[str], cam: FloatArray) -> None:
+        """CausalConfig.reentry_reanchor_deg: a continuing person of ``ids`` (seen again after
+        hidden frames, in this frame or in the uncommitted frames just before it, and visible
+        since), whose extrapolated root is off stage I's ray by more than the angle, is
+        moved onto stage I's camera-frame root (xy and heading), with the frames they have
+        been visible in since; the uncommitted hidden frames before that move by the same
+        correction ramped from 0 after the last committed or visible frame, and E_reg's steps
+        into them and into the first frame seen again weigh ``reentry_gap_reg_factor``, so the
+        window bends the invented stretch into the observation. With no such hidden frame (lag
+        0) the person starts a new segment here instead. Called only on frames whose camera
+        comes from camera evidence."""
         cos_max = float(np.cos(np.radians(self.config.reentry_reanchor_deg)))
         c = cam[:3, 3]
         for tid in ids:
             q = fr.people[tid]
-            if not q.inp.visible or prev.people[tid].inp.visible:
-                continue
             W = cam @ pose(q.inp.cam_rot, q.inp.cam_pos)
             a, b = q.p - c, W[:3, 3] - c
             na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
             if na <= 0 or nb <= 0 or float(a @ b) >= cos_max * na * nb:
                 continue
             self.reentry_reanchors += 1
-            gap: list[_PersonFrame] = []  # newest first
+            seen: list[_PersonFrame] = [q]  # since the re-entry, newest first
+            gap: list[_PersonFrame] = []  # the hidden stretch before it, newest first
             for f in reversed(self.frames):
                 g = f.people.get(tid)
-                if g is None or f.index <= self.last_committed or g.inp.visible or g.is_start:
+                if g is None or f.index <= self.last_committed or g.is_start:
                     break
-                gap.append(g)
+                if g.inp.visible and gap:
+                    break
+                (seen if g.inp.visible else gap).append(g)
             if not gap:
                 R, p = _start_at(q.inp, W)
                 fr.people[tid] = _PersonFrame(q.inp, True, R, p, R.copy(), p.copy())
@@ -427,9 +440,11 @@ class CausalOptimizer:
                 g.p = g.p + d * u
                 g.R = np.asarray(rotation_z(np.asarray(dphi * u))) @ g.R
                 g.reg_scale = factor
-            q.p = q.p + d
-            q.R = np.asarray(rotation_z(np.asarray(dphi))) @ q.R
-            q.reg_scale = factor
+            turn = np.asarray(rotation_z(np.asarray(dphi)))
+            for g in seen:
+                g.p = g.p + d
+                g.R = turn @ g.R
+            seen[-1].reg_scale = factor
 
     # ------------------------------------------------------------------ solving
     def _solve(self, commit_upto: int | None = None) -> None:

@@ -516,8 +516,11 @@ optimizer:
       # on frames whose camera is known without the people (a TF pose, or a measured rotation
       # about a held centre): where the camera is fitted to the people themselves, moving a person
       # onto it made the synthetic suite's one-person sequences worse. With TF on suite v2: causal
-      # G-MPJPE 921.5 -> 924.3 mm, W-MPJPE-100 541.9 -> 538.2. docs/optimizer.md, session 16. 0
-      # disables it.
+      # G-MPJPE 921.5 -> 924.3 mm, W-MPJPE-100 541.9 -> 538.2. docs/optimizer.md, session 16. A
+      # person seen again on a frame without such a camera (one frame whose image could not decide
+      # that the centre held) is checked on the next frame with one while they stay visible
+      # (session 20: on the fast-pan bag one such re-entry left a person 9 m off their keypoints,
+      # 664 px, for the rest of the run). 0 disables it.
       reentry_reanchor_deg: 3.0
       # Multiplier of E_reg's steps into the re-anchored frames of ``reentry_reanchor_deg`` (the
       # invented stretch and the first frame seen again): their planar step (dx, dy, heading

@@ -282,16 +282,19 @@ def _reentry_scene() -> tuple[SequenceInput, GroundTruth]:
     return seq, gt
 
 
-def _run_reentry(deg: float, tf: bool) -> tuple[np.ndarray, int]:
+def _run_reentry(deg: float, tf: bool, no_tf_at: tuple[int, ...] = ()
+                 ) -> tuple[np.ndarray, int]:  # fmt: skip
     """p1's committed roots and the re-anchorings, with the true camera as TF evidence (the world
-    is then the true one) or without camera evidence (the camera is fitted to the people).
-    Through stage III's invented path (hidden_motion "stage3"): what the re-anchoring repairs."""
+    is then the true one; none on the frames ``no_tf_at``) or without camera evidence (the
+    camera is fitted to the people). Through stage III's invented path (hidden_motion
+    "stage3"): what the re-anchoring repairs."""
     seq, gt = _reentry_scene()
     opt = CausalOptimizer(seq.intrinsics, CausalConfig(reentry_reanchor_deg=deg,
                                                        hidden_motion="stage3"))  # fmt: skip
     out: list[CommittedFrame] = []
     for t in range(seq.num_frames):
-        ev = (AbsolutePose.from_sigmas(gt.T_world_cam[t], 0.01, 0.005, 0.005),) if tf else ()
+        has = tf and t not in no_tf_at
+        ev = (AbsolutePose.from_sigmas(gt.T_world_cam[t], 0.01, 0.005, 0.005),) if has else ()
         out += copy.deepcopy(opt.step(t, t, frame_inputs(seq, t), ev))
     out += opt.finish()
     assert [f.index for f in out] == list(range(80))
@@ -315,6 +318,23 @@ def test_a_person_seen_again_far_from_the_invented_path_is_moved_onto_the_observ
     assert n == 0 and np.median(np.linalg.norm(root[50:53] - truth, axis=-1)) > 0.15
     # without camera evidence the camera is fitted to the people: not moved
     _, n = _run_reentry(3.0, tf=False)
+    assert n == 0
+
+
+def test_a_reentry_on_a_frame_without_camera_evidence_is_checked_on_the_next_frame_with_it(
+) -> None:  # fmt: skip
+    """The frame p1 is seen again has no camera pose (on a fast-panning vtest bag: one frame
+    whose image could not decide that the centre held); the next frame has one and p1 is still
+    visible: they are re-anchored there, with the re-entry frame, instead of staying 9 m off
+    their keypoints for the rest of the run (track 15 of that bag, 664 px median before)."""
+    _, gt = _reentry_scene()
+    truth = gt.roots[1][1][50:53]
+    root, n = _run_reentry(3.0, tf=True, no_tf_at=(50,))
+    assert n == 1
+    err = np.linalg.norm(root[50:53] - truth, axis=-1)
+    assert err.max() < 0.05, err.max()
+    # seen again on 50 alone, hidden from 53: nothing visible is left to check on, not moved
+    _, n = _run_reentry(3.0, tf=True, no_tf_at=(50, 51, 52))
     assert n == 0
 
 
