@@ -313,6 +313,8 @@ class CausalOptimizer:
                 self._reentry_pending = set()
         fr.cam_R, fr.cam_t = cam[:3, :3].copy(), cam[:3, 3].copy()
         self.frames.append(fr)
+        if self.world_frame0 == index:
+            self._backfill_before_world()
 
     # ------------------------------------------------------------------ hidden frames
     def _fit_velocity(self, k: int, track_id: str) -> FloatArray:
@@ -456,7 +458,13 @@ class CausalOptimizer:
         if self.world_frame0 < 0:
             return  # nobody seen yet: the camera keeps its default pose
         self._refit_held_motion()
-        frames = [f for f in frames if f.index >= self.world_frame0]
+        # frames before the world was defined: only while uncommitted (chained back from it by
+        # _backfill_before_world, they follow its camera); once handed out they must not pull
+        # it: their rotation was committed from the first few frames of people (kept as
+        # anchors, tried: they froze the world's tilt there; a vtest bag without people on its
+        # first 15 frames, 2.9 deg of pitch against 21, 212 px)
+        frames = [f for f in frames
+                  if f.index >= self.world_frame0 or f.index > self.last_committed]
         W = self.config.window
         n_fixed = 0 if len(frames) <= W else 2
         frames = frames[-(W + n_fixed) :]
@@ -594,14 +602,31 @@ class CausalOptimizer:
         if off_switch or D is None or k == 0 or absolute_pose(f.evidence) is not None:
             return None
         prev = self.frames[k - 1]
-        if prev.committed_T is None or prev.index != f.index - 1:
-            return None
+        if prev.committed_T is None or prev.index != f.index - 1 or f.index == self.world_frame0:
+            return None  # (nor from a frame before the world: that chain was nobody's)
         R_prev = prev.cam_R if prev_solved_R is None else prev_solved_R
         off = matrix_to_rot6d(R_prev.T @ f.cam_R) - matrix_to_rot6d(D)
         sigma = self.weights.vo_sigma
         if sigma is not None and float(np.abs(off).max()) > sigma:
             return None
         return project_to_so3(prev.committed_T[:3, :3] @ D)
+
+    def _backfill_before_world(self) -> None:
+        """When the world has just been defined (at the newest frame, ``world_frame0``): the
+        cameras of the uncommitted frames before it (nobody seen yet, so nothing placed them)
+        are chained back from its camera through each frame's measured rotation (held where
+        there is none), the centre held; until committed the windows solve them with the rest
+        (E_vo ties them to the world). Without this they kept the default pose turned by the
+        measurements, and the camera jumped by the first person's placement (54 deg and 9 m
+        on a vtest bag whose first person appears on frame 6)."""
+        R, c = self.frames[-1].cam_R, self.frames[-1].cam_t
+        for k in range(len(self.frames) - 2, -1, -1):
+            f = self.frames[k]
+            if f.index <= self.last_committed:
+                break
+            vo = relative_rotation(self.frames[k + 1].evidence)
+            R = np.asarray(project_to_so3(R @ vo.T)) if vo is not None else R
+            f.cam_R, f.cam_t = R.copy(), c.copy()
 
     def _commit(self, upto: int) -> list[CommittedFrame]:
         out = []

@@ -211,3 +211,50 @@ def test_committed_cameras_take_the_measured_rotation_not_the_peoples_pull() -> 
     a = _committed_rotation_error(seq, gt, CausalConfig(), weights=tight)
     b = _committed_rotation_error(seq, gt, off, weights=tight)
     assert a == b and a > 1e-4, (a, b)
+
+
+@pytest.mark.parametrize("first_seen", [0, 6, 15])
+def test_frames_before_the_first_person_are_chained_back_from_the_world_they_define(
+    first_seen: int,
+) -> None:
+    """Nobody is seen on the first frames (a vtest bag whose first person appears on frame 6):
+    once the first person defines the world, the uncommitted frames before are chained back
+    from its camera through their measured rotations and solved with the rest until committed,
+    instead of keeping the default pose, from which the committed path jumped (78 deg here
+    before; 54 deg and 9 m on that bag). Frames handed out before anyone was seen (lag 10,
+    so frames 0-4 when the first person comes on frame 15) keep their pose, and do not pull
+    the world's camera afterwards."""
+    torch.set_num_threads(1)
+    T = 40
+    seq, gt = make_scene(T=T, n_people=2, kp_noise=1.0, seed=1,
+                         spans=[(first_seen, T), (first_seen + 2, T)])  # fmt: skip
+    R_gt = gt.T_world_cam[:, :3, :3]
+    cfg = CausalConfig()
+    opt = CausalOptimizer(seq.intrinsics, cfg, EnergyWeights())
+    out = []
+    for t in range(T):
+        ev = (RelativeRotation(R_gt[t - 1].T @ R_gt[t]),) if t > 0 else ()
+        out += opt.step(t, t, frame_inputs(seq, t), ev)
+    out += opt.finish()
+    assert [f.index for f in out] == list(range(T))
+    # the first frame not yet handed out when the first person came
+    s = 0 if first_seen <= cfg.lag else first_seen - cfg.lag - (first_seen - cfg.lag) % cfg.stride
+    R = np.stack([f.T_world_cam[:3, :3] for f in out])[s:]
+    err = camera_rotation_errors(list(pose(R, np.zeros((len(R), 3)))), list(R_gt[s:]))
+    # the world's rotation is refined after the first frames are committed: 0.09 deg of it
+    # is left between them and the later ones (first_seen 6)
+    assert max(err) < 0.5, err
+    # and the world's tilt is the people's, not the default camera's (level): the optical
+    # axis's elevation as the truth's (the world shares its up direction with the truth)
+    def elevation(T_wc: np.ndarray) -> np.ndarray:
+        return np.degrees(np.arcsin(np.clip(T_wc[:, 2, 2], -1.0, 1.0)))
+
+    tilt = elevation(np.stack([f.T_world_cam for f in out])) - elevation(gt.T_world_cam)
+    assert np.abs(tilt[s:]).max() < 0.5, tilt
+    # the centre of those frames: solved with the rest (the camera smoothness carries the
+    # true camera's 2 cm per frame back), not the default camera's 1.5 m above the origin
+    c = np.stack([f.T_world_cam[:3, 3] for f in out])
+    c_gt = gt.T_world_cam[:, :3, 3]
+    moved = np.linalg.norm(c[s : first_seen + 1] - c[first_seen], axis=1)
+    moved_gt = np.linalg.norm(c_gt[s : first_seen + 1] - c_gt[first_seen], axis=1)
+    assert np.abs(moved - moved_gt).max() < 0.03, (moved, moved_gt)
