@@ -303,6 +303,45 @@ def figures_from_bags(frames: Sequence[FrameWorldPoses], bags: Sequence[Any]) ->
     return world_figures(frames, [], None)
 
 
+PITCH_WARN_DEG = 8.0
+"""The committed camera's pitch over the people's ground and stage I's estimate from its
+people's feet may differ by this much before :func:`warnings` calls the world inconsistent with
+the image (the bags of docs/optimizer.md differ by 0.1-5.2 deg)."""
+HEIGHT_WARN_RATIO = 2.0
+"""The same for the camera's height (a factor; those bags: 1.0-1.6)."""
+REPROJECTION_WARN_PX = 20.0
+"""And for the final bodies' median reprojection against stage I's keypoints (those bags:
+3.9-12 px)."""
+
+
+def warnings(w: Mapping[str, Any], tf: bool = False) -> list[str]:
+    """What a user should check before trusting a run's world (:func:`world_figures`' dict):
+    the committed camera's height or pitch far from what stage I's people say, or the bodies
+    far from their keypoints. ``tf``: the camera came from TF (stage IV trusts it over the
+    people), so the hint names the camera mount."""
+    out = []
+    hint = (" The camera came from TF, which stage IV trusts over the image: check the camera's "
+            "mount in the TF tree (its height and pitch above the floor; for `glamr make-bag "
+            "--tf` bags, --tf-height and --tf-pitch)." if tf else "")  # fmt: skip
+    sc = w.get("scene_scale") or {}
+    c, s1 = sc.get("committed") or {}, sc.get("stage1") or {}
+    got = [c.get("camera_height_m"), s1.get("camera_height_m"), c.get("camera_pitch_deg"),
+           s1.get("camera_pitch_deg")]
+    vals = [float(v) for v in got if v is not None]
+    if len(vals) == 4:
+        ch, sh, cp, sp = vals
+        ratio = max(ch, 1e-3) / max(sh, 1e-3)
+        if abs(cp - sp) > PITCH_WARN_DEG or not 1 / HEIGHT_WARN_RATIO <= ratio <= HEIGHT_WARN_RATIO:
+            out.append(f"the committed camera is {ch:.1f} m above the people's ground, pitched "
+                       f"down {cp:.1f} deg, but stage I's people put it at {sh:.1f} m, "
+                       f"{sp:.1f} deg." + hint)  # fmt: skip
+    rp = (w.get("reprojection_px") or {}).get("median")
+    if rp is not None and rp > REPROJECTION_WARN_PX:
+        out.append(f"the final bodies are {rp:.0f} px (median) from stage I's keypoints: the "
+                   "world does not match the image." + ("" if out else hint))  # fmt: skip
+    return out
+
+
 def figures_line(w: Mapping[str, Any]) -> str:
     """One line of the main figures for a terminal."""
     def f(x: Any, fmt: str = ".2f") -> str:

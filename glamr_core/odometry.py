@@ -65,11 +65,14 @@ class OdometryDrift:
             raise ConfigError("odometry yaw_drift_deg_per_min must be finite")
 
 
-def base_to_camera(height_m: float = 1.2) -> FloatArray:
+def base_to_camera(height_m: float = 1.2, pitch_deg: float = 0.0) -> FloatArray:
     """Static (4, 4) T_base_camera: an optical frame ``height_m`` above base_link, looking along
-    base x (REP-103)."""
+    base x (REP-103), pitched down by ``pitch_deg`` (a turn about base y)."""
+    a = math.radians(pitch_deg)
+    Ry = np.array([[math.cos(a), 0.0, math.sin(a)], [0.0, 1.0, 0.0],
+                   [-math.sin(a), 0.0, math.cos(a)]])  # fmt: skip
     T = np.eye(4)
-    T[:3, :3] = R_BASE_OPTICAL
+    T[:3, :3] = Ry @ R_BASE_OPTICAL
     T[2, 3] = height_m
     return T
 

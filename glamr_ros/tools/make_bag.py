@@ -97,9 +97,15 @@ class MakeBagConfig:
         progress: show a progress bar.
         tf: also write the camera as a robot's TF with this odometry drift
             (glamr_core.odometry.RobotTfWriter: /tf odom -> base_link, /tf_static base_link ->
-            ``frame_id``); the camera starts level, ``tf_height_m`` above odom's origin, looking
-            along odom x, and turns by the virtual path (still without one).
+            ``frame_id``); the camera starts ``tf_height_m`` above odom's origin, looking
+            along odom x pitched down by ``tf_pitch_deg``, and turns by the virtual path (still
+            without one).
         tf_height_m: camera height above base_link (and the floor).
+        tf_pitch_deg: the camera mount's downward pitch. A video's own camera is usually
+            mounted high and looking down (vtest.avi: about 3.4-5.5 m and 15-22 deg, from its
+            people's feet): a TF that calls it level at 1.2 m contradicts the image, and stage
+            IV, trusting the TF, puts the people where the image does not show them (83 px
+            median from stage I's keypoints on a vtest bag, 5.6 px with the mount given).
     """
 
     video: Path
@@ -126,6 +132,7 @@ class MakeBagConfig:
     progress: bool = True
     tf: OdometryDrift | None = None
     tf_height_m: float = 1.2
+    tf_pitch_deg: float = 0.0
 
     @property
     def uses_virtual_camera(self) -> bool:
@@ -482,7 +489,7 @@ def _make_bag(cfg: MakeBagConfig, src: VideoSource) -> BagSummary:
         robot = None
         if cfg.tf is not None:
             stamps = [cfg.start_stamp_ns + round(k * 1e9 / fps) for k, _ in wanted]
-            mount = base_to_camera(cfg.tf_height_m)
+            mount = base_to_camera(cfg.tf_height_m, cfg.tf_pitch_deg)
             T_wc = np.tile(mount, (len(wanted), 1, 1))
             if virtual:
                 T_wc[:, :3, :3] = mount[:3, :3] @ np.stack(
@@ -490,7 +497,8 @@ def _make_bag(cfg: MakeBagConfig, src: VideoSource) -> BagSummary:
             robot = RobotTfWriter(bag, T_wc, stamps, cfg.tf, cfg.frame_id, mount)
             info["robot_tf"] = {"scale_error": cfg.tf.scale_error,
                                 "yaw_drift_deg_per_min": cfg.tf.yaw_drift_deg_per_min,
-                                "camera_height_m": cfg.tf_height_m}  # fmt: skip
+                                "camera_height_m": cfg.tf_height_m,
+                                "camera_pitch_deg": cfg.tf_pitch_deg}  # fmt: skip
         String = store.types["std_msgs/msg/String"]
         bag.write_msg(GT_INFO_TOPIC, cfg.start_stamp_ns, String(data=json.dumps(info, indent=1)))
         for index, frame in src.frames():
@@ -630,7 +638,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )  # fmt: skip
     add_tf_arguments(parser)
     parser.add_argument("--tf-height", type=float, default=1.2,
-                        help="with --tf: camera height above base_link, m")  # fmt: skip
+                        help="with --tf: camera height above base_link (the floor), m")  # fmt: skip
+    parser.add_argument(
+        "--tf-pitch", type=float, default=0.0,
+        help="with --tf: the camera mount's downward pitch, deg. Give the video camera's own "
+             "mount (height and pitch): a TF that calls it level at 1.2 m contradicts the "
+             "image. `glamr run` on the bag made without --tf prints stage I's estimate "
+             "('stage I: H m, P deg')",
+    )  # fmt: skip
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -670,11 +685,18 @@ def config_from_args(args: argparse.Namespace) -> MakeBagConfig:
         progress=not args.quiet,
         tf=tf_drift(args),
         tf_height_m=args.tf_height,
+        tf_pitch_deg=args.tf_pitch,
     )
 
 
 def run(args: argparse.Namespace) -> int:
-    summary = make_bag(config_from_args(args))
+    cfg = config_from_args(args)
+    if cfg.tf is not None and cfg.tf_pitch_deg == 0.0:
+        print(f"make-bag: note: the TF calls the camera level, {cfg.tf_height_m:g} m above the "
+              "floor; if the video's camera is mounted otherwise (most are higher, looking "
+              "down), give its --tf-height and --tf-pitch, or stage IV will trust a TF the "
+              "image contradicts", file=sys.stderr)  # fmt: skip
+    summary = make_bag(cfg)
     zoom = f", zoom {summary.zoom:.4f}" if summary.zoom is not None else ""
     print(
         f"{summary.frames} frames at {summary.fps:g} fps, {summary.size[0]}x{summary.size[1]}"

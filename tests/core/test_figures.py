@@ -140,6 +140,27 @@ def test_scene_scale_compares_the_camera_and_depth_with_stage_one() -> None:
     assert sc["depth_vs_stage1"]["person_frames"] == 60
     w = F.world_figures(frames, obs)
     assert w["scene_scale"] == sc and "pitched down 20.0 deg" in F.figures_line(w)
+    # 0.8x the height, the same pitch: consistent enough, no warning
+    assert F.warnings(w) == []
+
+
+def test_warnings_name_a_camera_the_people_contradict() -> None:
+    """A make-bag TF that called vtest's camera level at 1.2 m (it looks down from about 3.4
+    m): 84 px from the keypoints, and the summary said nothing."""
+
+    def world(h: float, pitch: float, px: float) -> dict:
+        return {"reprojection_px": {"median": px},
+                "scene_scale": {"committed": {"camera_height_m": h, "camera_pitch_deg": pitch},
+                                "stage1": {"camera_height_m": 3.4, "camera_pitch_deg": 21.2}}}
+
+    assert F.warnings(world(3.2, 17.2, 5.6)) == []
+    assert F.warnings(world(1.8, 21.0, 5.6)) == []  # a factor 1.9
+    tilted = F.warnings(world(3.2, 12.0, 5.6), tf=True)
+    assert len(tilted) == 1 and "12.0 deg" in tilted[0] and "--tf-pitch" in tilted[0]
+    assert "TF" not in F.warnings(world(1.1, 21.0, 5.6))[0]  # too low; no TF: no mount hint
+    both = F.warnings(world(1.1, -0.2, 84.0), tf=True)
+    assert len(both) == 2 and "84 px" in both[1] and "--tf-height" in both[0]
+    assert F.warnings({"reprojection_px": {"median": None}}) == []
 
 
 def test_overlay_labels_of_people_standing_together_do_not_cover_each_other() -> None:

@@ -195,6 +195,22 @@ def test_a_degenerate_virtual_camera_is_refused_with_the_focal_it_needs(
     assert "WARNING: degenerate virtual camera" in capsys.readouterr().err
 
 
+def test_the_tf_mount_takes_the_cameras_height_and_pitch() -> None:
+    """vtest's camera looks down from a height; ``--tf-height 3.4 --tf-pitch 21`` says so."""
+    import math
+
+    from glamr_core.odometry import base_to_camera
+
+    T = base_to_camera(3.4, 21.0)
+    np.testing.assert_allclose(T[:3, 3], [0.0, 0.0, 3.4])
+    a = math.radians(21.0)
+    # optical z (forward) pitched down in base x-z; x (right) stays base -y; a rotation
+    np.testing.assert_allclose(T[:3, 2], [math.cos(a), 0.0, -math.sin(a)], atol=1e-12)
+    np.testing.assert_allclose(T[:3, 0], [0.0, -1.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(base_to_camera(), base_to_camera(1.2, 0.0))
+
+
 def test_tf_option_writes_the_camera_as_a_robots_tf(tmp_path: Path) -> None:
     import math
 
@@ -220,3 +236,15 @@ def test_tf_option_writes_the_camera_as_a_robots_tf(tmp_path: Path) -> None:
             Rt = path.relative_rotation(39 / 20.0)
             d = R0 @ R[-1] @ Rt.T @ R0.T  # the drift, about odom z
             assert math.degrees(math.atan2(d[1, 0], d[0, 0])) == pytest.approx(1.95, abs=1e-6)
+    # the mount: the camera's own height and pitch (vtest's looks down from about 3.4 m)
+    cfg = MakeBagConfig(video=video, out=tmp_path / "mounted", size=(160, 120), path=path,
+                        image_format="png", progress=False, tf=OdometryDrift(0.0, 0.0),
+                        tf_height_m=3.4, tf_pitch_deg=21.0)  # fmt: skip
+    make_bag(cfg)
+    with bagio.BagReader(cfg.out) as bag:
+        ev = tf_camera_evidence(bag, stamps, cfg.frame_id)
+    R0 = base_to_camera(3.4, 21.0)[:3, :3]
+    for k, s in enumerate(stamps):
+        T = ev[s][0].T_fixed_camera
+        np.testing.assert_allclose(R0.T @ T[:3, :3], path.relative_rotation(k / 20.0), atol=1e-9)
+        np.testing.assert_allclose(T[:3, 3], [0, 0, 3.4], atol=0.05)
