@@ -44,9 +44,11 @@ INFO_TOPIC = "/camera/camera_info"
 GT_TOPIC = "/gt/camera_pose"
 
 
-def _gt_world_cam(bag: bagio.BagReader) -> dict[int, np.ndarray]:
+def _gt_world_cam(bag: bagio.BagReader, mount: np.ndarray | None = None
+                  ) -> dict[int, np.ndarray]:  # fmt: skip
     """The bag's /gt/camera_pose as T_world_cam by stamp; make-bag's ``camera_initial`` rotations
-    are put level at 1.2 m, looking along x (glamr_core.odometry.base_to_camera)."""
+    are put on ``mount`` (T_base_camera; default level at 1.2 m, looking along x:
+    glamr_core.odometry.base_to_camera)."""
     out = {}
     for m in bag.messages([GT_TOPIC]):
         msg = bag.deserialize(m)
@@ -57,7 +59,7 @@ def _gt_world_cam(bag: bagio.BagReader) -> dict[int, np.ndarray]:
         T[:3, :3] = quat_to_matrix(np.array([o.x, o.y, o.z, o.w]))
         T[:3, 3] = [p.x, p.y, p.z]
         if msg.header.frame_id == "camera_initial":
-            T = base_to_camera() @ T
+            T = (base_to_camera() if mount is None else mount) @ T
         out[msgconv.stamp_ns_of(msg)] = T
     return out
 
@@ -95,6 +97,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="publish /gt/camera_pose as the robot's TF (with --tf-scale-error / "
                         "--tf-yaw-drift; --tf is implied)")  # fmt: skip
     add_tf_arguments(parser)
+    parser.add_argument("--tf-height", type=float, default=1.2,
+                        help="with --tf-from-gt: the camera's height above the floor, m")
+    parser.add_argument("--tf-pitch", type=float, default=0.0,
+                        help="with --tf-from-gt: the camera's downward pitch, deg (give the "
+                        "video camera's own mount: a level TF contradicts a camera looking "
+                        "down, and stage IV trusts the TF; glamr make-bag --tf-pitch)")
     parser.add_argument("--wait-for", default=None, metavar="NODE",
                         help="first wait until /diagnostics has a status of this node (e.g. "
                         "/tracker_hmr: its models are loaded and it spins)")  # fmt: skip
@@ -123,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
         classes = {image_topic: img_cls, INFO_TOPIC: _msg_class("sensor_msgs/msg/CameraInfo"),
                    TF_TOPIC: TFMessage, TF_STATIC_TOPIC: TFMessage}  # fmt: skip
         msgs = [(m.topic, m.stamp_ns, bytes(m.data)) for m in bag.messages(topics)]
-        gt = _gt_world_cam(bag) if args.tf_from_gt else {}
+        mount = base_to_camera(args.tf_height, args.tf_pitch)
+        gt = _gt_world_cam(bag, mount) if args.tf_from_gt else {}
     frames = [s for t, s, _ in msgs if t == image_topic]
     if not frames:
         raise BagError(f"{args.bag}: no frames on {image_topic}")
@@ -158,7 +167,8 @@ def run(args: argparse.Namespace) -> int:
     frame_id = "camera"
     if gt:
         st = sorted(gt)
-        T_ob, T_bc = robot_tf(np.stack([gt[s] for s in st]), st, drift)  # type: ignore[arg-type]
+        T_ob, T_bc = robot_tf(np.stack([gt[s] for s in st]), st, drift,  # type: ignore[arg-type]
+                              base_to_camera(args.tf_height, args.tf_pitch))
         odom = dict(zip(st, T_ob, strict=True))
     published = 0
     latencies = []
