@@ -303,12 +303,12 @@ def figures_from_bags(frames: Sequence[FrameWorldPoses], bags: Sequence[Any]) ->
     return world_figures(frames, [], None)
 
 
-PITCH_WARN_DEG = 8.0
+PITCH_WARN_DEG = 10.0
 """The committed camera's pitch over the people's ground and stage I's estimate from its
 people's feet may differ by this much before :func:`warnings` calls the world inconsistent with
-the image (the bags of docs/optimizer.md differ by 0.1-5.2 deg)."""
+the image (the bags of docs/optimizer.md, session 20, differ by 0.1-7.0 deg)."""
 HEIGHT_WARN_RATIO = 2.0
-"""The same for the camera's height (a factor; those bags: 1.0-1.6)."""
+"""The same for the camera's height (a factor either way; those bags: 1.0-1.6)."""
 REPROJECTION_WARN_PX = 20.0
 """And for the final bodies' median reprojection against stage I's keypoints (those bags:
 3.9-12 px)."""

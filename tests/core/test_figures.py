@@ -154,9 +154,10 @@ def test_warnings_name_a_camera_the_people_contradict() -> None:
                                 "stage1": {"camera_height_m": 3.4, "camera_pitch_deg": 21.2}}}
 
     assert F.warnings(world(3.2, 17.2, 5.6)) == []
+    assert F.warnings(world(3.6, 12.2, 5.6)) == []  # 9 deg (s20_roll: 7.0)
     assert F.warnings(world(1.8, 21.0, 5.6)) == []  # a factor 1.9
-    tilted = F.warnings(world(3.2, 12.0, 5.6), tf=True)
-    assert len(tilted) == 1 and "12.0 deg" in tilted[0] and "--tf-pitch" in tilted[0]
+    tilted = F.warnings(world(3.2, 10.0, 5.6), tf=True)
+    assert len(tilted) == 1 and "10.0 deg" in tilted[0] and "--tf-pitch" in tilted[0]
     assert "TF" not in F.warnings(world(1.1, 21.0, 5.6))[0]  # too low; no TF: no mount hint
     both = F.warnings(world(1.1, -0.2, 84.0), tf=True)
     assert len(both) == 2 and "84 px" in both[1] and "--tf-height" in both[0]
