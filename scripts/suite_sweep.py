@@ -30,11 +30,17 @@ def main() -> None:
     ap.add_argument("--which", default="batch,causal", help="of baseline,batch,causal")
     ap.add_argument("--metrics", nargs="*", default=["w_mpjpe", "wa_mpjpe", "pa_mpjpe_vis", "rte"],
                     help="suite-mean metrics printed beside G-MPJPE")
+    ap.add_argument("--image-rotation", type=float, default=None, metavar="DEG",
+                    help="give batch and causal what stage I measures on real images: the true "
+                    "camera rotation per frame, DEG of noise (bench.pipeline.with_image_rotation; "
+                    "the baseline ignores it)")  # fmt: skip
     add_tf_arguments(ap)
     a = ap.parse_args()
     drift = tf_drift(a)
     cfg = apply_overrides(GlamrConfig(), a.param) if a.param else GlamrConfig()
     seqs = BP._sequences(SimpleNamespace(suite=a.suite, suite_dir=None), a.only, a.frames)
+    if a.image_rotation is not None:
+        seqs = [(n, BP.with_image_rotation(s, a.image_rotation)) for n, s in seqs]
     evidence = {name: BP.tf_evidence(s, drift) for name, s in seqs} if drift else {}
     res = {}
     for label in a.which.split(","):
@@ -55,6 +61,7 @@ def main() -> None:
     print(json.dumps({"param": a.param, "suite": a.suite, "frames": a.frames,
                       "tf": None if drift is None else [drift.scale_error,
                                                         drift.yaw_drift_deg_per_min],
+                      "image_rotation_deg": a.image_rotation,
                       **res}))  # fmt: skip
 
 

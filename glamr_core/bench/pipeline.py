@@ -73,7 +73,7 @@ from glamr_core.synth.suite import (
     suite_specs,
 )
 from glamr_core.trajectory import CommittedTrajectory
-from glamr_core.types import BodyMotion, FrameObservations, FrameWorldPoses
+from glamr_core.types import BodyMotion, CameraDelta, FrameObservations, FrameWorldPoses
 
 FloatArray = npt.NDArray[np.float64]
 Method = Callable[[SequenceBag], list[FrameWorldPoses]]
@@ -159,6 +159,26 @@ def tf_evidence(s: SequenceBag, drift: OdometryDrift) -> dict[int, tuple[Any, ..
     sig = tf_sigmas()
     return {st: (AbsolutePose.from_sigmas(T @ T_bc, *sig),)
             for st, T in zip(stamps, T_ob, strict=True)}  # fmt: skip
+
+
+def with_image_rotation(s: SequenceBag, noise_deg: float, seed: int = 0) -> SequenceBag:
+    """The sequence with what stage I measures from the background of real images on every
+    frame after the first (``FrameObservations.camera_delta``): the true camera's rotation
+    since the previous frame, turned by a random ``noise_deg`` about a random axis (stage I on
+    the demo bag: 0.003 deg per frame; fast pan 0.004-0.02, docs/results/camera_motion.md);
+    the centre verdict "unknown". The synthetic suites' observations carry none, so without
+    this their no-TF rows are the people-only setting of the paper, not the product's on an
+    image bag."""
+    rng = np.random.default_rng(seed)
+    obs = list(s.observations)
+    Rs = [np.asarray(f.T_world_cam, np.float64)[:3, :3] for f in s.ground_truth]
+    out = [obs[0]]
+    for t in range(1, len(obs)):
+        axis = rng.normal(size=3)
+        noise = axis_angle_to_matrix(axis / np.linalg.norm(axis) * np.radians(noise_deg))
+        d = CameraDelta(np.asarray(Rs[t - 1].T @ Rs[t] @ noise), obs[t - 1].stamp_ns, 200, 0.5)
+        out.append(replace(obs[t], camera_delta=d))
+    return replace(s, observations=out)
 
 
 def tf_methods(cfg: GlamrConfig, drift: OdometryDrift) -> list[tuple[str, Method]]:

@@ -218,3 +218,28 @@ def test_stage3_single_frame_input_equals_the_body_model_fk(seq: SynthSequence) 
         j = np.asarray(st.body_model.joints(torch.as_tensor(ob.body_pose[None])))
         np.testing.assert_allclose(st._joints(ob.body_pose), trajectory_input(j)[0].reshape(-1),
                                    atol=1e-12)  # fmt: skip
+
+
+def test_image_rotation_gives_each_frame_the_true_rotation_with_its_noise(
+    seq: SynthSequence,
+) -> None:
+    """bench.pipeline.with_image_rotation: what stage I measures from a real image's background,
+    on the observation-level suites (they carry no camera_delta)."""
+    from glamr_core.bench.pipeline import with_image_rotation
+    from glamr_core.synth.bags import SequenceBag
+
+    gt = [FrameWorldPoses(int(st), i, True, seq.T_world_cam[i].copy(), [])
+          for i, st in enumerate(seq.stamps_ns)]  # fmt: skip
+    bag = SequenceBag({}, seq.intrinsics, list(seq.observations), gt)
+    assert all(f.camera_delta is None for f in bag.observations)
+    R = seq.T_world_cam[:, :3, :3]
+    for noise in (0.0, 0.5):
+        got = with_image_rotation(bag, noise).observations
+        assert got[0].camera_delta is None
+        for t in range(1, len(got)):
+            d = got[t].camera_delta
+            assert d is not None and d.prev_stamp_ns == got[t - 1].stamp_ns
+            E = (R[t - 1].T @ R[t]).T @ d.rotation
+            angle = np.degrees(np.arccos(np.clip((np.trace(E) - 1) / 2, -1.0, 1.0)))
+            assert angle == pytest.approx(noise, abs=1e-5)
+    assert bag.observations[1].camera_delta is None  # the input is left as it was
