@@ -687,9 +687,22 @@ class CausalOptimizer:
         self.since_solve += 1
         if self.since_solve >= self.config.stride:
             self.since_solve = 0
-            self._solve(index - self.config.lag)
-            return self._commit(index - self.config.lag)
+            upto = self._commit_upto(index - self.config.lag)
+            self._solve(upto)
+            return self._commit(upto)
         return []
+
+    def _commit_upto(self, upto: int) -> int:
+        """The last frame to commit now, normally ``upto`` (newest - lag). Frames before the
+        world was defined that are still uncommitted wait for the world's first frame to be
+        due (at most lag + stride frames longer, once, at the start of a stream): committed
+        earlier, from the first few frames of people, they fixed a camera the next solves
+        refined, and the path jumped there (a vtest bag with nobody on its first 6 frames:
+        4.3 deg and 0.7 m between frames 4 and 5)."""
+        w = self.world_frame0
+        if w > 0 and upto < w and self.last_committed < w - 1:
+            return self.last_committed
+        return upto
 
     def finish(self) -> list[CommittedFrame]:
         """End of stream: solve the uncommitted frames once more and commit them all."""

@@ -219,11 +219,11 @@ def test_frames_before_the_first_person_are_chained_back_from_the_world_they_def
 ) -> None:
     """Nobody is seen on the first frames (a vtest bag whose first person appears on frame 6):
     once the first person defines the world, the uncommitted frames before are chained back
-    from its camera through their measured rotations and solved with the rest until committed,
-    instead of keeping the default pose, from which the committed path jumped (78 deg here
-    before; 54 deg and 9 m on that bag). Frames handed out before anyone was seen (lag 10,
-    so frames 0-4 when the first person comes on frame 15) keep their pose, and do not pull
-    the world's camera afterwards."""
+    from its camera through their measured rotations, solved with the rest, and committed when
+    the world's first frame is, instead of keeping the default pose, from which the committed
+    path jumped (78 deg here before; 54 deg and 9 m on that bag). Frames handed out before
+    anyone was seen (lag 10, so frames 0-4 when the first person comes on frame 15) keep their
+    pose, and do not pull the world's camera afterwards."""
     torch.set_num_threads(1)
     T = 40
     seq, gt = make_scene(T=T, n_people=2, kp_noise=1.0, seed=1,
@@ -232,18 +232,27 @@ def test_frames_before_the_first_person_are_chained_back_from_the_world_they_def
     cfg = CausalConfig()
     opt = CausalOptimizer(seq.intrinsics, cfg, EnergyWeights())
     out = []
+    due: dict[int, int] = {}  # frame -> the step that committed it
     for t in range(T):
         ev = (RelativeRotation(R_gt[t - 1].T @ R_gt[t]),) if t > 0 else ()
-        out += opt.step(t, t, frame_inputs(seq, t), ev)
+        got = opt.step(t, t, frame_inputs(seq, t), ev)
+        due.update((f.index, t) for f in got)
+        out += got
     out += opt.finish()
     assert [f.index for f in out] == list(range(T))
+    # committed at the lag, but for the frames waiting for the world's first one
+    assert all(due[f] == f + cfg.lag + (-(f + cfg.lag + 1)) % cfg.stride
+               for f in due if f >= first_seen), due
+    if 0 < first_seen <= cfg.lag:
+        assert {due[f] for f in range(first_seen + 1)} == {due[first_seen]}
     # the first frame not yet handed out when the first person came
     s = 0 if first_seen <= cfg.lag else first_seen - cfg.lag - (first_seen - cfg.lag) % cfg.stride
     R = np.stack([f.T_world_cam[:3, :3] for f in out])[s:]
     err = camera_rotation_errors(list(pose(R, np.zeros((len(R), 3)))), list(R_gt[s:]))
-    # the world's rotation is refined after the first frames are committed: 0.09 deg of it
-    # is left between them and the later ones (first_seen 6)
-    assert max(err) < 0.5, err
+    # the frames before wait for the world's first frame to be due, so no later refinement of
+    # the world comes between them (0.09 deg was left when they were committed at their own
+    # lag, first_seen 6)
+    assert max(err) < 0.01, err
     # and the world's tilt is the people's, not the default camera's (level): the optical
     # axis's elevation as the truth's (the world shares its up direction with the truth)
     def elevation(T_wc: np.ndarray) -> np.ndarray:
