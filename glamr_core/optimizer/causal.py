@@ -4,7 +4,9 @@ Frames arrive in time order (:meth:`CausalOptimizer.step`). Every ``stride`` (S)
 ``window`` (W) frames are re-optimised together, warm-started from the last solution (a new
 frame's roots by one EgoToGlobal step from the previous root, its camera by constant-velocity
 extrapolation of the last two cameras, or from the visible people at the very start); then
-every frame with index <= newest - ``lag`` (L) is committed and returned. A committed output
+every frame with index <= newest - ``lag`` (L) is committed and returned (but for the frames
+before the first person: those still uncommitted when the world is defined wait for its first
+frame, at most L + S frames, once; :meth:`CausalOptimizer._commit_upto`). A committed output
 never changes: it has been handed out. Inside the window a committed frame stays a variable
 (later evidence still refines the state the new frames hang on), pulled towards its committed
 value by the anchor prior (``anchor_weight``); the two frames just before the window are frozen
