@@ -196,9 +196,12 @@ def test_live_slow_consumer_drops_are_counted_and_the_queue_stays_bounded(ros_gr
     out = g.subscribe("/humans/global_poses", HumanPoseArray)
     pub = g.publisher("/glamr/trajectories", TrajectoryArray, qos_profile_sensor_data)
     g.wait_until(lambda: pub.get_subscription_count() > 0, 10, "match")
-    for m in msgs:  # a 60 Hz camera into a stage that takes tens of ms per frame
+    # 600 Hz into a stage that takes milliseconds per frame (tens of ms on a solve's frame): at
+    # 60 Hz an AVX-512 machine nearly kept up with the 3-frame queue (3 of 120 dropped in one
+    # run, none in another, and the test failed); at 600 Hz 74 of 120
+    for m in msgs:
         pub.publish(m)
-        time.sleep(1 / 60)
+        time.sleep(1 / 600)
 
     def last(key: str) -> int:
         vals = [int(v.value) for d in diag.messages for s in d.status if s.name == "/optimizer"
