@@ -168,7 +168,7 @@ def run(args: argparse.Namespace) -> int:
     if gt:
         st = sorted(gt)
         T_ob, T_bc = robot_tf(np.stack([gt[s] for s in st]), st, drift,  # type: ignore[arg-type]
-                              base_to_camera(args.tf_height, args.tf_pitch))
+                              mount)
         odom = dict(zip(st, T_ob, strict=True))
     published = 0
     latencies = []

@@ -805,7 +805,8 @@ def _report(
     """Write summary.json, top_down.png and the overlay, print the figures; the exit status.
     Stage I's record for the world figures: ``stage1_record`` itself, else the first of
     ``stage1_bags`` that has one."""
-    from glamr_core.figures import figures_from_bags, figures_line, warnings, world_figures
+    from glamr_core.figures import figures_from_bags, figures_line, world_figures
+    from glamr_core.figures import warnings as world_warnings
 
     summary = summarise(info, frames, timings, method, window, committed_stamps)
     if stage1_record is not None:
@@ -813,9 +814,9 @@ def _report(
         summary["world"] = world_figures(frames, obs, deltas or None)
     else:
         summary["world"] = figures_from_bags(frames, stage1_bags)
-    tf_state = str(timings.get("stages", {}).get("optimizer", {}).get("tf", ""))
-    tf = tf_state.startswith("camera from TF")  # the optimizer's /diagnostics value
-    summary["world"]["warnings"] = warnings(summary["world"], tf)
+    # frames whose camera came from TF (the optimizer's /diagnostics count)
+    tf = int(timings.get("stages", {}).get("optimizer", {}).get("tf_frames", 0)) > 0
+    summary["world"]["warnings"] = world_warnings(summary["world"], tf)
     summary["configuration"] = config.describe_text(cfg)
     write_reports(info, out, frames, summary, not args.no_video)
     print(f"glamr run: {summary['frames_in']} frames in, {summary['frames_out']} committed out, "
