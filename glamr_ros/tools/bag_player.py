@@ -71,6 +71,11 @@ from glamr_ros.graph.sigsafe import (
 )
 
 DEFAULT_FRAME_TOPIC = "/camera/image_raw"
+# After the awaited subscriptions matched (the writer's side of discovery), the time left for the
+# readers' side: a sample sent before a reader has matched its writer is delivered only by the
+# reliable protocol's repair, late (the first frame 79 ms late on a loaded machine, a rate-1
+# timing test failing about once in a dozen full-suite runs).
+MATCH_SETTLE_S = 0.25
 _IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 
 
@@ -460,6 +465,8 @@ class BagPlayer(Node):
             if self._stop.wait(0.005):
                 return
         chain = self._wait_chain(deadline) if ready_needed else 0
+        if any(need.values()) and self._stop.wait(MATCH_SETTLE_S):
+            return
         if any(need.values()):
             matched = ", ".join(f"{t} x{n}" for t, n in sorted(need.items()) if n)
             between = f"; {chain} topics between the consumers matched" if chain else ""
