@@ -34,6 +34,13 @@ def main() -> None:
                     help="give batch and causal what stage I measures on real images: the true "
                     "camera rotation per frame, DEG of noise (bench.pipeline.with_image_rotation; "
                     "the baseline ignores it)")  # fmt: skip
+    ap.add_argument("--stage1-flips", type=float, nargs=2, default=None,
+                    metavar=("RATE_HZ", "MEAN_S"),
+                    help="add stage I's front / back confusion as real footage shows it: 2D "
+                    "sides swapped, body reflected in depth (bench.pipeline.with_stage1_flips): "
+                    "flips start at RATE_HZ per second while a person faces away from the "
+                    "camera (a tenth of it while facing it) and last MEAN_S seconds on average "
+                    "(the demo bag: 0.5 2)")  # fmt: skip
     add_tf_arguments(ap)
     a = ap.parse_args()
     drift = tf_drift(a)
@@ -41,6 +48,9 @@ def main() -> None:
     seqs = BP._sequences(SimpleNamespace(suite=a.suite, suite_dir=None), a.only, a.frames)
     if a.image_rotation is not None:
         seqs = [(n, BP.with_image_rotation(s, a.image_rotation)) for n, s in seqs]
+    if a.stage1_flips is not None:
+        rate, mean_s = a.stage1_flips
+        seqs = [(n_, BP.with_stage1_flips(s, rate, mean_s)) for n_, s in seqs]
     evidence = {name: BP.tf_evidence(s, drift) for name, s in seqs} if drift else {}
     res = {}
     for label in a.which.split(","):
@@ -61,7 +71,7 @@ def main() -> None:
     print(json.dumps({"param": a.param, "suite": a.suite, "frames": a.frames,
                       "tf": None if drift is None else [drift.scale_error,
                                                         drift.yaw_drift_deg_per_min],
-                      "image_rotation_deg": a.image_rotation,
+                      "image_rotation_deg": a.image_rotation, "stage1_flips": a.stage1_flips,
                       **res}))  # fmt: skip
 
 

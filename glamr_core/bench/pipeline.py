@@ -65,6 +65,7 @@ from glamr_core.optimizer.evidence import AbsolutePose
 from glamr_core.paths import repo_root
 from glamr_core.stages import StreamingChain, TrajectoryTrackStream, run_batch
 from glamr_core.synth.bags import SequenceBag, read_sequence_bag
+from glamr_core.synth.noise import forward_axis, reflect_in_depth
 from glamr_core.synth.suite import (
     SUITE_VERSION,
     SUITE_VERSIONS,
@@ -178,6 +179,46 @@ def with_image_rotation(s: SequenceBag, noise_deg: float, seed: int = 0) -> Sequ
         noise = axis_angle_to_matrix(axis / np.linalg.norm(axis) * np.radians(noise_deg))
         d = CameraDelta(np.asarray(Rs[t - 1].T @ Rs[t] @ noise), obs[t - 1].stamp_ns, 200, 0.5)
         out.append(replace(obs[t], camera_delta=d))
+    return replace(s, observations=out)
+
+
+def with_stage1_flips(s: SequenceBag, rate_hz: float, mean_s: float, toward_factor: float = 0.1,
+                      seed: int = 0) -> SequenceBag:
+    """The sequence with stage I's front / back confusion as the single-frame keypoint model
+    makes it on real footage: a person seen from behind read as facing the camera (and, less
+    often, the reverse): on a flipped frame the person is
+    :func:`glamr_core.synth.noise.reflect_in_depth` (2D sides swapped, the body reflected in depth
+    about its pelvis and relabelled). Per track a flipped state starts with ``rate_hz`` per
+    second while the person faces away from the camera (``toward_factor`` x that while facing
+    it) and ends with ``1 / mean_s`` per second.
+
+    Measured on the demo bag (``scripts/reprojection_breakdown.py``; the committed bodies'
+    walking direction as the reference): stage I faces more than 90 deg from the walking
+    direction on 20 % of walking person-frames (the committed bodies 3 %), most of it whole
+    stretches of people walking away from the camera (one track 76 % of its frames), about 9 %
+    for people walking towards it. rate 0.5 / s, mean 2 s, factor 0.1 give a flipped share of
+    50 % facing away and 9 % facing the camera. The synthetic suites' own flips (synth.noise:
+    0.05 per second, 8 frames) turn the root alone and leave the 2D keypoints right."""
+    rng = np.random.default_rng(seed)
+    stamps = [o.stamp_ns for o in s.observations]
+    dt = float(np.median(np.diff(stamps))) * 1e-9 if len(stamps) > 1 else 1.0 / 30.0
+    flipped: set[str] = set()
+    out: list[FrameObservations] = []
+    for o in s.observations:
+        people = []
+        for q in o.people:
+            if not q.visible:
+                people.append(q)
+                continue
+            if q.track_id in flipped:
+                if rng.random() < dt / mean_s:
+                    flipped.discard(q.track_id)
+            else:
+                away = float(forward_axis(q)[2]) > 0.0  # facing away from the camera
+                if rng.random() < rate_hz * dt * (1.0 if away else toward_factor):
+                    flipped.add(q.track_id)
+            people.append(reflect_in_depth(q) if q.track_id in flipped else q)
+        out.append(replace(o, people=people))
     return replace(s, observations=out)
 
 

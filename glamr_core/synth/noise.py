@@ -25,6 +25,12 @@ the measured statistics):
   the lateral noise, as with real monocular HMR.
 - **Betas**: the person's true betas plus a per-person offset (std ``betas_bias_sigma``) and
   per-frame white noise (std ``betas_sigma``).
+- **The real detector's front / back confusion** (not in :class:`NoiseConfig`; added by
+  ``glamr_core.bench.pipeline.with_stage1_flips`` for robustness checks):
+  :func:`reflect_in_depth` is the other reading of a person that projects where they do, as
+  the single-frame keypoint model reads someone seen from behind as facing the camera: 2D
+  sides swapped, the body reflected in depth about its pelvis and relabelled. The flips above
+  turn the root alone and leave the 2D keypoints right.
 - **Dropped detections**: a visible person is missed on a frame with probability
   ``drop_prob``, and missed bursts (mean length ``drop_burst_frames``) start with probability
   ``drop_burst_prob`` per frame.
@@ -35,7 +41,7 @@ All draws come from the generator passed in, in a fixed order: same seed, same n
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -43,6 +49,8 @@ import numpy.typing as npt
 
 from glamr_core import geometry as geo
 from glamr_core.errors import ConfigError
+from glamr_core.keypoints import keypoint_names
+from glamr_core.types import SMPL_JOINT_NAMES, KeypointFormat, PersonObservation
 
 FloatArray = npt.NDArray[np.float64]
 BoolArray = npt.NDArray[np.bool_]
@@ -268,3 +276,45 @@ def noisy_keypoints(
     )  # fmt: skip
     conf = np.where(inside, conf, 0.0)
     return np.concatenate([det, conf[..., None]], axis=-1)
+
+
+def _other_side(name: str) -> str:
+    return name.replace("left", "@").replace("right", "left").replace("@", "right")
+
+
+def side_swap(names: tuple[str, ...]) -> list[int]:
+    """index -> the index of the same point on the other side (left <-> right; others kept)."""
+    return [names.index(_other_side(n)) for n in names]
+
+
+_S_DEPTH = np.diag([1.0, 1.0, -1.0])  # reflection in depth (camera frame)
+_M_BODY = np.diag([-1.0, 1.0, 1.0])  # the SMPL body-frame mirror (x: the body's left-right axis)
+_JOINT_SWAP = side_swap(SMPL_JOINT_NAMES)
+_BODY_SWAP = [j - 1 for j in _JOINT_SWAP[1:]]  # over the 23 body joints
+_POSE_SIGN = np.array([1.0, -1.0, -1.0])  # a mirrored local rotation: (x, y, z) -> (x, -y, -z)
+
+
+def forward_axis(p: PersonObservation) -> FloatArray:
+    """(3,) the body's forward axis (SMPL z) in the camera frame."""
+    R = np.asarray(geo.axis_angle_to_matrix(np.asarray(p.root_orient, np.float64)))
+    return np.asarray(R[:, 2], np.float64)
+
+
+def reflect_in_depth(p: PersonObservation) -> PersonObservation:
+    """The other reading of a visible person, the one a single-frame keypoint model gives for
+    someone seen from behind (or the reverse): the camera-frame body reflected in depth about
+    its pelvis (z -> -z) with its sides relabelled, a proper body that projects where ``p``'s
+    does up to perspective: root ``S R M_b`` (S = diag(1, 1, -1), M_b the body-frame mirror),
+    body pose mirrored (sides swapped, (x, y, z) -> (x, -y, -z)), joints reflected, the 2D
+    keypoints' sides swapped. Applied twice it gives ``p`` back."""
+    R = np.asarray(geo.axis_angle_to_matrix(np.asarray(p.root_orient, np.float64)))
+    r = np.asarray(p.root_position, np.float64)
+    J = np.asarray(p.joints_3d, np.float64)
+    kp_swap = side_swap(keypoint_names(KeypointFormat(p.keypoint_format)))
+    return replace(
+        p,
+        root_orient=np.asarray(geo.matrix_to_axis_angle(_S_DEPTH @ R @ _M_BODY), np.float64),
+        body_pose=np.asarray(p.body_pose, np.float64)[_BODY_SWAP] * _POSE_SIGN,
+        joints_3d=r + (J[_JOINT_SWAP] - r) @ _S_DEPTH,
+        keypoints_2d=np.asarray(p.keypoints_2d, np.float64)[kp_swap],
+    )
