@@ -190,7 +190,9 @@ def with_stage1_flips(s: SequenceBag, rate_hz: float, mean_s: float, toward_fact
     :func:`glamr_core.synth.noise.reflect_in_depth` (2D sides swapped, the body reflected in depth
     about its pelvis and relabelled). Per track a flipped state starts with ``rate_hz`` per
     second while the person faces away from the camera (``toward_factor`` x that while facing
-    it) and ends with ``1 / mean_s`` per second.
+    it) and ends with ``1 / mean_s`` per second; a track's first frame is flipped at the
+    stationary odds ``rate mean_s / (1 + rate mean_s)`` (on the demo bag people walking away
+    were often read facing the camera from their first frame on).
 
     Measured on the demo bag (``scripts/reprojection_breakdown.py``; the committed bodies'
     walking direction as the reference): stage I faces more than 90 deg from the walking
@@ -203,6 +205,7 @@ def with_stage1_flips(s: SequenceBag, rate_hz: float, mean_s: float, toward_fact
     stamps = [o.stamp_ns for o in s.observations]
     dt = float(np.median(np.diff(stamps))) * 1e-9 if len(stamps) > 1 else 1.0 / 30.0
     flipped: set[str] = set()
+    seen: set[str] = set()
     out: list[FrameObservations] = []
     for o in s.observations:
         people = []
@@ -210,13 +213,16 @@ def with_stage1_flips(s: SequenceBag, rate_hz: float, mean_s: float, toward_fact
             if not q.visible:
                 people.append(q)
                 continue
-            if q.track_id in flipped:
+            rate = rate_hz * (1.0 if float(forward_axis(q)[2]) > 0.0 else toward_factor)
+            if q.track_id not in seen:  # a track starts in either reading, at the stationary odds
+                seen.add(q.track_id)
+                if rng.random() < rate * mean_s / (1.0 + rate * mean_s):
+                    flipped.add(q.track_id)
+            elif q.track_id in flipped:
                 if rng.random() < dt / mean_s:
                     flipped.discard(q.track_id)
-            else:
-                away = float(forward_axis(q)[2]) > 0.0  # facing away from the camera
-                if rng.random() < rate_hz * dt * (1.0 if away else toward_factor):
-                    flipped.add(q.track_id)
+            elif rng.random() < rate * dt:
+                flipped.add(q.track_id)
             people.append(reflect_in_depth(q) if q.track_id in flipped else q)
         out.append(replace(o, people=people))
     return replace(s, observations=out)
