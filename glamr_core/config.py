@@ -155,6 +155,15 @@ class OptimizerStageConfig:
     scale + floor + growth fit on the fit sequences; the scale and the floor were kept, so the
     term only adds variance to hidden frames and no ellipse got smaller
     (docs/results/uncertainty_calibration.md). 0 = off."""
+    confidence_fit: tuple[float, float] = (0.25, 0.5)
+    """An observed person-frame's published confidence is stage I's times a factor falling
+    linearly from 1 to 0 as its committed body's distance from its own 2D keypoints (median
+    keypoint, glamr_core.figures.off_evidence_share) grows from the first to the second share
+    of its box height; a hidden person-frame's carries the factor of their last observed one.
+    A planner then sees which placements the image contradicts (on a zoomed vtest bag, tracks
+    seen once at the image border, their depth misjudged, sat 230-740 px off their keypoints
+    with stage I's confidence 0.86-0.99). The demo bag's bodies: 0.09 median, 0.18 p90, 1.9 %
+    over 0.25."""
     batch_init: BatchInit = "best"
     """Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper'
     (the paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM
@@ -167,6 +176,9 @@ class OptimizerStageConfig:
             raise ConfigError(
                 f"camera_dof must be 'auto', 'free' or 'rotation_only', got {self.camera_dof!r}"
             )
+        lo, hi = self.confidence_fit
+        if not 0.0 <= lo < hi:
+            raise ConfigError(f"confidence_fit must be two shares 0 <= lo < hi, got {lo}, {hi}")
         if not self.covariance_floor_m >= 0.0:
             raise ConfigError(f"covariance_floor_m must be >= 0, got {self.covariance_floor_m}")
         if not self.covariance_hidden_growth_mps >= 0.0:

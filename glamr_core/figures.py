@@ -4,6 +4,9 @@ summary.json, ``world`` section), nothing ROS:
 - the camera centre's largest distance from its start (and its path length);
 - the final output reprojected into the image against stage I's own 2D keypoints (median / p90
   pixels; keypoints with confidence >= 0.3, shoulders to ankles; people observed in the frame);
+- observed person-frames whose committed body sits more than half its box height (median
+  keypoint) from its own 2D keypoints, and their tracks (``off_evidence``: typically a track
+  seen on one or two frames, cut by the image border, whose depth stage I could not judge);
 - the farthest observed person from the camera (pelvis to camera centre);
 - a ground plane fit to the observed people's feet (the lowest foot joint of each observed
   person-frame, robust least squares) and the p95 of those joints' distance from it;
@@ -29,6 +32,7 @@ import numpy.typing as npt
 from glamr_core.keypoints import keypoint_names, smpl_to_keypoints
 from glamr_core.types import (
     CameraDelta,
+    CameraIntrinsics,
     FrameObservations,
     FrameWorldPoses,
     HumanPose,
@@ -75,30 +79,68 @@ def _observed_pairs(frames: Sequence[FrameWorldPoses], observations: Sequence[Fr
                 yield f, fo, hp, q
 
 
+def person_errors(joints: FloatArray, obs: PersonObservation, T_world_cam: FloatArray,
+                  K: CameraIntrinsics, min_confidence: float = MIN_CONFIDENCE) -> FloatArray:
+    """Pixel distances between one committed body's world joints (24, 3) projected through the
+    committed camera and stage I's 2D keypoints of the same person and frame (keypoints of
+    :data:`SHOULDERS_TO_ANKLES` with confidence >= ``min_confidence``; empty if none)."""
+    T = np.asarray(T_world_cam, np.float64)
+    fmt = KeypointFormat(obs.keypoint_format)
+    names = keypoint_names(fmt)
+    idx = [names.index(n) for n in SHOULDERS_TO_ANKLES if n in names]
+    kp = np.asarray(smpl_to_keypoints(fmt, np.asarray(joints, np.float64)))[idx]
+    xc = (kp - T[:3, 3]) @ T[:3, :3]  # world -> camera: R^T (X - c)
+    z = xc[:, 2]
+    det = np.asarray(obs.keypoints_2d, np.float64)[idx]
+    ok = (det[:, 2] >= min_confidence) & (z > 1e-6)
+    u = K.fx * xc[ok, 0] / z[ok] + K.cx
+    v = K.fy * xc[ok, 1] / z[ok] + K.cy
+    return np.asarray(np.hypot(u - det[ok, 0], v - det[ok, 1]), np.float64)
+
+
+def off_evidence_share(joints: FloatArray, obs: PersonObservation, T_world_cam: FloatArray,
+                       K: CameraIntrinsics) -> float | None:
+    """How far one committed body sits from its own 2D keypoints: the median of
+    :func:`person_errors` over the height of stage I's box (None without keypoints)."""
+    e = person_errors(joints, obs, T_world_cam, K)
+    if not len(e):
+        return None
+    box = np.asarray(obs.bbox, np.float64)
+    return float(np.median(e)) / max(float(box[3] - box[1]), 1.0)
+
+
 def reprojection_errors(frames: Sequence[FrameWorldPoses],
                         observations: Sequence[FrameObservations],
                         min_confidence: float = MIN_CONFIDENCE) -> FloatArray:  # fmt: skip
     """Pixel distances between the committed world bodies projected through the committed
     camera and stage I's 2D keypoints of the same frame and person (observed people only,
     keypoints of :data:`SHOULDERS_TO_ANKLES` with confidence >= ``min_confidence``)."""
-    out: list[FloatArray] = []
-    for f, o, h, p in _observed_pairs(frames, observations):
-        T = np.asarray(f.T_world_cam, np.float64)
-        K = o.intrinsics
-        fmt = KeypointFormat(p.keypoint_format)
-        names = keypoint_names(fmt)
-        idx = [names.index(n) for n in SHOULDERS_TO_ANKLES if n in names]
-        kp = np.asarray(smpl_to_keypoints(fmt, np.asarray(h.joints, np.float64)))[idx]
-        xc = (kp - T[:3, 3]) @ T[:3, :3]  # world -> camera: R^T (X - c)
-        z = xc[:, 2]
-        det = np.asarray(p.keypoints_2d, np.float64)[idx]
-        ok = (det[:, 2] >= min_confidence) & (z > 1e-6)
-        if not ok.any():
-            continue
-        u = K.fx * xc[ok, 0] / z[ok] + K.cx
-        v = K.fy * xc[ok, 1] / z[ok] + K.cy
-        out.append(np.hypot(u - det[ok, 0], v - det[ok, 1]))
+    out = [person_errors(h.joints, p, f.T_world_cam, o.intrinsics, min_confidence)
+           for f, o, h, p in _observed_pairs(frames, observations)]  # fmt: skip
+    out = [e for e in out if len(e)]
     return np.concatenate(out) if out else np.zeros(0)
+
+
+OFF_EVIDENCE_SHARE = 0.5
+"""An observed person-frame whose committed body is farther than this share of its box height
+(median keypoint) from its own 2D keypoints is counted in ``world.off_evidence``."""
+
+
+def off_evidence(frames: Sequence[FrameWorldPoses], observations: Sequence[FrameObservations]
+                 ) -> dict[str, Any]:  # fmt: skip
+    """Observed person-frames placed off their own evidence (:data:`OFF_EVIDENCE_SHARE`), and
+    their tracks."""
+    bad: dict[str, int] = {}
+    n = 0
+    for f, o, h, p in _observed_pairs(frames, observations):
+        share = off_evidence_share(h.joints, p, f.T_world_cam, o.intrinsics)
+        if share is None:
+            continue
+        n += 1
+        if share > OFF_EVIDENCE_SHARE:
+            bad[h.track_id] = bad.get(h.track_id, 0) + 1
+    return {"person_frames": sum(bad.values()), "of": n, "share_of_box_height": OFF_EVIDENCE_SHARE,
+            "tracks": dict(sorted(bad.items()))}
 
 
 def person_distances(frames: Sequence[FrameWorldPoses]) -> FloatArray:
@@ -238,6 +280,7 @@ def world_figures(frames: Sequence[FrameWorldPoses], observations: Sequence[Fram
                    "lowest_foot_distance_m": {"median": _pct(h, 50), "p95": _pct(h, 95),
                                               "person_frames": len(h)}},
     }  # fmt: skip
+    out["off_evidence"] = off_evidence(frames, observations)
     out["scene_scale"] = scene_scale(frames, observations, (n, d) if len(feet) >= 3 else None)
     if deltas is not None:
         out["camera_motion"] = camera_motion_counts(deltas)
@@ -361,4 +404,9 @@ def figures_line(w: Mapping[str, Any]) -> str:
               f"{f(sc['depth_vs_stage1']['median'])}x stage I's")  # fmt: skip
     if "camera_motion" in w:
         s += f"; {w['camera_motion']['frames_without_measurement']} frames without a rotation"
+    off = w.get("off_evidence")
+    if off and off["person_frames"]:
+        s += (f"; {off['person_frames']} observed person-frames more than half their height off "
+              f"their keypoints (tracks {', '.join(off['tracks'])}: their published confidence "
+              "cut, optimizer.confidence_fit)")
     return s

@@ -50,6 +50,7 @@ from glamr_core.config import (
     TrajectoryStageConfig,
 )
 from glamr_core.errors import InputDataError, ModelError
+from glamr_core.figures import off_evidence_share
 from glamr_core.infiller import (
     CvaeInfiller,
     Infiller,
@@ -81,6 +82,7 @@ from glamr_core.types import (
     NUM_BETAS,
     BodyMotion,
     CameraDelta,
+    CameraIntrinsics,
     FrameBodyMotion,
     FrameObservations,
     FrameTrajectories,
@@ -657,6 +659,10 @@ class OptimizerStage:
         self.amend: list[tuple[int, FrameEvidence]] = []
         """Set by :meth:`frame_evidence`: evidence for earlier frames (frames back, items)."""
         self._seen_ns: dict[str, int] = {}
+        self._fit: dict[str, float] = {}
+        """Each person's ``confidence_fit`` factor at their last observed frame (:meth:`human`)."""
+        self.off_evidence = 0
+        """Observed person-frames published with confidence 0 (``confidence_fit``)."""
         """Stamp of each person's last observed committed frame (:meth:`human`)."""
 
     def joints_local(self, body_pose: FloatArray, betas: FloatArray) -> FloatArray:
@@ -727,7 +733,8 @@ class OptimizerStage:
 
     def human(self, track_id: str, visible: bool, R: FloatArray, p: FloatArray,
               pay: _Payload, stamp_ns: int | None = None, velocity: FloatArray | None = None,
-              covariance: FloatArray | None = None) -> HumanPose:  # fmt: skip
+              covariance: FloatArray | None = None, T_world_cam: FloatArray | None = None,
+              intrinsics: CameraIntrinsics | None = None) -> HumanPose:  # fmt: skip
         """The output of one committed person-frame (streaming and batch alike): ``observed`` =
         seen by stage I and not infilled; confidence = stage I's when observed, else 0.5
         decaying by ``confidence_decay`` per frame since the person was last seen. For
@@ -735,10 +742,21 @@ class OptimizerStage:
         uncertainty) times ``covariance_scale`` plus ``covariance_floor_m``^2 I, plus
         (``covariance_hidden_growth_mps`` x ``time_since_seen``)^2 on the horizontal (x, y)
         diagonal while the person is hidden; ``time_since_seen`` from the stamps of this
-        person's committed frames so far (call in time order per person; needs ``stamp_ns``)."""
+        person's committed frames so far (call in time order per person; needs ``stamp_ns``).
+        With the frame's committed camera ``T_world_cam`` and ``intrinsics``, the confidence is
+        scaled by ``confidence_fit``'s factor (an observed frame's own, a hidden one's that of
+        the person's last observed frame)."""
         obs = pay.motion.observation
-        conf = (float(obs.confidence) if visible
-                else 0.5 * self.config.confidence_decay ** pay.since_visible)  # fmt: skip
+        joints = pay.joints_local @ R.T + p
+        fit = self._fit.get(track_id, 1.0)
+        if visible and T_world_cam is not None and intrinsics is not None:
+            share = off_evidence_share(joints, obs, T_world_cam, intrinsics)
+            lo, hi = self.config.confidence_fit
+            fit = 1.0 if share is None else float(np.clip((hi - share) / (hi - lo), 0.0, 1.0))
+            self._fit[track_id] = fit
+            self.off_evidence += int(fit == 0.0)
+        conf = fit * (float(obs.confidence) if visible
+                      else 0.5 * self.config.confidence_decay ** pay.since_visible)  # fmt: skip
         seen: float | None = None
         if stamp_ns is not None:
             if visible:
@@ -754,15 +772,17 @@ class OptimizerStage:
             track_id=track_id, observed=bool(visible), confidence=conf,
             body_pose=pay.motion.body_pose.copy(), root_orient=rotation_to_axis_angle(R),
             root_position=np.asarray(p, np.float64).copy(), betas=pay.motion.betas.copy(),
-            joints=pay.joints_local @ R.T + p, velocity=velocity, position_covariance=cov,
+            joints=joints, velocity=velocity, position_covariance=cov,
             time_since_seen=seen,
         )  # fmt: skip
 
     def _world(self, frames: list[CommittedFrame]) -> list[FrameWorldPoses]:
         out = []
         for c in frames:
+            intr = None if self.optimizer is None else self.optimizer.intrinsics
             humans = [self.human(p.track_id, p.visible, p.root_R, p.root_p, p.payload,
-                                 c.stamp_ns, p.velocity, p.position_covariance)
+                                 c.stamp_ns, p.velocity, p.position_covariance, c.T_world_cam,
+                                 intr)
                       for p in c.people]  # fmt: skip
             out.append(FrameWorldPoses(c.stamp_ns, self._index.pop(c.index), True,
                                        c.T_world_cam.copy(), humans))  # fmt: skip
@@ -1108,6 +1128,7 @@ def run_batch(frames: list[FrameObservations], config: GlamrConfig | None = None
             out[ps.start + k].humans.append(
                 stage4.human(inp.track_id, inp.visible, ps.root_R[k], ps.root_p[k], inp.payload,
                              stamps[k], central_velocity(ps.root_p, stamps, k),
-                             cov.get((i, ps.start + k)))
+                             cov.get((i, ps.start + k)), sol.T_world_cam[ps.start + k],
+                             frames[ps.start + k].intrinsics)
             )
     return BatchResult(out, sol.stats)

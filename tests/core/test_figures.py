@@ -205,3 +205,32 @@ def test_a_label_at_the_image_edge_beside_others_finds_a_free_spot() -> None:
     assert last[2] <= 384
     for b in taken[:-1]:
         assert last[2] <= b[0] or b[2] <= last[0] or last[3] <= b[1] or b[3] <= last[1], (last, b)
+
+
+def test_bodies_far_off_their_own_keypoints_are_counted_per_track() -> None:
+    """off_evidence: a person-frame counts when its body's median keypoint is more than half the
+    box height from stage I's keypoints; the figure counts them per track."""
+    from dataclasses import replace
+
+    frames, obs = _scene(n=4)
+    boxed = []
+    for o in obs:
+        people = []
+        for p in o.people:
+            uv = p.keypoints_2d[:, :2]
+            box = np.r_[uv.min(0), uv.max(0)]
+            people.append(replace(p, bbox=box))
+        boxed.append(replace(o, people=people))
+    w = F.world_figures(frames, boxed)
+    assert w["off_evidence"] == {"person_frames": 0, "of": 8, "share_of_box_height": 0.5,
+                                 "tracks": {}}  # fmt: skip
+    # person p1 of frame 2 placed 3 m to the side: far more than its height in the image away
+    moved = [FrameWorldPoses(f.stamp_ns, f.frame_index, True, f.T_world_cam,
+                             [replace(h, joints=h.joints + np.array([3.0, 0.0, 0.0]))
+                              if (f.frame_index, h.track_id) == (2, "p1") else h
+                              for h in f.humans])
+             for f in frames]  # fmt: skip
+    h = next(p for p in boxed[2].people if p.track_id == "p1")
+    share = F.off_evidence_share(moved[2].humans[1].joints, h, moved[2].T_world_cam, K)
+    assert share is not None and share > 0.5
+    assert F.world_figures(moved, boxed)["off_evidence"]["tracks"] == {"p1": 1}

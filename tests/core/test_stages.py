@@ -131,3 +131,44 @@ def test_stage4_root_frame_joints_and_rotations_equal_the_reference_paths() -> N
         assert np.abs(rotation_to_axis_angle(R) - geo.matrix_to_axis_angle(R)).max() < 1e-12
     with pytest.raises(InputDataError, match="shape directions"):
         st.joints_local(np.zeros((23, 3)), np.ones(12))
+
+
+def test_a_body_the_image_contradicts_is_published_with_its_confidence_cut() -> None:
+    """optimizer.confidence_fit: an observed person-frame whose committed body sits more than
+    (0.25..0.5) x its box height from its own keypoints gets its confidence scaled down
+    linearly to 0, and the person's hidden frames after it carry the same factor."""
+    from types import SimpleNamespace
+
+    from glamr_core.config import OptimizerStageConfig
+    from glamr_core.stages import OptimizerStage
+
+    rng = np.random.default_rng(0)
+    local = rng.normal(0.0, 0.3, (24, 3))
+    local[0] = 0.0
+    p = np.array([0.5, 0.2, 10.0])  # world = camera frame (T_world_cam = identity)
+    J = local + p
+    uv = np.c_[INTR.fx * J[:, 0] / J[:, 2] + INTR.cx, INTR.fy * J[:, 1] / J[:, 2] + INTR.cy]
+    box = np.r_[uv.min(0), uv.max(0)]
+    height = box[3] - box[1]
+
+    def obs(shift: float) -> PersonObservation:
+        kp = np.c_[uv + np.array([shift * height, 0.0]), np.full(24, 0.9)]
+        return PersonObservation("a", True, 0.9, box, KeypointFormat.SMPL24, kp,
+                                 np.zeros((23, 3)), np.zeros(3), p, np.zeros(10), J)  # fmt: skip
+
+    def pay(o: PersonObservation) -> SimpleNamespace:
+        return SimpleNamespace(motion=SimpleNamespace(observation=o, body_pose=np.zeros((23, 3)),
+                                                      betas=np.zeros(10)),
+                               since_visible=0, joints_local=local)  # fmt: skip
+
+    stage = OptimizerStage(OptimizerStageConfig())
+    T, R = np.eye(4), np.eye(3)
+    out = [stage.human("a", vis, R, p, pay(obs(shift)), T_world_cam=T,  # type: ignore[arg-type]
+                       intrinsics=INTR).confidence
+           for vis, shift in ((True, 0.0), (True, 0.375), (True, 2.0), (False, 0.0),
+                              (True, 0.0))]  # fmt: skip
+    np.testing.assert_allclose(out, [0.9, 0.45, 0.0, 0.0, 0.9], atol=1e-9)
+    assert stage.off_evidence == 1
+    # without the camera (old callers) the confidence is stage I's
+    plain = OptimizerStage(OptimizerStageConfig())
+    assert plain.human("a", True, R, p, pay(obs(2.0))).confidence == 0.9  # type: ignore[arg-type]
