@@ -79,6 +79,28 @@ def _observed_pairs(frames: Sequence[FrameWorldPoses], observations: Sequence[Fr
                 yield f, fo, hp, q
 
 
+_SELECTION: dict[KeypointFormat, tuple[list[int], FloatArray | None]] = {}
+
+
+def _selection(fmt: KeypointFormat) -> tuple[list[int], FloatArray | None]:
+    """The :data:`SHOULDERS_TO_ANKLES` rows of keypoint set ``fmt``, and the (n, 24) matrix
+    taking SMPL joints to them when keypoints.smpl_to_keypoints is linear in the joints for
+    them (checked on random joints; None: call it). 0.2 ms -> microseconds per person-frame:
+    stage IV computes this for every observed person it publishes (confidence_fit)."""
+    if fmt not in _SELECTION:
+        names = keypoint_names(fmt)
+        idx = [names.index(n) for n in SHOULDERS_TO_ANKLES if n in names]
+
+        def f(J: FloatArray) -> FloatArray:
+            return np.asarray(smpl_to_keypoints(fmt, J), np.float64)[idx]
+
+        M = np.stack([f(np.repeat(np.eye(24)[:, j : j + 1], 3, 1))[:, 0] for j in range(24)], 1)
+        J = np.random.default_rng(0).normal(size=(2, 24, 3)) * 5.0 + 3.0
+        ok = all(np.allclose(M @ Ji, f(Ji), atol=1e-9) for Ji in J)
+        _SELECTION[fmt] = (idx, M if ok else None)
+    return _SELECTION[fmt]
+
+
 def person_errors(joints: FloatArray, obs: PersonObservation, T_world_cam: FloatArray,
                   K: CameraIntrinsics, min_confidence: float = MIN_CONFIDENCE) -> FloatArray:
     """Pixel distances between one committed body's world joints (24, 3) projected through the
@@ -86,9 +108,9 @@ def person_errors(joints: FloatArray, obs: PersonObservation, T_world_cam: Float
     :data:`SHOULDERS_TO_ANKLES` with confidence >= ``min_confidence``; empty if none)."""
     T = np.asarray(T_world_cam, np.float64)
     fmt = KeypointFormat(obs.keypoint_format)
-    names = keypoint_names(fmt)
-    idx = [names.index(n) for n in SHOULDERS_TO_ANKLES if n in names]
-    kp = np.asarray(smpl_to_keypoints(fmt, np.asarray(joints, np.float64)))[idx]
+    idx, M = _selection(fmt)
+    J = np.asarray(joints, np.float64)
+    kp = M @ J if M is not None else np.asarray(smpl_to_keypoints(fmt, J))[idx]
     xc = (kp - T[:3, 3]) @ T[:3, :3]  # world -> camera: R^T (X - c)
     z = xc[:, 2]
     det = np.asarray(obs.keypoints_2d, np.float64)[idx]
