@@ -659,11 +659,11 @@ class OptimizerStage:
         self.amend: list[tuple[int, FrameEvidence]] = []
         """Set by :meth:`frame_evidence`: evidence for earlier frames (frames back, items)."""
         self._seen_ns: dict[str, int] = {}
+        """Stamp of each person's last observed committed frame (:meth:`human`)."""
         self._fit: dict[str, float] = {}
         """Each person's ``confidence_fit`` factor at their last observed frame (:meth:`human`)."""
         self.off_evidence = 0
         """Observed person-frames published with confidence 0 (``confidence_fit``)."""
-        """Stamp of each person's last observed committed frame (:meth:`human`)."""
 
     def joints_local(self, body_pose: FloatArray, betas: FloatArray) -> FloatArray:
         """Joints (24, 3) of one pose (23, 3) and shape betas (B,) in the root frame, pelvis at 0

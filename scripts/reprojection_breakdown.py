@@ -22,16 +22,18 @@ from __future__ import annotations
 
 import argparse
 from collections import defaultdict
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from glamr_core.bench.pipeline import read_observations
-from glamr_core.figures import MIN_CONFIDENCE, SHOULDERS_TO_ANKLES, _observed_pairs
+from glamr_core.figures import MIN_CONFIDENCE, SHOULDERS_TO_ANKLES, _observed_pairs, person_errors
 from glamr_core.geometry import axis_angle_to_matrix
 from glamr_core.keypoints import keypoint_names, smpl_to_keypoints
 from glamr_core.synth.bags import read_result_bag
-from glamr_core.types import CameraIntrinsics, KeypointFormat
+from glamr_core.synth.noise import side_swap
+from glamr_core.types import KeypointFormat
 
 
 def main() -> int:
@@ -92,18 +94,6 @@ def _pct(x: list[float] | np.ndarray, q: float) -> float:
     return float(np.percentile(np.asarray(x, np.float64), q))
 
 
-def _errors(J_cam: np.ndarray, fmt: KeypointFormat, idx: list[int], det: np.ndarray,
-            K: CameraIntrinsics) -> np.ndarray:
-    """Pixel errors of the joints ``J_cam`` (camera frame) against the 2D keypoints ``det``
-    (rows matching ``idx``) with confidence >= MIN_CONFIDENCE."""
-    kp = np.asarray(smpl_to_keypoints(fmt, J_cam))[idx]
-    z = kp[:, 2]
-    ok = (det[:, 2] >= MIN_CONFIDENCE) & (z > 1e-6)
-    u = K.fx * kp[ok, 0] / z[ok] + K.cx
-    v = K.fy * kp[ok, 1] / z[ok] + K.cy
-    return np.asarray(np.hypot(u - det[ok, 0], v - det[ok, 1]), np.float64)
-
-
 def _angle(a: np.ndarray, b: np.ndarray) -> float:
     c = float(a @ b) / max(float(np.linalg.norm(a) * np.linalg.norm(b)), 1e-12)
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
@@ -130,24 +120,20 @@ def orientation_breakdown(frames: list, obs: list) -> None:  # type: ignore[type
     swapped = n_pairs = 0
     for f, o, h, p in _observed_pairs(frames, obs):
         T, K = np.asarray(f.T_world_cam, np.float64), o.intrinsics
-        fmt = KeypointFormat(p.keypoint_format)
-        names = keypoint_names(fmt)
-        idx = [names.index(n) for n in SHOULDERS_TO_ANKLES if n in names]
-        other = [n.replace("left", "@").replace("right", "left").replace("@", "right")
-                 for n in SHOULDERS_TO_ANKLES if n in names]  # fmt: skip
-        sw = [names.index(n) for n in other]
-        det_all = np.asarray(p.keypoints_2d, np.float64)
-
+        swapped_kp = np.asarray(p.keypoints_2d, np.float64)[
+            side_swap(keypoint_names(KeypointFormat(p.keypoint_format)))]
         Jc = (np.asarray(h.joints, np.float64) - T[:3, 3]) @ T[:3, :3]
         rc = (np.asarray(h.root_position, np.float64) - T[:3, 3]) @ T[:3, :3]
-        own = _errors(np.asarray(p.joints_3d, np.float64), fmt, idx, det_all[idx], K)
+        cam = np.eye(4)  # stage I's camera-frame bodies: the camera frame as the world
+        own = person_errors(np.asarray(p.joints_3d, np.float64), p, cam, K)
         if not len(own):
             continue
         n_pairs += 1
         e_own += list(own)
-        e_at_root += list(_errors(Jc - rc + np.asarray(p.root_position, np.float64), fmt, idx,
-                                  det_all[idx], K))  # fmt: skip
-        lab, swp = _errors(Jc, fmt, idx, det_all[idx], K), _errors(Jc, fmt, idx, det_all[sw], K)
+        e_at_root += list(person_errors(Jc - rc + np.asarray(p.root_position, np.float64), p,
+                                        cam, K))  # fmt: skip
+        lab = person_errors(h.joints, p, T, K)
+        swp = person_errors(h.joints, replace(p, keypoints_2d=swapped_kp), T, K)
         better = len(swp) > 0 and float(np.median(swp)) < float(np.median(lab))
         swapped += int(better)
         e_best += list(swp if better else lab)
