@@ -164,14 +164,17 @@ class OptimizerStageConfig:
     seen once at the image border, their depth misjudged, sat 230-740 px off their keypoints
     with stage I's confidence 0.86-0.99). The demo bag's bodies: 0.09 median, 0.18 p90, 1.9 %
     over 0.25."""
-    batch_init: BatchInit = "best"
-    """Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper'
-    (the paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM
-    from both, the lower final energy kept; docs/optimizer.md)."""
+    batch_init: BatchInit = "auto"
+    """Where the batch reference's LM starts (glamr_core.optimizer.config.BatchInit): 'paper'
+    (the paper's initialisation), 'causal' (the fixed-lag smoother's result), 'best' (LM
+    from both, the lower final energy kept; docs/optimizer.md) or 'auto' ('causal' where the
+    camera has a pose from TF, else 'best': with TF, 'best' picked a hidden person's heading
+    winding by a margin of 1e-4 of the energy; suite v2 with TF 644.2 -> 461.3 mm)."""
 
     def __post_init__(self) -> None:
-        if self.batch_init not in ("paper", "causal", "best"):
-            raise ConfigError(f"batch_init must be paper, causal or best, got {self.batch_init!r}")
+        if self.batch_init not in ("paper", "causal", "best", "auto"):
+            raise ConfigError(
+                f"batch_init must be paper, causal, best or auto, got {self.batch_init!r}")
         if self.camera_dof not in ("auto", "free", "rotation_only"):
             raise ConfigError(
                 f"camera_dof must be 'auto', 'free' or 'rotation_only', got {self.camera_dof!r}"

@@ -196,11 +196,6 @@ def fill_window(
         w.spheres[i, wa:wb] = torch.from_numpy(s.spheres_local[ka:kb]).to(dt)
 
 
-"""How :func:`solve_batch` starts LM: ``"paper"`` = :func:`initialise` (the paper's appendix),
-``"causal"`` = :func:`initialise_causal`, ``"best"`` = LM from both, the lower final energy
-wins (the energy is the same function for both, so no ground truth is involved)."""
-
-
 def frame_inputs(seq: SequenceInput, t: int) -> list[PersonFrameInput]:
     """The causal optimiser's inputs at frame ``t``: every person of ``seq`` present then."""
     return [
@@ -295,14 +290,17 @@ def solve_batch(
     init: BatchInit = "paper",
     causal: CausalConfig | None = None,
 ) -> BatchSolution:
-    """Initialise (``init``, see :data:`BatchInit`; ``causal`` configures the smoother of the
-    causal initialisation) and, if ``optimise``, minimise the energy over the whole
-    sequence."""
+    """Initialise (``init``, see glamr_core.optimizer.config.BatchInit; ``causal`` configures
+    the smoother of the causal initialisation) and, if ``optimise``, minimise the energy over
+    the whole sequence."""
     seq.validate()
     weights = weights or EnergyWeights()
     solver = solver or SolverConfig()
-    if init not in ("paper", "causal", "best"):
-        raise InputDataError(f"batch init must be 'paper', 'causal' or 'best', got {init!r}")
+    if init not in ("paper", "causal", "best", "auto"):
+        raise InputDataError(
+            f"batch init must be 'paper', 'causal', 'best' or 'auto', got {init!r}")
+    if init == "auto":
+        init = "causal" if seq.has_fixed_frame() else "best"
     paper = initialise(seq, weights.lambda_vo > 0)
     if not optimise or not seq.persons or seq.num_frames == 0:
         return paper

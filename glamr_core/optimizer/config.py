@@ -14,8 +14,24 @@ from typing import Literal
 
 from glamr_core.errors import ConfigError
 
-BatchInit = Literal["paper", "causal", "best"]
-"""Where the batch reference's LM starts (see glamr_core.optimizer.batch.initialise)."""
+BatchInit = Literal["paper", "causal", "best", "auto"]
+"""Where the batch reference's LM starts (glamr_core.optimizer.batch.solve_batch): "paper" =
+``initialise`` (the paper's appendix), "causal" = ``initialise_causal`` (the fixed-lag smoother's
+result), "best" = LM from both, the lower final energy kept (the same function for both, so no
+ground truth is involved), "auto" = "causal" when a frame has a camera pose from TF (the world is
+then the fixed frame), else "best".
+
+Why "auto" (session 22): with TF both starts have the same cameras and differ only in the
+people's hidden stretches, where the paper's start follows stage III's integrated heading and
+the smoother's holds the heading and bends it onto the re-entry. LM cannot change how many turns
+a stretch's heading makes between two observations (E_reg's steps compare heading changes
+modulo 2 pi), and E_reg's hidden-frame weight (``reg_hidden_factor`` 0.03) leaves the choice to
+the rest of the energy: on suite v2's pan_2p a person hidden for 203 frames turned 98 deg; from
+the paper's start LM made it -253 deg, from the smoother's +107, and "best" kept the former by
+140 in an energy of 1.77e6 (the other person's fit). Batch G-MPJPE with TF, 600 frames: v2
+644.2 -> 461.3 mm, held-out kinds 327.5 -> 325.4, v1 1195.5 -> 1148.9; without TF the smoother's
+start alone is worse (v1 2358.6 -> 2889.8, held-out kinds 859.1 -> 1067.6), so "best" stays
+there. One LM run instead of two with TF."""
 
 
 @dataclass(frozen=True)

@@ -773,10 +773,12 @@ optimizer:
     # the image border, their depth misjudged, sat 230-740 px off their keypoints with stage I's
     # confidence 0.86-0.99). The demo bag's bodies: 0.09 median, 0.18 p90, 1.9 % over 0.25.
     confidence_fit: [0.25, 0.5]
-    # Where the batch reference's LM starts (glamr_core.optimizer.batch.BatchInit): 'paper' (the
-    # paper's initialisation), 'causal' (the fixed-lag smoother's result) or 'best' (LM from both,
-    # the lower final energy kept; docs/optimizer.md).
-    batch_init: best
+    # Where the batch reference's LM starts (glamr_core.optimizer.config.BatchInit): 'paper' (the
+    # paper's initialisation), 'causal' (the fixed-lag smoother's result), 'best' (LM from both,
+    # the lower final energy kept; docs/optimizer.md) or 'auto' ('causal' where the camera has a
+    # pose from TF, else 'best': with TF, 'best' picked a hidden person's heading winding by a
+    # margin of 1e-4 of the energy; suite v2 with TF 644.2 -> 461.3 mm).
+    batch_init: auto
 
 bag_player:
   ros__parameters:

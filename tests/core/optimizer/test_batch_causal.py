@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from glamr_core.errors import ConfigError, InputDataError
-from glamr_core.geometry import relative_angle
+from glamr_core.geometry import heading, relative_angle
 from glamr_core.optimizer import (
     CausalConfig,
     CausalOptimizer,
@@ -85,6 +85,37 @@ def test_batch_init_from_the_smoother_or_the_lower_energy_of_both() -> None:
     assert e_root < 0.03 and e_cam < 0.10
     with pytest.raises(InputDataError, match="batch init"):
         solve_batch(seq, init="random")  # type: ignore[arg-type]
+
+
+def test_with_tf_the_batch_starts_from_the_smoother_whose_hidden_heading_turns_the_short_way(
+) -> None:
+    """A person hidden for 80 frames turns +38 deg; stage III's psi there says -200 deg. LM
+    cannot change a hidden stretch's number of turns, so from the paper's start (stage III's
+    heading) the stretch winds about -322 deg; from the smoother's (heading held, bent onto the
+    re-entry) +38. With a camera pose from TF on every frame "auto" is the smoother's start;
+    without one it is "best" (session 22: suite v2's pan_2p, 203 hidden frames)."""
+    seq, gt = make_scene(T=120, n_people=1, hidden=[(0, 20, 100)], kp_noise=1.0)
+    ego = seq.persons[0].ego
+    dh = np.full(80, np.radians(-200.0) / 80)
+    ego[20:100, 9], ego[20:100, 10] = np.cos(dh), np.sin(dh)
+    causal = CausalConfig(lag=5, stride=5, window=30)
+    truth = np.unwrap(heading(gt.roots[0][0]))
+
+    def hidden_error(init: str) -> float:  # deg, the middle of the stretch, wrapped
+        sol = solve_batch(seq, init=init, causal=causal)  # type: ignore[arg-type]
+        h = np.unwrap(heading(sol.persons[0].root_R))
+        turn = np.degrees((h[99] - h[19]) - (truth[99] - truth[19]))
+        assert abs(turn) < 15 or abs(abs(turn) - 360) < 15, turn  # either way it lands
+        return float(abs(np.degrees(np.angle(np.exp(1j * (h[60] - truth[60]))))))
+
+    no_tf = {i: solve_batch(seq, init=i, causal=causal).stats for i in ("auto", "best")}
+    assert no_tf["auto"] is not None and no_tf["best"] is not None
+    assert no_tf["auto"].energy_final == no_tf["best"].energy_final
+    seq.camera_evidence = [(AbsolutePose.from_sigmas(gt.T_world_cam[t], 0.01, 0.005, 0.005),)
+                           for t in range(seq.num_frames)]  # fmt: skip
+    e_paper, e_auto = hidden_error("paper"), hidden_error("auto")
+    assert e_auto == hidden_error("causal")
+    assert e_auto < 20.0 and e_paper > 90.0, (e_auto, e_paper)
 
 
 def test_batch_solution_ignores_the_length_of_stage_III_heading_change() -> None:
