@@ -68,8 +68,21 @@ class InfillerStageConfig:
     """Fixed lag L in frames: frame t is committed once frame t + L has been seen."""
     seed: int | None = None
     """None = decode from the prior mean (deterministic); an int = seeded samples."""
+    pose_smoothing_s: float = 1.0 / 30.0
+    """Std (seconds) of a Gaussian smoothing of stage I's body pose over each person's observed
+    frames, within the lag (glamr_core.infiller.smooth_observed_poses; 0 = stage I's pose as
+    it is). Stage I fits every image on its own, so its pose jitters frame to frame; one frame
+    at 30 fps weighs the frames beside it 0.61 and 0.14; below 12 fps (the demo bag's 10) the
+    neighbours are beyond its reach (2.5 std) and nothing changes.
+    Measured (session 22; docs/results/world_frame_session22.md): on the synthetic suites'
+    stage I noise PA-MPJPE of visible frames 47.9 -> 37.1 mm (v2), 48.7 -> 37.5 (held-out kinds),
+    46.3 -> 35.9 (v1); its cost on clean corpus motion (test split) 2.6 mm mean, 6.7 p90; 2 and
+    3 frames cost 7.9 / 12 mm there and were worse on the suites' G-MPJPE."""
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.pose_smoothing_s) and self.pose_smoothing_s >= 0):
+            raise ConfigError(
+                f"infiller pose_smoothing_s must be >= 0 seconds, got {self.pose_smoothing_s}")
         if self.method not in _choices(InfillerMethod):
             raise ConfigError(
                 f"infiller method must be one of {', '.join(_choices(InfillerMethod))}, "

@@ -63,6 +63,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -511,6 +512,54 @@ def lerp_fill(values: FloatArray, known: BoolArray) -> FloatArray:
     for c in range(flat.shape[1]):
         flat[~k, c] = np.interp(t[~k], kt, flat[k, c])
     return flat.reshape(v.shape)
+
+
+def _aa_to_quat(aa: FloatArray) -> FloatArray:
+    """Axis-angle (..., 3) -> unit quaternions (..., 4) (x, y, z, w)."""
+    th = np.sqrt((aa * aa).sum(-1, keepdims=True))
+    k = np.where(th > 1e-12, np.sin(th / 2) / np.maximum(th, 1e-300), 0.5)
+    return np.concatenate([aa * k, np.cos(th / 2)], -1)
+
+
+def _quat_to_aa(q: FloatArray) -> FloatArray:
+    """Quaternions (..., 4) (x, y, z, w), any norm -> axis-angle (..., 3), angle in [0, pi]."""
+    q = q * np.where(q[..., 3:] < 0, -1.0, 1.0)
+    n = np.sqrt((q[..., :3] ** 2).sum(-1, keepdims=True))
+    th = 2.0 * np.arctan2(n, q[..., 3:])
+    k = np.where(n > 1e-12, th / np.maximum(n, 1e-300), 2.0 / np.maximum(q[..., 3:], 1e-300))
+    return np.asarray(q[..., :3] * k)
+
+
+def smooth_observed_poses(
+    stamps_ns: npt.ArrayLike, body_pose: FloatArray, visible: BoolArray, sigma_s: float,
+    max_frames: int, at: Sequence[int] | None = None,
+) -> FloatArray:  # fmt: skip
+    """Stage I's body poses (T, 23, 3) axis-angle with each observed frame replaced by the
+    Gaussian-weighted mean (std ``sigma_s`` seconds of the frames' stamps, out to 2.5 std and at
+    most ``max_frames`` frames either side) of the observed frames around it, per joint (the
+    normalised mean of sign-aligned quaternions). Hidden frames are neither used nor changed;
+    ``sigma_s`` <= 0 returns the poses as given. The same function serves the whole-track batch
+    reference and the fixed-lag stream (InfillerStage), so both give the same poses wherever the
+    stream has seen ``max_frames`` frames ahead. ``at``: only these frames are smoothed (the
+    stream's one frame being committed)."""
+    pose = np.array(body_pose, dtype=np.float64, copy=True)
+    vis = np.asarray(visible, dtype=bool)
+    if sigma_s <= 0 or max_frames <= 0 or vis.sum() < 2:
+        return pose
+    t_s = (np.asarray(stamps_ns, dtype=np.int64) - int(np.asarray(stamps_ns)[0])) * 1e-9
+    q = _aa_to_quat(pose)
+    reach = 2.5 * sigma_s
+    for i in np.flatnonzero(vis) if at is None else [i for i in at if vis[i]]:
+        a, b = max(0, i - max_frames), min(len(pose), i + max_frames + 1)
+        dt = t_s[a:b] - t_s[i]
+        use = vis[a:b] & (np.abs(dt) <= reach + 1e-9)
+        if use.sum() < 2:
+            continue
+        w = np.exp(-0.5 * (dt[use] / sigma_s) ** 2)
+        qs = q[a:b][use]  # (n, 23, 4)
+        qs = qs * np.where((qs * q[i]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+        pose[i] = _quat_to_aa((w[:, None, None] * qs).sum(0))
+    return pose
 
 
 # --------------------------------------------------------------------------------------------

@@ -57,6 +57,7 @@ from glamr_core.infiller import (
     InfillerStream,
     LastPoseInfiller,
     LinearInterpolationInfiller,
+    smooth_observed_poses,
 )
 from glamr_core.keypoints import keypoint_names, keypoint_weights, smpl_to_keypoints
 from glamr_core.optimizer.causal import CausalOptimizer, CommittedFrame, PersonFrameInput
@@ -202,6 +203,9 @@ class InfillerStage:
         self.method = self.infiller.name
         self.lag = self.config.lag
         self._streams: dict[str, tuple[InfillerStream, int]] = {}  # id -> (stream, first frame)
+        # id -> stage I's recent (frame index, stamp, visible, body pose), for
+        # InfillerStageConfig.pose_smoothing_s: the last 2 lag + 1 frames the person was listed in
+        self._raw: dict[str, deque[tuple[int, int, bool, FloatArray]]] = {}
         self._pending: deque[_Pending] = deque()
         self._last = -1
         self.gaps: list[tuple[int, int]] = []
@@ -214,7 +218,27 @@ class InfillerStage:
             if pend is None:
                 continue
             obs = next(o for o in pend.frame.people if o.track_id == pid)
-            pend.done[pid] = BodyMotion(obs, bool(c.infilled), c.body_pose, c.betas)
+            pose = c.body_pose
+            if not c.infilled and obs.visible:
+                pose = self._smoothed(pid, pend.frame.frame_index, pose)
+            pend.done[pid] = BodyMotion(obs, bool(c.infilled), pose, c.betas)
+
+    def _smoothed(self, pid: str, index: int, pose: FloatArray) -> FloatArray:
+        """Frame ``index``'s observed pose smoothed over the person's frames around it that
+        have been seen (InfillerStageConfig.pose_smoothing_s, at most ``lag`` frames either
+        side: the same function as :meth:`infill_track` on the whole track)."""
+        raw = self._raw.get(pid)
+        sigma = self.config.pose_smoothing_s
+        if sigma <= 0 or not raw:
+            return pose
+        near = [r for r in raw if abs(r[0] - index) <= self.lag]
+        k = next((i for i, r in enumerate(near) if r[0] == index), None)
+        if k is None:
+            return pose
+        out = smooth_observed_poses([r[1] for r in near], np.stack([r[3] for r in near]),
+                                    np.array([r[2] for r in near]), sigma, self.lag,
+                                    [k])  # fmt: skip
+        return np.asarray(out[k])
 
     def _ready(self, upto: int) -> list[FrameBodyMotion]:
         out = []
@@ -240,7 +264,14 @@ class InfillerStage:
         for pid in [p for p in self._streams if p not in present]:
             stream, idx0 = self._streams.pop(pid)
             self._commit_person(pid, idx0, stream.flush())
+        for pid in [p for p, r in self._raw.items()
+                    if p not in present and r[-1][0] < frame.frame_index - 2 * self.lag]:
+            del self._raw[pid]  # gone for longer than any commit looks back
         for o in frame.people:
+            if self.config.pose_smoothing_s > 0:
+                raw = self._raw.setdefault(o.track_id, deque(maxlen=2 * self.lag + 1))
+                raw.append((frame.frame_index, frame.stamp_ns, bool(o.visible),
+                            np.asarray(o.body_pose, np.float64)))  # fmt: skip
             if o.track_id not in self._streams:
                 s = self.infiller.new_stream(self.lag, self.config.seed, NUM_BETAS)
                 self._streams[o.track_id] = (s, frame.frame_index)
@@ -254,20 +285,30 @@ class InfillerStage:
         for pid, (stream, idx0) in list(self._streams.items()):
             self._commit_person(pid, idx0, stream.flush())
         self._streams.clear()
+        self._raw.clear()
         return self._ready(self._last)
 
     def state_size(self) -> int:
         """Frames held (bounded by lag + 1)."""
         return len(self._pending)
 
-    def infill_track(self, observations: list[PersonObservation]) -> list[BodyMotion]:
+    def infill_track(self, observations: list[PersonObservation],
+                     stamps_ns: Sequence[int] | None = None) -> list[BodyMotion]:  # fmt: skip
         """Stage II over one whole track at once (the batch reference, non-causal): the
-        method's ``infill_batch`` of the body pose, shapes interpolated over hidden frames."""
+        method's ``infill_batch`` of the body pose, shapes interpolated over hidden frames, the
+        observed frames' poses smoothed as the stream does (``stamps_ns``: the frames' stamps,
+        None = 30 fps)."""
         from glamr_core.infiller import lerp_fill
 
         vis = np.array([o.visible for o in observations], bool)
-        pose = self.infiller.infill_batch(np.stack([o.body_pose for o in observations]), vis,
-                                          self.config.seed)  # fmt: skip
+        raw = np.stack([o.body_pose for o in observations])
+        pose = self.infiller.infill_batch(raw, vis, self.config.seed)
+        if self.config.pose_smoothing_s > 0:
+            stamps = (np.arange(len(raw)) * round(1e9 / INTERNAL_FPS) if stamps_ns is None
+                      else np.asarray(stamps_ns, np.int64))  # fmt: skip
+            smooth = smooth_observed_poses(stamps, raw, vis, self.config.pose_smoothing_s,
+                                           self.lag)  # fmt: skip
+            pose = np.where(vis[:, None, None], smooth, pose)
         betas = lerp_fill(np.stack([o.betas for o in observations]).astype(np.float64), vis)
         return [BodyMotion(o, not bool(vis[k]), pose[k], betas[k])
                 for k, o in enumerate(observations)]  # fmt: skip
@@ -1096,7 +1137,7 @@ def run_batch(frames: list[FrameObservations], config: GlamrConfig | None = None
     persons: list[PersonSeries] = []
     payloads: list[list[PersonFrameInput]] = []
     for tid, (start, obs) in batch_tracks(frames).items():
-        motions = stage2.infill_track(obs)
+        motions = stage2.infill_track(obs, [f.stamp_ns for f in frames[start:start + len(obs)]])
         ego = stage3.predict_track(tid, start, motions)
         inputs = stage4.person_inputs(
             [PersonTrajectory(m, ego[k], np.zeros(3), np.zeros(3)) for k, m in enumerate(motions)]

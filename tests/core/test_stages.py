@@ -172,3 +172,66 @@ def test_a_body_the_image_contradicts_is_published_with_its_confidence_cut() -> 
     # without the camera (old callers) the confidence is stage I's
     plain = OptimizerStage(OptimizerStageConfig())
     assert plain.human("a", True, R, p, pay(obs(2.0))).confidence == 0.9  # type: ignore[arg-type]
+
+
+def _jittered_track(n: int, fps: float, hidden: range, seed: int = 0
+                    ) -> tuple[list[FrameObservations], np.ndarray]:  # fmt: skip
+    """One person whose body pose is a 1 Hz swing plus white per-frame noise (0.05 rad per
+    component, as a per-image fit jitters): the frames and the true poses (n, 23, 3)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / fps
+    truth = 0.3 * np.sin(2 * np.pi * t)[:, None, None] * np.ones((n, 23, 3))
+    frames = []
+    for k in range(n):
+        o = _obs("a", k not in hidden, k)
+        o.body_pose = truth[k] + 0.05 * rng.standard_normal((23, 3))
+        frames.append(FrameObservations(1_000_000_000 + round(k * 1e9 / fps), k, INTR, [o]))
+    return frames, truth
+
+
+def _stream(cfg: InfillerStageConfig, frames: list[FrameObservations]) -> dict[int, np.ndarray]:
+    st = InfillerStage(cfg)
+    out = [g for f in frames for g in st.step(f)] + st.flush()
+    return {f.frame_index: f.people[0].body_pose for f in out}
+
+
+def test_observed_poses_are_smoothed_within_the_lag_alike_streaming_and_batch() -> None:
+    frames, truth = _jittered_track(60, 30.0, range(20, 26))
+    raw = np.stack([f.people[0].body_pose for f in frames])
+    vis = np.array([f.people[0].visible for f in frames])
+    cfg = InfillerStageConfig(method="linear", lag=3)  # pose_smoothing_s: its default
+    assert cfg.pose_smoothing_s == pytest.approx(1 / 30)
+    got = _stream(cfg, frames)
+    off = _stream(InfillerStageConfig(method="linear", lag=3, pose_smoothing_s=0.0), frames)
+    stream = np.stack([got[k] for k in range(60)])
+    # off: stage I's observed poses as they are; hidden frames the same either way
+    np.testing.assert_array_equal(np.stack([off[k] for k in range(60)])[vis], raw[vis])
+    np.testing.assert_allclose(stream[~vis], np.stack([off[k] for k in range(60)])[~vis])
+    # the jitter is reduced (a white part std x 0.53 in theory), the motion kept
+    err_raw = np.abs(raw[vis] - truth[vis]).mean()
+    err = np.abs(stream[vis] - truth[vis]).mean()
+    assert err < 0.7 * err_raw, (err, err_raw)
+    # the batch reference gives the same observed poses (its hidden ones see the gap's end)
+    batch = InfillerStage(cfg).infill_track([f.people[0] for f in frames],
+                                            [f.stamp_ns for f in frames])  # fmt: skip
+    np.testing.assert_allclose(np.stack([m.body_pose for m in batch])[vis], stream[vis],
+                               atol=1e-12)  # fmt: skip
+    # causal: a committed pose does not depend on frames after it + lag
+    later = [FrameObservations(f.stamp_ns, f.frame_index, f.intrinsics, [
+        _obs("a", True, f.frame_index)]) if f.frame_index >= 40 else f for f in frames]
+    moved = _stream(cfg, later)
+    for k in range(40 - 3):
+        np.testing.assert_array_equal(moved[k], got[k])
+    assert not np.allclose(moved[38], got[38])
+
+
+def test_pose_smoothing_leaves_10_fps_alone_and_refuses_negative_widths() -> None:
+    """At 10 fps the neighbours are 0.1 s away, beyond the default's reach (2.5 x 1/30 s): the
+    demo bag's poses are stage I's as they are; at 15 fps they are smoothed."""
+    for fps, changed in ((10.0, False), (15.0, True)):
+        frames, _ = _jittered_track(30, fps, range(0))
+        raw = np.stack([f.people[0].body_pose for f in frames])
+        got = _stream(InfillerStageConfig(method="linear", lag=3), frames)
+        assert (not np.array_equal(np.stack([got[k] for k in range(30)]), raw)) == changed
+    with pytest.raises(ConfigError, match="pose_smoothing_s"):
+        InfillerStageConfig(pose_smoothing_s=-0.1)
