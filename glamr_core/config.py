@@ -185,9 +185,9 @@ class OptimizerStageConfig:
     winding by a margin of 1e-4 of the energy; suite v2 with TF 644.2 -> 461.3 mm)."""
 
     def __post_init__(self) -> None:
-        if self.batch_init not in ("paper", "causal", "best", "auto"):
-            raise ConfigError(
-                f"batch_init must be paper, causal, best or auto, got {self.batch_init!r}")
+        if self.batch_init not in _choices(BatchInit):
+            raise ConfigError(f"batch_init must be one of {', '.join(_choices(BatchInit))}, "
+                              f"got {self.batch_init!r}")  # fmt: skip
         if self.camera_dof not in ("auto", "free", "rotation_only"):
             raise ConfigError(
                 f"camera_dof must be 'auto', 'free' or 'rotation_only', got {self.camera_dof!r}"

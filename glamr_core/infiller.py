@@ -515,7 +515,10 @@ def lerp_fill(values: FloatArray, known: BoolArray) -> FloatArray:
 
 
 def _aa_to_quat(aa: FloatArray) -> FloatArray:
-    """Axis-angle (..., 3) -> unit quaternions (..., 4) (x, y, z, w)."""
+    """Axis-angle (..., 3) -> unit quaternions (..., 4) (x, y, z, w): numpy twins of
+    glamr_core.geometry.axis_angle_to_quaternion / quaternion_to_axis_angle (the same values up
+    to the quaternion's sign, which geometry's keeps at w >= 0; tested), a fifth of their
+    per-call cost on stage II's per-person-frame path."""
     th = np.sqrt((aa * aa).sum(-1, keepdims=True))
     k = np.where(th > 1e-12, np.sin(th / 2) / np.maximum(th, 1e-300), 0.5)
     return np.concatenate([aa * k, np.cos(th / 2)], -1)
@@ -542,12 +545,12 @@ def smooth_observed_poses(
     reference and the fixed-lag stream (InfillerStage), so both give the same poses wherever the
     stream has seen ``max_frames`` frames ahead. ``at``: only these frames are smoothed (the
     stream's one frame being committed)."""
-    pose = np.array(body_pose, dtype=np.float64, copy=True)
+    src = np.asarray(body_pose, dtype=np.float64)
+    pose = src.copy()
     vis = np.asarray(visible, dtype=bool)
     if sigma_s <= 0 or max_frames <= 0 or vis.sum() < 2:
         return pose
     t_s = (np.asarray(stamps_ns, dtype=np.int64) - int(np.asarray(stamps_ns)[0])) * 1e-9
-    q = _aa_to_quat(pose)
     reach = 2.5 * sigma_s
     for i in np.flatnonzero(vis) if at is None else [i for i in at if vis[i]]:
         a, b = max(0, i - max_frames), min(len(pose), i + max_frames + 1)
@@ -556,8 +559,8 @@ def smooth_observed_poses(
         if use.sum() < 2:
             continue
         w = np.exp(-0.5 * (dt[use] / sigma_s) ** 2)
-        qs = q[a:b][use]  # (n, 23, 4)
-        qs = qs * np.where((qs * q[i]).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+        qs = _aa_to_quat(src[a:b][use])  # (n, 23, 4): only the frames within reach
+        qs = qs * np.where((qs * _aa_to_quat(src[i])).sum(-1, keepdims=True) < 0, -1.0, 1.0)
         pose[i] = _quat_to_aa((w[:, None, None] * qs).sum(0))
     return pose
 

@@ -35,7 +35,7 @@ def main() -> None:
     res: dict[tuple[float, int, str], list[float]] = {}
 
     def wrap_deg(x: float) -> float:
-        return abs(float(np.degrees((x + np.pi) % (2 * np.pi) - np.pi)))
+        return abs(float(np.degrees(geo.wrap_angle(np.asarray(x)))))
 
     for clip in ds:
         T = clip.num_frames

@@ -9,6 +9,7 @@ special case "one window, nothing frozen".
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import get_args
 
 import numpy as np
 import numpy.typing as npt
@@ -296,9 +297,9 @@ def solve_batch(
     seq.validate()
     weights = weights or EnergyWeights()
     solver = solver or SolverConfig()
-    if init not in ("paper", "causal", "best", "auto"):
-        raise InputDataError(
-            f"batch init must be 'paper', 'causal', 'best' or 'auto', got {init!r}")
+    if init not in get_args(BatchInit):
+        raise InputDataError(f"batch init must be one of {', '.join(get_args(BatchInit))}, "
+                             f"got {init!r}")  # fmt: skip
     if init == "auto":
         init = "causal" if seq.has_fixed_frame() else "best"
     paper = initialise(seq, weights.lambda_vo > 0)

@@ -250,3 +250,20 @@ def test_strict_loading(net: MotionInfillerNet, tmp_path: Path) -> None:
     torch.save(blob, path)
     with pytest.raises(ModelError, match="do not match"):
         load_infiller(path)
+
+
+def test_the_smoothings_quaternion_helpers_equal_the_geometry_modules() -> None:
+    """infiller's numpy axis-angle <-> quaternion pair (stage II's per-person-frame path) gives
+    what glamr_core.geometry's does, small angles and near pi included."""
+    from glamr_core import geometry as geo
+    from glamr_core.infiller import _aa_to_quat, _quat_to_aa
+
+    rng = np.random.default_rng(0)
+    aa = rng.normal(size=(200, 3)) * 0.8
+    aa[:5] *= 1e-9
+    aa[5:10] *= (np.pi - 1e-6) / np.linalg.norm(aa[5:10], axis=1, keepdims=True)
+    q = _aa_to_quat(aa)
+    same_sign = np.where(q[:, 3:] < 0, -q, q)  # geometry's keeps w >= 0 (angles over pi)
+    np.testing.assert_allclose(same_sign, geo.axis_angle_to_quaternion(aa), atol=1e-12)
+    np.testing.assert_allclose(_quat_to_aa(q * 1.7), geo.quaternion_to_axis_angle(q * 1.7),
+                               atol=1e-9)  # fmt: skip
