@@ -44,10 +44,10 @@ import numpy as np
 from glamr_core.errors import InputDataError
 from glamr_core.paths import data_file, repo_root
 from glamr_core.perception.cli import add_landmark_model_argument, stage1_config
+from glamr_core.perception.detector import POSE_DETECTOR_MODELS
 from glamr_core.perception.gt_tool import match_boxes, score
 from glamr_core.perception.landmarks import LANDMARK_MODELS, PoseRoi
 from glamr_core.perception.models import (
-    POSE_DETECTOR,
     DerivedModelFile,
     ModelFile,
     load_interpreter,
@@ -550,7 +550,7 @@ def model_speed(model_dir: Path | None = None, runs: int = 100) -> dict[str, Any
     files: dict[str, ModelFile | DerivedModelFile] = {
         f"landmarks ({k})": m for k, m in LANDMARK_MODELS.items()
     }
-    files["detector"] = POSE_DETECTOR
+    files.update({f"detector ({k})": m for k, m in POSE_DETECTOR_MODELS.items()})
     rows = []
     for label, model in files.items():
         interp = load_interpreter(model, model_dir, num_threads=1)

@@ -9,9 +9,10 @@ which ``WorkCosts`` can be refitted (:func:`glamr_core.perception.video.run_vide
 (:func:`glamr_core.perception.video.dither`); runs with a few seeds, scored by
 ``bench --spread``, show how far the detection and identity figures move under it.
 
-``python -m glamr_core.perception.cli calibrate VIDEO`` recomputes the activation ranges of the
-part-int8 landmark model (:data:`glamr_core.perception.quantize.LANDMARK_RANGES`) from the
-landmark inputs Stage I (float model) makes on VIDEO.
+``python -m glamr_core.perception.cli calibrate VIDEO [--model detector]`` recomputes the
+activation ranges of the part-int8 landmark model (:data:`glamr_core.perception.quantize.
+LANDMARK_RANGES`) or person detector (``DETECTOR_RANGES``) from the inputs Stage I (float
+models) gives that model on VIDEO.
 
 Library modules of ``glamr_core.perception`` never import this one (it sits on top of them).
 """
@@ -26,6 +27,7 @@ import cv2
 import numpy as np
 
 from glamr_core.errors import ConfigError
+from glamr_core.perception import detector as dmod
 from glamr_core.perception import landmarks as lmod
 from glamr_core.perception.landmarks import LANDMARK_MODELS
 from glamr_core.perception.stage1 import Stage1, Stage1Config
@@ -42,6 +44,13 @@ def add_landmark_model_argument(parser: argparse.ArgumentParser) -> None:
         help="Stage1Config.landmark_model (default %(default)s)",
     )
     parser.add_argument(
+        "--pose-detector-model",
+        choices=sorted(dmod.POSE_DETECTOR_MODELS),
+        default=Stage1Config.pose_detector_model,
+        help="Stage1Config.pose_detector_model: BlazePose's person detector on crops "
+        "(default %(default)s)",
+    )
+    parser.add_argument(
         "--landmark-max-period",
         type=int,
         default=Stage1Config.landmark_max_period,
@@ -52,35 +61,60 @@ def add_landmark_model_argument(parser: argparse.ArgumentParser) -> None:
 
 
 def stage1_config(args: argparse.Namespace) -> Stage1Config:
-    """The Stage1Config of ``--landmark-model`` and ``--landmark-max-period``."""
+    """The Stage1Config of ``--landmark-model``, ``--pose-detector-model`` and
+    ``--landmark-max-period``."""
     return Stage1Config(
-        landmark_model=args.landmark_model, landmark_max_period=args.landmark_max_period
+        landmark_model=args.landmark_model,
+        pose_detector_model=args.pose_detector_model,
+        landmark_max_period=args.landmark_max_period,
     )
 
 
-def landmark_crops(video: Path, every: int = 40, stop: int | None = None) -> list[np.ndarray]:
-    """Every ``every``-th landmark-model input (1, 256, 256, 3) float in [0, 1] that Stage I
-    (float model) makes on ``video``."""
+def model_inputs(
+    video: Path, kind: str = "landmarks", every: int = 40, stop: int | None = None
+) -> list[np.ndarray]:
+    """Every ``every``-th input that Stage I, all float, gives one of its models on ``video``:
+    ``kind`` "landmarks" (1, 256, 256, 3) float in [0, 1], "detector" (1, 224, 224, 3) float in
+    [-1, 1] (BlazePose's person detector on square crops)."""
     crops: list[np.ndarray] = []
-    stage = Stage1(Stage1Config(landmark_model="float"))  # the model being calibrated
+    # the models being calibrated, and the ones that choose their inputs, all float
+    stage = Stage1(Stage1Config(landmark_model="float", pose_detector_model="float"))
     model = stage.keypoint_model
     if not isinstance(model, lmod.BlazePoseKeypointModel):
         raise ConfigError("calibrating needs the BlazePose keypoint model")
-    landmarker = model.landmarker
-    run = landmarker.run
     n = 0
+    if kind == "landmarks":
+        landmarker = model.landmarker
+        run = landmarker.run
 
-    def capture(rgb: np.ndarray, roi: lmod.PoseRoi) -> lmod.PoseLandmarks:
-        nonlocal n
-        if n % every == 0:
-            crop, _ = lmod.roi_crop(rgb, roi)
-            # / 255 where the landmarker multiplies by 1 / 255: up to an ulp apart, and the
-            # committed ranges were made this way (changing it changes the derived file)
-            crops.append((crop.astype(np.float32) / 255.0)[None])
-        n += 1
-        return run(rgb, roi)
+        def capture(rgb: np.ndarray, roi: lmod.PoseRoi) -> lmod.PoseLandmarks:
+            nonlocal n
+            if n % every == 0:
+                crop, _ = lmod.roi_crop(rgb, roi)
+                # / 255 where the landmarker multiplies by 1 / 255: up to an ulp apart, and the
+                # committed ranges were made this way (changing it changes the derived file)
+                crops.append((crop.astype(np.float32) / 255.0)[None])
+            n += 1
+            return run(rgb, roi)
 
-    landmarker.run = capture  # type: ignore[method-assign]
+        landmarker.run = capture  # type: ignore[method-assign]
+    elif kind == "detector":
+        det = model.detector
+        detect = det.detect_crop
+
+        def capture_det(
+            rgb: np.ndarray, cx: float, cy: float, side: float
+        ) -> list[dmod.PoseDetection]:
+            nonlocal n
+            if n % every == 0:
+                crop, _ = dmod.square_crop(rgb, cx, cy, side, dmod.DETECTOR_INPUT)
+                crops.append((crop.astype(np.float32) * (2.0 / 255.0) - 1.0)[None])
+            n += 1
+            return detect(rgb, cx, cy, side)
+
+        det.detect_crop = capture_det  # type: ignore[method-assign]
+    else:
+        raise ConfigError(f"model_inputs: kind must be 'landmarks' or 'detector', got {kind!r}")
     k = None
     for i, bgr in enumerate(iter_frames(video, stop)):
         k = k or CameraIntrinsics.default_for(bgr.shape[1], bgr.shape[0])
@@ -99,6 +133,7 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         else run_video(args.video, args.fps, args.stop, config, args.dither_seed)
     )
     rec["landmark_model"] = args.landmark_model
+    rec["pose_detector_model"] = args.pose_detector_model
     rec["landmark_max_period"] = args.landmark_max_period
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(rec))
@@ -114,32 +149,43 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     from glamr_core.perception import quantize
     from glamr_core.perception.models import (
+        POSE_DETECTOR,
+        POSE_DETECTOR_INT8MID,
         POSE_LANDMARK_FULL_NOSEG,
         POSE_LANDMARK_INT8MID,
+        DerivedModelFile,
+        ModelFile,
         model_path,
+        prune_outputs,
     )
 
-    spans = list(POSE_LANDMARK_INT8MID.int8_ops)
-    # the int8 file is derived from the pruned float one (the same drop_outputs)
-    assert POSE_LANDMARK_INT8MID.drop_outputs == POSE_LANDMARK_FULL_NOSEG.drop_outputs
-    folded = quantize.fold_weights(model_path(POSE_LANDMARK_FULL_NOSEG).read_bytes())
-    crops = landmark_crops(args.video, args.every, args.stop)
+    source: ModelFile | DerivedModelFile
+    if args.model == "landmarks":
+        target, source, every = POSE_LANDMARK_INT8MID, POSE_LANDMARK_FULL_NOSEG, args.every or 40
+        # the int8 file is derived from the pruned float one (the same drop_outputs)
+        assert target.drop_outputs == POSE_LANDMARK_FULL_NOSEG.drop_outputs
+        src = model_path(source).read_bytes()
+    else:
+        target, source, every = POSE_DETECTOR_INT8MID, POSE_DETECTOR, args.every or 4
+        src = prune_outputs(model_path(source).read_bytes(), target.drop_outputs)
+    spans = list(target.int8_ops)
+    folded = quantize.fold_weights(src)  # the graph derive_model quantizes
+    crops = model_inputs(args.video, args.model, every, args.stop)
     ranges = quantize.calibrate(folded, spans, crops)
     doc = {
-        "model": POSE_LANDMARK_INT8MID.name,
+        "model": target.name,
         "spans": [list(s) for s in spans],
-        "calibration": f"{args.video.name}: every {args.every}th of Stage I's landmark "
+        "calibration": f"{args.video.name}: every {every}th of Stage I's {args.model} "
         f"inputs ({len(crops)} crops)",
         "ranges": ranges,
     }
-    args.out.write_text(json.dumps(doc, indent=1) + "\n")
-    print(f"{len(ranges)} activation ranges from {len(crops)} crops -> {args.out}")
+    out = args.out or quantize.ranges_path(target)
+    out.write_text(json.dumps(doc, indent=1) + "\n")
+    print(f"{len(ranges)} activation ranges from {len(crops)} crops -> {out}")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    from glamr_core.perception.quantize import LANDMARK_RANGES
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run Stage I over a video file or an image bag, save it")
@@ -158,16 +204,31 @@ def main(argv: list[str] | None = None) -> int:
     add_landmark_model_argument(run)
     cal = sub.add_parser(
         "calibrate",
-        help="run Stage I (float model) over VIDEO and store the activation ranges of the "
-        "int8 ops, from every 40th landmark input, in --out",
+        help="run Stage I (float models) over VIDEO and store the activation ranges of a "
+        "part-int8 model's int8 ops, from every Nth input Stage I gives that model, in --out",
     )
     cal.add_argument("video", type=Path, metavar="VIDEO")
     cal.add_argument(
-        "--every", type=int, default=40, help="keep every Nth landmark input (default 40)"
+        "--model",
+        choices=("landmarks", "detector"),
+        default="landmarks",
+        help="the landmark model (models.POSE_LANDMARK_INT8MID) or the person detector "
+        "(models.POSE_DETECTOR_INT8MID); default %(default)s",
+    )
+    cal.add_argument(
+        "--every",
+        type=int,
+        default=None,
+        help="keep every Nth input (default 40 for landmarks, 4 for the detector: the "
+        "committed ranges were made so)",
     )
     cal.add_argument("--stop", type=int, default=None, help="only the first N frames")
     cal.add_argument(
-        "--out", type=Path, default=LANDMARK_RANGES, help="default: the committed %(default)s"
+        "--out",
+        type=Path,
+        default=None,
+        help="default: the committed file (glamr_core/data/pose_landmark_int8_ranges.json or "
+        "pose_detection_int8_ranges.json)",
     )
     args = parser.parse_args(argv)
     if args.command == "run":

@@ -16,6 +16,8 @@ from glamr_core.types import KeypointFormat
 
 LANDMARK_MODEL_NAMES = ("float", "int8mid")
 """Values of ``Stage1Config.landmark_model``: the keys of ``landmarks.LANDMARK_MODELS``."""
+POSE_DETECTOR_MODEL_NAMES = ("float", "int8mid")
+"""Values of ``Stage1Config.pose_detector_model``: the keys of ``detector.POSE_DETECTOR_MODELS``."""
 
 
 @dataclass(frozen=True)
@@ -166,6 +168,20 @@ class Stage1Config:
             from the float ones) or "float" (that model all float). On vtest, over five runs
             each: the same recall, a p95 cost 5-9 ms lower, a few more identity switches
             (docs/stage1.md, round 7). ``work_costs`` were fitted with "float".
+        pose_detector_model: which file BlazePose's person detector on square crops runs
+            (``detector.POSE_DETECTOR_MODELS``): "int8mid" (the default: its 28x28 to 7x7
+            backbone stages and its feature pyramid, ops 15-84, in int8) or "float" (the
+            fetched file). On an AVX-512 VNNI CPU a run costs 3.8 instead of 7.1 ms, and stage
+            I on the demo bag 14.7-15.1 / 22.5-25.0 ms per person-frame (median / p95, four
+            runs) against 15.8-16.7 / 25.2-30.1 (three); on an AVX2-only CPU int8 is no faster
+            (the landmark model's experience). Its detections move less than +-1 grey level of
+            input noise moves the float model's. On vtest, five runs each: the same recall
+            median (0.884; 302 against 304 of 5 x 69 people found), precision 0.957 / 0.948,
+            switches 12 / 14; on the demo bag and ten copies at other JPEG qualities the same
+            mean reprojection (4.86 px), the committed demo itself 5.70 against 4.83
+            (docs/stage1.md, round 12). ``work_costs`` (a model of the cost, not a clock) were
+            fitted with the float files, so the edge-tile gate visits the same tiles with
+            either.
         keypoint_format: COCO17 or OPENPOSE18.
         max_people: at most this many people are processed per frame.
         search_lost_s: a lost track is searched for around its predicted box for this long
@@ -265,6 +281,7 @@ class Stage1Config:
     track_crop_scale: float = 1.6
     min_pose_score: float = 0.5
     landmark_model: str = "int8mid"
+    pose_detector_model: str = "int8mid"
     landmark_workers: int = 1
     keypoint_format: KeypointFormat = KeypointFormat.COCO17
     max_people: int = 20
@@ -298,6 +315,11 @@ class Stage1Config:
             raise ConfigError(
                 f"Stage1Config.landmark_model must be one of {sorted(LANDMARK_MODEL_NAMES)}, got "
                 f"{self.landmark_model!r}"
+            )
+        if self.pose_detector_model not in POSE_DETECTOR_MODEL_NAMES:
+            raise ConfigError(
+                "Stage1Config.pose_detector_model must be one of "
+                f"{sorted(POSE_DETECTOR_MODEL_NAMES)}, got {self.pose_detector_model!r}"
             )
         if self.landmark_workers < 1:
             raise ConfigError(

@@ -19,11 +19,25 @@ import cv2
 import numpy as np
 
 from glamr_core.errors import InputDataError
+from glamr_core.perception.config import POSE_DETECTOR_MODEL_NAMES
 from glamr_core.perception.config import HogConfig as HogConfig
-from glamr_core.perception.models import POSE_DETECTOR, load_interpreter
+from glamr_core.perception.models import (
+    POSE_DETECTOR,
+    POSE_DETECTOR_INT8MID,
+    DerivedModelFile,
+    ModelFile,
+    load_interpreter,
+)
 from glamr_core.types import FloatArray
 
 DETECTOR_INPUT = 224
+# the person detector files by the name Stage1Config.pose_detector_model / the node parameter use
+POSE_DETECTOR_MODELS: dict[str, ModelFile | DerivedModelFile] = {
+    "float": POSE_DETECTOR,
+    "int8mid": POSE_DETECTOR_INT8MID,
+}
+if sorted(POSE_DETECTOR_MODELS) != sorted(POSE_DETECTOR_MODEL_NAMES):
+    raise ImportError("detector.POSE_DETECTOR_MODELS and config.POSE_DETECTOR_MODEL_NAMES differ")
 
 
 @dataclass(frozen=True)
@@ -119,6 +133,8 @@ class BlazePoseDetector:
         score_threshold: minimum detection score (mediapipe's default 0.5).
         iou_threshold: weighted-NMS IoU (mediapipe: 0.3).
         num_threads: litert threads (1: one core per node).
+        model: which file (``POSE_DETECTOR_MODELS``' values): the fetched float one, or
+            ``models.POSE_DETECTOR_INT8MID``, its middle stages in int8.
     """
 
     def __init__(
@@ -127,8 +143,9 @@ class BlazePoseDetector:
         score_threshold: float = 0.5,
         iou_threshold: float = 0.3,
         num_threads: int = 1,
+        model: ModelFile | DerivedModelFile = POSE_DETECTOR,
     ) -> None:
-        self._interp: Any = load_interpreter(POSE_DETECTOR, model_dir, num_threads)
+        self._interp: Any = load_interpreter(model, model_dir, num_threads)
         self._in = self._interp.get_input_details()[0]["index"]
         outs = self._interp.get_output_details()
         self._reg = next(d["index"] for d in outs if int(d["shape"][-1]) == 12)

@@ -25,8 +25,13 @@ import numpy as np
 from glamr_core.errors import InputDataError
 from glamr_core.keypoints import BLAZEPOSE33_NAMES
 from glamr_core.perception.config import LANDMARK_MODEL_NAMES
-from glamr_core.perception.detector import BlazePoseDetector, PoseDetection
+from glamr_core.perception.detector import (
+    POSE_DETECTOR_MODELS,
+    BlazePoseDetector,
+    PoseDetection,
+)
 from glamr_core.perception.models import (
+    POSE_DETECTOR,
     POSE_LANDMARK_FULL_NOSEG,
     POSE_LANDMARK_INT8MID,
     DerivedModelFile,
@@ -272,6 +277,8 @@ class BlazePoseKeypointModel:
         model_dir: folder with the model files (None: the default cache).
         model: which landmark model file (``LANDMARK_MODELS``' values).
         num_threads: litert threads of each interpreter.
+        detector_model: which person detector file (``detector.POSE_DETECTOR_MODELS``'
+            values).
         workers: landmark interpreters for :meth:`run_many` (each in its own thread; 1: one
             after the other).
     """
@@ -282,8 +289,9 @@ class BlazePoseKeypointModel:
         model: ModelFile | DerivedModelFile = POSE_LANDMARK_FULL_NOSEG,
         num_threads: int = 1,
         workers: int = 1,
+        detector_model: ModelFile | DerivedModelFile = POSE_DETECTOR,
     ) -> None:
-        self.detector = BlazePoseDetector(model_dir, num_threads=num_threads)
+        self.detector = BlazePoseDetector(model_dir, num_threads=num_threads, model=detector_model)
         self.landmarker = BlazePoseLandmarker(model_dir, num_threads=num_threads, model=model)
         self._free: queue.SimpleQueue[BlazePoseLandmarker] = queue.SimpleQueue()
         self._free.put(self.landmarker)
@@ -322,9 +330,12 @@ class BlazePoseKeypointModel:
 
 def blazepose_keypoint_model(config: Any) -> BlazePoseKeypointModel:
     """The factory of ``seams.KEYPOINT_MODELS["blazepose"]``: ``config`` a Stage1Config
-    (its ``model_dir`` and ``landmark_model``)."""
-    return BlazePoseKeypointModel(config.model_dir, LANDMARK_MODELS[config.landmark_model],
-                                  workers=config.landmark_workers)  # fmt: skip
+    (its ``model_dir``, ``landmark_model`` and ``pose_detector_model``)."""
+    return BlazePoseKeypointModel(
+        config.model_dir, LANDMARK_MODELS[config.landmark_model],
+        workers=config.landmark_workers,
+        detector_model=POSE_DETECTOR_MODELS[config.pose_detector_model],
+    )  # fmt: skip
 
 
 def keypoints_coco17(lm: PoseLandmarks) -> FloatArray:

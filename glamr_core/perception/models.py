@@ -81,7 +81,9 @@ class DerivedModelFile:
             and ai-edge-quantizer).
         size: expected size in bytes.
         int8_ops: op index spans (inclusive, in the weight-folded graph) quantized to int8
-            with the committed ranges (``quantize.LANDMARK_RANGES``); empty: all float.
+            with the committed activation ranges in ``ranges``; empty: all float.
+        ranges: file name of those ranges in ``glamr_core/data`` (written by ``python -m
+            glamr_core.perception.cli calibrate``).
     """
 
     name: str
@@ -90,6 +92,7 @@ class DerivedModelFile:
     sha256: str
     size: int
     int8_ops: tuple[tuple[int, int], ...] = ()
+    ranges: str = "pose_landmark_int8_ranges.json"
 
 
 # the landmark model without its segmentation mask (output "Identity_2", (1, 256, 256, 1))
@@ -110,7 +113,19 @@ POSE_LANDMARK_INT8MID = DerivedModelFile(
     8_407_824,
     int8_ops=((15, 68),),
 )
-DERIVED_FILES = (POSE_LANDMARK_FULL_NOSEG, POSE_LANDMARK_INT8MID)
+# the person detector with its 28x28 to 7x7 backbone stages and its feature pyramid (ops 15-84)
+# in int8: about half the time per run on a VNNI CPU, detections on vtest crops the same
+# (docs/stage1.md, round 12)
+POSE_DETECTOR_INT8MID = DerivedModelFile(
+    "pose_detection_int8mid.tflite",
+    POSE_DETECTOR,
+    (),
+    "7570ea1fb2b915d01257f0d230ba328cd486f850e54f90c5a13d0e9d838a0c5b",
+    3_728_144,
+    int8_ops=((15, 84),),
+    ranges="pose_detection_int8_ranges.json",
+)
+DERIVED_FILES = (POSE_LANDMARK_FULL_NOSEG, POSE_LANDMARK_INT8MID, POSE_DETECTOR_INT8MID)
 
 
 def default_model_dir() -> Path:
@@ -178,10 +193,11 @@ def derive_model(model: DerivedModelFile, model_dir: Path | None = None) -> Path
     if model.int8_ops:
         from glamr_core.perception import quantize
 
-        spans, ranges = quantize.load_ranges()
+        ranges_path = quantize.ranges_path(model)
+        spans, ranges = quantize.load_ranges(ranges_path)
         if tuple(spans) != model.int8_ops:
             raise ModelError(
-                f"{quantize.LANDMARK_RANGES} holds ranges for ops {spans}, {model.name} needs "
+                f"{ranges_path} holds ranges for ops {spans}, {model.name} needs "
                 f"{list(model.int8_ops)}; recompute them (python -m "
                 "glamr_core.perception.cli calibrate VIDEO)"
             )

@@ -39,7 +39,9 @@ import numpy as np
 from glamr_core.errors import ModelError
 from glamr_core.paths import repo_root
 
-LANDMARK_RANGES = repo_root() / "glamr_core" / "data" / "pose_landmark_int8_ranges.json"
+DATA = repo_root() / "glamr_core" / "data"
+LANDMARK_RANGES = DATA / "pose_landmark_int8_ranges.json"
+DETECTOR_RANGES = DATA / "pose_detection_int8_ranges.json"
 SIGNATURE = "serving_default"
 
 
@@ -202,6 +204,11 @@ def _input_name(folded: bytes) -> str:
 
     sig = Interpreter(model_content=bytes(folded)).get_signature_list()[SIGNATURE]
     return str(sig["inputs"][0])
+
+
+def ranges_path(model: Any) -> Path:
+    """Where the committed activation ranges of a ``models.DerivedModelFile`` are."""
+    return DATA / str(model.ranges)
 
 
 def load_ranges(path: Path = LANDMARK_RANGES) -> tuple[list[tuple[int, int]], dict[str, Any]]:

@@ -119,13 +119,14 @@ def test_model_speed_times_each_model_file_on_this_cpu() -> None:
 
     ms = model_speed(runs=3)
     assert [r["model"] for r in ms["models"]] == [
-        "landmarks (float)", "landmarks (int8mid)", "detector"
+        "landmarks (float)", "landmarks (int8mid)", "detector (float)", "detector (int8mid)"
     ]  # fmt: skip
     for r in ms["models"]:
         assert r["runs"] == 3 and 0.1 < r["cpu_ms_median"] <= r["cpu_ms_p90"] < 10_000
     assert set(ms["isa"]) <= {"avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "amx_int8"}
     text = model_speed_table(ms)
     assert "pose_landmark_full_noseg_int8mid.tflite" in text and "CPU: " in text
+    assert "pose_detection_int8mid.tflite" in text
 
 
 def test_held_people_count_as_tracked_and_their_boxes_score_only_when_asked() -> None:
