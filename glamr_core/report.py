@@ -113,10 +113,14 @@ def plot_top_down(frames: Sequence[FrameWorldPoses], path: Path, title: str = ""
     ax.set_title(title or "people and camera, top-down (world frame, z up)")
     ax.text(0.99, 0.01, "solid: seen, dotted: infilled, dot: first frame", ha="right",
             va="bottom", transform=ax.transAxes, fontsize=7, alpha=0.7)  # fmt: skip
-    if len(tracks) <= 12:
+    entries = len(tracks) + bool(frames)  # the people and the camera
+    if entries <= 13:
         ax.legend(loc="best", fontsize=8)
+    else:  # a crowd: beside the plot, in columns of up to 25, so no path is covered
+        ax.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=7, borderaxespad=0.0,
+                  ncol=-(-entries // 25))  # fmt: skip
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
+    fig.savefig(path, bbox_inches="tight")
     plt.close(fig)
     return path
 

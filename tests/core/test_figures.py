@@ -4,6 +4,7 @@ frames without a camera rotation measurement)."""
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -102,6 +103,29 @@ def test_top_down_plot_skips_a_frame_without_a_camera_pose(tmp_path: Path) -> No
     frames[0].T_world_cam = np.full((4, 4), np.nan)
     out = plot_top_down(frames, tmp_path / "top_down.png", "t")
     assert out.exists() and out.stat().st_size > 1000
+
+
+def test_top_down_plot_keeps_its_legend_for_a_crowd(tmp_path: Path) -> None:
+    """With more people than fit inside the axes (the demo bag has 11-15 track ids) the legend
+    goes beside the plot instead of being dropped: the image grows to the right by its width,
+    and its top-right holds drawn text (a dropped legend leaves the canvas as wide as before)."""
+    import cv2
+
+    from glamr_core.report import plot_top_down
+
+    few, _ = _scene(5)
+    crowd, _ = _scene(5)
+    for f in crowd:
+        base = f.humans[0]
+        f.humans = [
+            dataclasses.replace(base, track_id=str(i), root_position=base.root_position + i)
+            for i in range(15)
+        ]
+    a = cv2.imread(str(plot_top_down(few, tmp_path / "few.png", "t")))
+    b = cv2.imread(str(plot_top_down(crowd, tmp_path / "crowd.png", "t")))
+    assert b.shape[1] > a.shape[1] + 60
+    legend = b[: b.shape[0] // 2, a.shape[1] :]
+    assert (legend < 128).any()  # dark text / line samples, not a blank margin
 
 
 def test_scene_scale_compares_the_camera_and_depth_with_stage_one() -> None:
