@@ -12,6 +12,11 @@ and the number of bags over the issue's 5 px.
     python scripts/demo_family.py --variant float=tracker_hmr.pose_detector_model:=float \\
         --out docs/results/demo_family_detector
 
+``--make-bag "ARGS"``: the family of another bag instead, each made by ``glamr make-bag VIDEO
+--out BAG ARGS --format jpeg --jpeg-quality Q`` (VIDEO: the shared vtest.avi), e.g. session
+20's fast pan: ``--make-bag "--fps 10 --scale 0.5 --max-frames 200 --pan-amp 20 --pan-period 3
+--focal 600" --qualities 76 78 80 82 84 --work build/family_fastpan``.
+
 Each run takes about 30 s here (11 bags x 2 variants: about 12 min); bags and runs go to
 ``--work`` (default build/demo_family) and are reused when they are already there.
 """
@@ -21,6 +26,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import shlex
 import statistics
 import subprocess
 import sys
@@ -31,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bags"))
 
 from make_demo_bag import demo_config
 
-from glamr_core.paths import repo_root
+from glamr_core.paths import data_file, repo_root
 from glamr_ros.tools.make_bag import make_bag
 
 QUALITIES = (75, 76, 77, 78, 79, 80, 81, 82, 83, 84, 85)
@@ -61,6 +67,12 @@ def main() -> int:
         help="a variant beside the defaults: glamr run --param for each P:=V",
     )
     ap.add_argument("--qualities", type=int, nargs="+", default=list(QUALITIES))
+    ap.add_argument(
+        "--make-bag",
+        default=None,
+        metavar="ARGS",
+        help="glamr make-bag options of another bag (default: the demo bag's)",
+    )
     ap.add_argument("--work", type=Path, default=repo_root() / "build" / "demo_family")
     ap.add_argument("--out", type=Path, default=None, help="write OUT.md and OUT.json")
     a = ap.parse_args()
@@ -73,9 +85,15 @@ def main() -> int:
     a.work.mkdir(parents=True, exist_ok=True)
     rows = []
     for q in a.qualities:
-        bag = repo_root() / "bags" / "demo" if q == 80 else a.work / f"bag_q{q}"
-        if not (bag / "metadata.yaml").exists():
+        demo = a.make_bag is None
+        bag = repo_root() / "bags" / "demo" if demo and q == 80 else a.work / f"bag_q{q}"
+        if not (bag / "metadata.yaml").exists() and demo:
             make_bag(dataclasses.replace(demo_config(bag), jpeg_quality=q))
+        elif not (bag / "metadata.yaml").exists():
+            cmd = [sys.executable, "-m", "glamr_ros.tools.cli", "make-bag",
+                   str(data_file("videos/vtest.avi")), "--out", str(bag), *shlex.split(a.make_bag),
+                   "--format", "jpeg", "--jpeg-quality", str(q), "--quiet"]  # fmt: skip
+            subprocess.run(cmd, check=True, capture_output=True)
         for name, params in variants.items():
             out = a.work / f"run_q{q}_{name}"
             if not (out / "summary.json").exists():
@@ -96,7 +114,7 @@ def main() -> int:
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        demo = " (the demo bag)" if r["jpeg_quality"] == 80 else ""
+        demo = " (the demo bag)" if r["jpeg_quality"] == 80 and a.make_bag is None else ""
         lines.append(
             f"| {r['jpeg_quality']}{demo} | {r['variant']} | {r['reprojection_median_px']:.2f} / "
             f"{r['reprojection_p90_px']:.2f} | {r['person_frames']} | {r['ids']} | "
@@ -136,6 +154,8 @@ def main() -> int:
             [f"--variant {v}" for v in a.variant]
             + ([f"--qualities {' '.join(map(str, a.qualities))}"]
                if tuple(a.qualities) != QUALITIES else [])
+            + ([f"--make-bag {shlex.quote(a.make_bag)}"] if a.make_bag else [])
+            + ([f"--work {a.work}"] if a.work != repo_root() / "build" / "demo_family" else [])
             + [f"--out {a.out}"]
         )  # fmt: skip
         a.out.parent.mkdir(parents=True, exist_ok=True)
@@ -143,10 +163,16 @@ def main() -> int:
             json.dumps({"command": cmd, "rows": rows, "variants": agg}, indent=1)
         )
         a.out.with_suffix(".md").write_text(
-            "# The demo bag's world figures under invisible perturbations\n\n"
-            f"Command: `{cmd}`\n\nEach bag: bags/make_demo_bag.py's settings with that JPEG "
-            "quality (80 is the committed demo bag); each run `glamr run BAG` with the "
-            f"variant's `--param`s.\n\n{text}\n"
+            f"# {'The demo bag' if a.make_bag is None else 'A bag'}'s world figures under "
+            "invisible perturbations\n\n"
+            f"Command: `{cmd}`\n\nEach bag: "
+            + (
+                "bags/make_demo_bag.py's settings with that JPEG quality (80 is the committed "
+                "demo bag)"
+                if a.make_bag is None
+                else f"`glamr make-bag vtest.avi {a.make_bag}` at that JPEG quality"
+            )
+            + f"; each run `glamr run BAG` with the variant's `--param`s.\n\n{text}\n"
         )
     return 0
 
