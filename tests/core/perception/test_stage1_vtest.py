@@ -117,9 +117,11 @@ def test_whole_video_recall_and_identities_do_not_regress() -> None:
     """Guards the measured level (docs/results/stage1_vtest.md, the default int8mid landmark
     model and person detector: recall 0.884 for people >= 80 px, precision 0.957, 10 switches
     within the re-id window; with the float detector 0.899 / 0.965 / 8, docs/stage1.md round
-    12; five dithered runs of each: docs/results/stage1_vtest_spread*.md). Under +-1 grey-level dither (docs/results/stage1_vtest_spread.md) the same code
-    gives recall 0.855-0.899, precision 0.940-0.965 and 5-15 switches within the window, and
-    the float model 0.870-0.913 / 0.932-0.965 / 2-9: one run's figures are that noisy. The
+    12). Under +-1 grey-level dither (five runs, docs/results/stage1_vtest_spread.md) the
+    same code gives recall 0.855-0.884, precision 0.948-0.965 and 6-10 switches within the
+    window (the float detector 0.855-0.899 / 0.940-0.965 / 5-15,
+    stage1_vtest_spread_float_detector.md; the float landmark model, earlier, 0.870-0.913 /
+    0.932-0.965 / 2-9, stage1_vtest_spread_float.md): one run's figures are that noisy. The
     issue's target is recall 0.9. With the landmark schedule (``landmark_max_period`` 2, off
     by default) about 30 % of the person-frames are held (reported without fresh keypoints,
     the filter's box), so the boxes are scored with the held ones counted (period 2,
