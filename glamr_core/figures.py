@@ -17,12 +17,18 @@ summary.json, ``world`` section), nothing ROS:
   (observed person-frames; 1 = the world keeps stage I's scale; independent of the camera's
   pose);
 - frames without an image rotation measurement (stage I's /glamr/camera_motion ``valid``
-  false, the first frame not counted) and bridged measurements.
+  false, the first frame not counted) and bridged measurements;
+- the people's speed between consecutive output frames (pelvis, observed or not): p99, the
+  fastest step with its track and frame, the steps faster than a person runs (``FAST_MPS``;
+  at 10 fps far people's depth noise reaches it) and the jumps: those steps that are also
+  longer than ``JUMP_M``, typically a hidden person handed back far away by stage I's
+  re-identification, or two commit strides that planned a hidden stretch differently.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
@@ -173,6 +179,47 @@ def person_distances(frames: Sequence[FrameWorldPoses]) -> FloatArray:
     return np.asarray(d, np.float64)
 
 
+FAST_MPS = 12.0
+"""A sprinter's top speed (m/s): a pelvis faster than this between two output frames is noise
+or a jump, not a motion."""
+JUMP_M = 3.0
+"""A step faster than ``FAST_MPS`` and longer than this (m) is a jump: far beyond the depth
+noise of a person 30 m away (about 1 m per frame on the demo bag)."""
+
+
+def person_speeds(frames: Sequence[FrameWorldPoses]) -> dict[str, Any]:
+    """Pelvis speed (m/s) of each person between consecutive output frames in which it appears
+    (by header stamp): p99, the fastest step (its track, the frame it ends on, metres moved,
+    seconds), the number of steps faster than ``FAST_MPS`` and of jumps (also longer than
+    ``JUMP_M``)."""
+    speeds: list[float] = []
+    fastest: dict[str, Any] = {"mps": None, "track": None, "frame": None, "step_m": None,
+                               "dt_s": None}  # fmt: skip
+    fast = jumps = 0
+    for a, b in itertools.pairwise(frames):
+        dt = (b.stamp_ns - a.stamp_ns) * 1e-9
+        if dt <= 0:
+            continue
+        prev = {h.track_id: np.asarray(h.root_position, np.float64) for h in a.humans}
+        for h in b.humans:
+            if h.track_id not in prev:
+                continue
+            step = float(np.linalg.norm(np.asarray(h.root_position, np.float64) - prev[h.track_id]))
+            if not np.isfinite(step):
+                continue
+            v = step / dt
+            speeds.append(v)
+            fast += v > FAST_MPS
+            jumps += v > FAST_MPS and step > JUMP_M
+            if fastest["mps"] is None or v > fastest["mps"]:
+                fastest = {"mps": v, "track": h.track_id, "frame": int(b.frame_index),
+                           "step_m": step, "dt_s": dt}  # fmt: skip
+    x = np.asarray(speeds, np.float64)
+    return {"p99": _pct(x, 99), "fastest": fastest, "steps_faster_than_limit": int(fast),
+            "jumps": int(jumps), "steps": len(x), "limit_mps": FAST_MPS,
+            "jump_m": JUMP_M}  # fmt: skip
+
+
 def lowest_feet(frames: Sequence[FrameWorldPoses]) -> FloatArray:
     """(n, 3): per observed person-frame, its lowest ankle / foot joint (world z up)."""
     pts = []
@@ -303,6 +350,7 @@ def world_figures(frames: Sequence[FrameWorldPoses], observations: Sequence[Fram
                                               "person_frames": len(h)}},
     }  # fmt: skip
     out["off_evidence"] = off_evidence(frames, observations)
+    out["person_speed_mps"] = person_speeds(frames)
     out["scene_scale"] = scene_scale(frames, observations, (n, d) if len(feet) >= 3 else None)
     if deltas is not None:
         out["camera_motion"] = camera_motion_counts(deltas)
@@ -404,6 +452,14 @@ def warnings(w: Mapping[str, Any], tf: bool = False) -> list[str]:
     if rp is not None and rp > REPROJECTION_WARN_PX:
         out.append(f"the final bodies are {rp:.0f} px (median) from stage I's keypoints: the "
                    "world does not match the image." + ("" if out else hint))  # fmt: skip
+    speed = w.get("person_speed_mps") or {}
+    if speed.get("jumps"):
+        f = speed["fastest"]
+        out.append(f"person {f['track']} jumps {f['step_m']:.1f} m in {f['dt_s']:.2f} s before "
+                   f"frame {f['frame']} ({speed['jumps']} jumps over {speed['jump_m']:.0f} m "
+                   f"faster than {speed['limit_mps']:.0f} m/s in the output): usually a hidden "
+                   "person handed back far away by stage I's re-identification; do not trust "
+                   "that track's path there.")  # fmt: skip
     return out
 
 

@@ -169,17 +169,17 @@ class Stage1Config:
             each: the same recall, a p95 cost 5-9 ms lower, a few more identity switches
             (docs/stage1.md, round 7). ``work_costs`` were fitted with "float".
         pose_detector_model: which file BlazePose's person detector on square crops runs
-            (``detector.POSE_DETECTOR_MODELS``): "int8mid" (the default: its 28x28 to 7x7
-            backbone stages and its feature pyramid, ops 15-84, in int8) or "float" (the
-            fetched file). On an AVX-512 VNNI CPU a run costs 3.8 instead of 7.1 ms, and stage
-            I on the demo bag 14.7-15.1 / 22.5-25.0 ms per person-frame (median / p95, four
-            runs) against 15.8-16.7 / 25.2-30.1 (three); on an AVX2-only CPU int8 is no faster
-            (the landmark model's experience). Its detections move less than +-1 grey level of
-            input noise moves the float model's. On vtest, five runs each: the same recall
-            median (0.884; 302 against 304 of 5 x 69 people found), precision 0.957 / 0.948,
-            switches 12 / 14; on the demo bag and ten copies at other JPEG qualities the same
-            mean reprojection (4.86 px), the committed demo itself 5.70 against 4.83
-            (docs/stage1.md, round 12). ``work_costs`` (a model of the cost, not a clock) were
+            (``detector.POSE_DETECTOR_MODELS``): "float" (the default: the fetched file) or
+            "int8mid" (its 28x28 to 7x7 backbone stages and its feature pyramid, ops 15-84, in
+            int8). On an AVX-512 VNNI CPU an int8mid run costs 3.8 instead of 7.1 ms: stage I
+            on the demo bag 14.7-15.1 / 22.5-25.0 ms per person-frame (median / p95) against
+            15.8-16.7 / 25.2-30.1, and live at 10 Hz 2 instead of 13-14 of 800 frames dropped,
+            latency p95 3.14-3.18 instead of 3.31-3.44 s; on an AVX2-only CPU int8 is no
+            faster. Its detections move less than +-1 grey level of input noise moves the
+            float model's, and vtest's recall is the same (five runs each), but over 26 pairs
+            of bag runs its outputs put the farthest person farther in 19 and jump more often
+            (docs/stage1.md, round 12), so it is not the default: a robot that needs the
+            latency can choose it. ``work_costs`` (a model of the cost, not a clock) were
             fitted with the float files, so the edge-tile gate visits the same tiles with
             either.
         keypoint_format: COCO17 or OPENPOSE18.
@@ -281,7 +281,7 @@ class Stage1Config:
     track_crop_scale: float = 1.6
     min_pose_score: float = 0.5
     landmark_model: str = "int8mid"
-    pose_detector_model: str = "int8mid"
+    pose_detector_model: str = "float"
     landmark_workers: int = 1
     keypoint_format: KeypointFormat = KeypointFormat.COCO17
     max_people: int = 20

@@ -17,7 +17,8 @@ Writes to DIR:
 | summary.json | frames in / out, missing frames, people, timings; the camera rotation error |
 |              | when the bag has /gt/camera_pose, metrics when it has /gt/humans; ``world``: |
 |              | figures without ground truth (glamr_core.figures: camera centre travel, |
-|              | reprojection vs stage I, farthest person, feet vs ground plane, rotation gaps) |
+|              | reprojection vs stage I, farthest person, feet vs ground plane, rotation gaps, |
+|              | the people's speed and jumps) and its warnings |
 | top_down.png | people's and the camera's trajectories from above |
 | overlay.mp4 (or .avi) | the reprojected bodies on the images (black canvas for observation bags) |
 | logs/ | every node's log |

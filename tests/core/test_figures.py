@@ -128,6 +128,40 @@ def test_top_down_plot_keeps_its_legend_for_a_crowd(tmp_path: Path) -> None:
     assert (legend < 128).any()  # dark text / line samples, not a blank margin
 
 
+def _walk(steps: list[float], dt: float = 0.1) -> list[FrameWorldPoses]:
+    """One person walking along x, steps (m) between consecutive frames dt s apart."""
+    x = np.concatenate([[0.0], np.cumsum(steps)])
+    return [
+        FrameWorldPoses(round(k * dt * 1e9), k, True, np.eye(4), [
+            HumanPose("7", True, 1.0, np.zeros((23, 3)), np.zeros(3), np.array([xk, 0, 0.9]),
+                      np.zeros(10), np.zeros((24, 3)))])
+        for k, xk in enumerate(x)
+    ]  # fmt: skip
+
+
+def test_person_speeds_flag_a_jump_and_not_a_walk_or_depth_noise() -> None:
+    """A walk at 1.4 m/s: nothing fast, no warning. A 1.5 m step in 0.1 s (a far person's depth
+    noise on the demo bag): faster than a sprinter but no jump, no warning. A 9.3 m step (the
+    int8 demo draw's hidden person handed back 15 m away): one jump, named by track and frame
+    in summary.json's warnings."""
+    walk = F.person_speeds(_walk([0.14] * 20))
+    assert walk["steps"] == 20 and walk["steps_faster_than_limit"] == 0 and walk["jumps"] == 0
+    assert abs(walk["fastest"]["mps"] - 1.4) < 1e-9
+    assert F.warnings({"person_speed_mps": walk}) == []
+    noisy = F.person_speeds(_walk([0.14] * 5 + [1.5] + [0.14] * 5))
+    assert noisy["steps_faster_than_limit"] == 1 and noisy["jumps"] == 0
+    assert F.warnings({"person_speed_mps": noisy}) == []
+    jump = F.person_speeds(_walk([0.14] * 5 + [9.3] + [0.14] * 5))
+    assert jump["jumps"] == 1 and jump["fastest"]["track"] == "7"
+    assert jump["fastest"]["frame"] == 6 and abs(jump["fastest"]["step_m"] - 9.3) < 1e-9
+    (text,) = F.warnings({"person_speed_mps": jump})
+    assert "person 7 jumps 9.3 m in 0.10 s before frame 6" in text
+    slow = F.person_speeds(_walk([4.0] * 3, dt=1.0))  # 4 m in 1 s: a run, not a jump
+    assert slow["jumps"] == 0
+    frames, obs = _scene(5)
+    assert F.world_figures(frames, obs)["person_speed_mps"]["steps"] == 8
+
+
 def test_scene_scale_compares_the_camera_and_depth_with_stage_one() -> None:
     """A camera 4 m up, pitched 20 deg down; stage I's camera-frame feet from the same camera
     (so its plane gives 4 m / 20 deg), the committed people at 0.8x stage I's depth."""
@@ -164,8 +198,10 @@ def test_scene_scale_compares_the_camera_and_depth_with_stage_one() -> None:
     assert sc["depth_vs_stage1"]["person_frames"] == 60
     w = F.world_figures(frames, obs)
     assert w["scene_scale"] == sc and "pitched down 20.0 deg" in F.figures_line(w)
-    # 0.8x the height, the same pitch: consistent enough, no warning
-    assert F.warnings(w) == []
+    # 0.8x the height, the same pitch: consistent enough, no warning (this scene's people are
+    # drawn anew each frame, a cloud of feet for the plane, which the jump check flags rightly)
+    assert F.person_speeds(frames)["jumps"] > 0
+    assert F.warnings({**w, "person_speed_mps": None}) == []
 
 
 def test_warnings_name_a_camera_the_people_contradict() -> None:

@@ -120,8 +120,9 @@ def test_int8_detector_finds_the_same_people_as_the_float_one() -> None:
     """vtest frame 0, square crops around the three people (tests/data/vtest_gt.json boxes) at
     Stage I's crop scales: the part-int8 detector finds a person in each crop as the float one
     does, its best box within 2 px (image) of the float one's and its score within 0.05; in a
-    crop with nobody in it neither finds anyone. The default Stage I runs the int8 file."""
-    assert Stage1Config().pose_detector_model == "int8mid"
+    crop with nobody in it neither finds anyone. The default Stage I runs the float file
+    (docs/stage1.md, round 12)."""
+    assert Stage1Config().pose_detector_model == "float"
     rgb = cv2.cvtColor(next(iter(iter_frames(VIDEO, 1))), cv2.COLOR_BGR2RGB)
     boxes = [(253, 219, 283, 309), (499, 157, 530, 232), (637, 241, 683, 321)]
     f32 = BlazePoseDetector(model=POSE_DETECTOR)

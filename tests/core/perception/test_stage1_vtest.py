@@ -82,13 +82,14 @@ def test_the_landmark_schedule_holds_people_on_real_frames_and_keeps_their_ids()
     (keypoints, a fit under 5 px) or held (visible=False, no keypoints, the filter's box
     overlapping the one of their last visible frame), and some person-frames held.
 
-    With the float person detector: on frame 3 both detector files leave a duplicate of the
-    person at the right (three candidates 0.10-0.17 of their height apart, just over
+    With the default (float) person detector: on frame 3 both detector files leave a duplicate
+    of the person at the right (three candidates 0.10-0.17 of their height apart, just over
     ``duplicate_distance``), and which of the two tracks keeps the person on frame 4 is a tie
     that sub-pixel differences decide (the part-int8 detector's give it to the new one;
     docs/stage1.md, round 12). This test is about the schedule, not that tie."""
     assert Stage1Config().landmark_max_period == 1  # off by default (docs/stage1.md, round 10)
-    stage = Stage1(Stage1Config(landmark_max_period=2, pose_detector_model="float"))
+    assert Stage1Config().pose_detector_model == "float"
+    stage = Stage1(Stage1Config(landmark_max_period=2))
     k = CameraIntrinsics.default_for(768, 576)
     first: set[str] = set()
     last_box: dict[str, np.ndarray] = {}
@@ -115,13 +116,14 @@ def test_the_landmark_schedule_holds_people_on_real_frames_and_keeps_their_ids()
 @pytest.mark.slow
 def test_whole_video_recall_and_identities_do_not_regress() -> None:
     """Guards the measured level (docs/results/stage1_vtest.md, the default int8mid landmark
-    model and person detector: recall 0.884 for people >= 80 px, precision 0.957, 10 switches
-    within the re-id window; with the float detector 0.899 / 0.965 / 8, docs/stage1.md round
-    12). Under +-1 grey-level dither (five runs, docs/results/stage1_vtest_spread.md) the
-    same code gives recall 0.855-0.884, precision 0.948-0.965 and 6-10 switches within the
-    window (the float detector 0.855-0.899 / 0.940-0.965 / 5-15,
-    stage1_vtest_spread_float_detector.md; the float landmark model, earlier, 0.870-0.913 /
-    0.932-0.965 / 2-9, stage1_vtest_spread_float.md): one run's figures are that noisy. The
+    model and float person detector: recall 0.899 for people >= 80 px, precision 0.965, 8
+    switches within the re-id window; with the int8mid detector 0.884 / 0.957 / 10,
+    docs/stage1.md round 12). Under +-1 grey-level dither (five runs,
+    docs/results/stage1_vtest_spread.md) the same code gives recall 0.855-0.899, precision
+    0.940-0.965 and 5-15 switches within the window (the int8mid detector 0.855-0.884 /
+    0.948-0.965 / 6-10, stage1_vtest_spread_int8_detector.md; the float landmark model,
+    earlier, 0.870-0.913 / 0.932-0.965 / 2-9, stage1_vtest_spread_float.md): one run's
+    figures are that noisy. The
     issue's target is recall 0.9. With the landmark schedule (``landmark_max_period`` 2, off
     by default) about 30 % of the person-frames are held (reported without fresh keypoints,
     the filter's box), so the boxes are scored with the held ones counted (period 2,
