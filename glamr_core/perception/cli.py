@@ -149,27 +149,18 @@ def _run(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     from glamr_core.perception import quantize
     from glamr_core.perception.models import (
-        POSE_DETECTOR,
         POSE_DETECTOR_INT8MID,
-        POSE_LANDMARK_FULL_NOSEG,
         POSE_LANDMARK_INT8MID,
-        DerivedModelFile,
-        ModelFile,
-        model_path,
-        prune_outputs,
+        pruned_source,
     )
 
-    source: ModelFile | DerivedModelFile
-    if args.model == "landmarks":
-        target, source, every = POSE_LANDMARK_INT8MID, POSE_LANDMARK_FULL_NOSEG, args.every or 40
-        # the int8 file is derived from the pruned float one (the same drop_outputs)
-        assert target.drop_outputs == POSE_LANDMARK_FULL_NOSEG.drop_outputs
-        src = model_path(source).read_bytes()
-    else:
-        target, source, every = POSE_DETECTOR_INT8MID, POSE_DETECTOR, args.every or 4
-        src = prune_outputs(model_path(source).read_bytes(), target.drop_outputs)
+    target, every = (
+        (POSE_LANDMARK_INT8MID, args.every or 40)
+        if args.model == "landmarks"
+        else (POSE_DETECTOR_INT8MID, args.every or 4)
+    )
     spans = list(target.int8_ops)
-    folded = quantize.fold_weights(src)  # the graph derive_model quantizes
+    folded = quantize.fold_weights(pruned_source(target))  # the graph derive_model quantizes
     crops = model_inputs(args.video, args.model, every, args.stop)
     ranges = quantize.calibrate(folded, spans, crops)
     doc = {

@@ -180,8 +180,10 @@ def prune_outputs(model: bytes, drop: tuple[str, ...]) -> bytes:
     return bytes(flatbuffer_utils.convert_object_to_bytearray(m))
 
 
-def derive_model(model: DerivedModelFile, model_dir: Path | None = None) -> Path:
-    """Make ``model`` from its (fetched, verified) source in the cache folder; quick, offline."""
+def pruned_source(model: DerivedModelFile, model_dir: Path | None = None) -> bytes:
+    """``model``'s fetched source (sha256-verified) without its ``drop_outputs``: the graph
+    :func:`derive_model` quantizes (after ``quantize.fold_weights``), so also the one its
+    activation ranges must be calibrated on."""
     folder = default_model_dir() if model_dir is None else model_dir
     src = model_path(model.source, folder).read_bytes()
     if _sha256(src) != model.source.sha256:
@@ -189,7 +191,13 @@ def derive_model(model: DerivedModelFile, model_dir: Path | None = None) -> Path
             f"{folder / model.source.name} has sha256 {_sha256(src)}, expected "
             f"{model.source.sha256}; delete it and run `{FETCH_COMMAND}` again"
         )
-    data = prune_outputs(src, model.drop_outputs)
+    return prune_outputs(src, model.drop_outputs)
+
+
+def derive_model(model: DerivedModelFile, model_dir: Path | None = None) -> Path:
+    """Make ``model`` from its (fetched, verified) source in the cache folder; quick, offline."""
+    folder = default_model_dir() if model_dir is None else model_dir
+    data = pruned_source(model, folder)
     if model.int8_ops:
         from glamr_core.perception import quantize
 

@@ -340,7 +340,7 @@ infiller:
     # 30 fps weighs the frames beside it 0.61 and 0.14; below 12 fps (the demo bag's 10) the
     # neighbours are beyond its reach (2.5 std) and nothing changes. Measured (session 22;
     # docs/results/world_frame_session22.md): on the synthetic suites' stage I noise PA-MPJPE of
-    # visible frames 47.9 -> 37.1 mm (v2), 48.7 -> 37.5 (held-out kinds), 46.3 -> 35.9 (v1); its
+    # visible frames 47.9 -> 37.2 mm (v2), 48.7 -> 37.6 (held-out kinds), 46.3 -> 36.0 (v1); its
     # cost on clean corpus motion (test split) 2.6 mm mean, 6.7 p90; 2 and 3 frames cost 7.9 / 12
     # mm there and were worse on the suites' G-MPJPE.
     pose_smoothing_s: 0.03333333333333333
