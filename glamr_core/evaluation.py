@@ -29,7 +29,7 @@ import numpy.typing as npt
 from glamr_core import geometry as geo
 from glamr_core import metrics as M
 from glamr_core.errors import InputDataError
-from glamr_core.types import FrameWorldPoses
+from glamr_core.types import FrameWorldPoses, split_origin
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -120,7 +120,7 @@ def _person_arrays(frames: Sequence[FrameWorldPoses], pid: str) -> tuple[list[in
     rows = []
     for f in frames:
         for h in f.humans:
-            if h.track_id == pid:
+            if split_origin(h.track_id) == pid:  # a person stage IV split off is still theirs
                 stamps.append(int(f.stamp_ns))
                 rows.append(h)
                 break

@@ -44,6 +44,7 @@ from glamr_core.types import (
     HumanPose,
     KeypointFormat,
     PersonObservation,
+    split_origin,
 )
 
 FloatArray = npt.NDArray[np.float64]
@@ -80,7 +81,7 @@ def _observed_pairs(frames: Sequence[FrameWorldPoses], observations: Sequence[Fr
             continue
         seen = {q.track_id: q for q in fo.people if q.visible}
         for hp in f.humans:
-            q = seen.get(hp.track_id)
+            q = seen.get(split_origin(hp.track_id))
             if q is not None and hp.observed:
                 yield f, fo, hp, q
 

@@ -919,6 +919,12 @@ class OptimizerStage:
         return 0 if self.optimizer is None else self.optimizer.state_size()
 
     @property
+    def reentry_splits(self) -> int:
+        """People seen again too far from where their id was last seen, given a new id
+        (CausalConfig.reentry_reach_mps)."""
+        return 0 if self.optimizer is None else self.optimizer.reentry_splits
+
+    @property
     def reentry_reanchors(self) -> int:
         """People seen again off their invented path and moved onto the observation
         (CausalConfig.reentry_reanchor_deg)."""

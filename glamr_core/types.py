@@ -210,6 +210,17 @@ class HumanPose:
     None: not observed yet, or unknown)."""
 
 
+SPLIT_SEPARATOR = "#"
+"""Stage IV's id of a person it split off a stage I track: ``<stage I id>#<k>``, the k-th time
+(glamr_core.optimizer.config.CausalConfig.reentry_reach_mps)."""
+
+
+def split_origin(track_id: str) -> str:
+    """The stage I track id a stage IV id comes from: ``'X#k'`` -> ``'X'``, any other id as is."""
+    head, sep, tail = track_id.rpartition(SPLIT_SEPARATOR)
+    return head if sep and head and tail.isdigit() else track_id
+
+
 @dataclass
 class FrameWorldPoses:
     """Stage IV output for one committed frame: all people + the camera pose."""

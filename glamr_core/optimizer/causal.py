@@ -65,7 +65,7 @@ from glamr_core.optimizer.uncertainty import (
     central_velocity,
     root_position_covariances,
 )
-from glamr_core.types import CameraIntrinsics
+from glamr_core.types import SPLIT_SEPARATOR, CameraIntrinsics
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -183,6 +183,25 @@ def _start_at(inp: PersonFrameInput, W: FloatArray) -> tuple[FloatArray, FloatAr
     return Ra[0], pa[0]
 
 
+_LastSeen = tuple[FloatArray, int, float, tuple[FloatArray, FloatArray]]
+"""(root position, stamp, root depth in that frame's camera, (kp2d, conf))."""
+
+
+def _size_ratio(before: tuple[FloatArray, FloatArray], now: tuple[FloatArray, FloatArray]
+                ) -> float | None:  # fmt: skip
+    """How many times farther a person is now than before, from the RMS spread of their 2D
+    keypoints (pixels) over the keypoints confident in both (kp2d (K, 2), conf (K,)): a
+    distance judged against their own earlier appearance, not stage I's monocular depth. None
+    with fewer than 4 such keypoints."""
+    ok = (np.asarray(before[1]) > 0) & (np.asarray(now[1]) > 0)
+    if ok.sum() < 4:
+        return None
+    a, b = np.asarray(before[0])[ok], np.asarray(now[0])[ok]
+    sa = float(np.sqrt(((a - a.mean(0)) ** 2).sum(1).mean()))
+    sb = float(np.sqrt(((b - b.mean(0)) ** 2).sum(1).mean()))
+    return sa / sb if sa > 1.0 and sb > 1.0 else None
+
+
 class CausalOptimizer:
     """Fixed-lag stage IV smoother with explicit bounded state.
 
@@ -217,6 +236,12 @@ class CausalOptimizer:
         self.world_frame0 = -1
         self.reentry_reanchors = 0
         """People re-anchored on re-entry (CausalConfig.reentry_reanchor_deg), in all."""
+        self.reentry_splits = 0
+        """Of those, the ones too far from where they were last seen to be the same person
+        (CausalConfig.reentry_reach_mps): given a new id."""
+        self.alias: dict[str, str] = {}
+        """Input track id -> the id stage IV goes on with after a split (its outputs')."""
+        self._splits: dict[str, int] = {}
         self._reentry_pending: set[str] = set()
         """People seen again on a frame whose camera was not known without the people (e.g. one
         frame where the image could not decide that the centre held): their re-entry is checked
@@ -433,7 +458,23 @@ class CausalOptimizer:
                 R, p = _start_at(q.inp, W)
                 fr.people[tid] = _PersonFrame(q.inp, True, R, p, R.copy(), p.copy())
                 continue
-            d = np.array([W[0, 3] - q.p[0], W[1, 3] - q.p[1], 0.0])
+            target = W[:3, 3]
+            last = self._last_seen(tid, len(seen) + len(gap))
+            if last is not None:
+                L, t_last, z_last, kp_last = last
+                reach = (self.config.reentry_reach_m + self.config.reentry_reach_mps
+                         * max(fr.stamp_ns - t_last, 0) * 1e-9)  # fmt: skip
+                ray = b / nb
+                on_ray = c + ray * max(float((L - c) @ ray), 0.0)  # nearest where last seen
+                ratio = _size_ratio(kp_last, (q.inp.kp2d, q.inp.kp_conf))
+                by_size = (None if ratio is None else  # its size against its last sight
+                           c + ray * z_last * ratio / max(float(ray @ cam[:3, 2]), 0.05))
+                far = [float(np.hypot(*(x[:2] - L[:2]))) > reach for x in (on_ray, W[:3, 3])]
+                if far[0] or (far[1] and by_size is not None
+                              and float(np.hypot(*(by_size[:2] - L[:2]))) > reach):
+                    self._split(fr, tid, W)  # out of walking reach of where last seen
+                    continue
+            d = np.array([target[0] - q.p[0], target[1] - q.p[1], 0.0])
             dphi = float(heading(W[:3, :3]) - heading(q.R))
             dphi = (dphi + np.pi) % (2.0 * np.pi) - np.pi  # geometry.wrap_angle's atan2 moves the
             # last bits, and the fast-pan figures with them (7.84 -> 7.80 px median)
@@ -449,6 +490,39 @@ class CausalOptimizer:
                 g.p = g.p + d
                 g.R = turn @ g.R
             seen[-1].reg_scale = factor
+
+    def _split(self, fr: _Frame, tid: str, W: FloatArray) -> None:
+        """CausalConfig.reentry_reach_mps: from this frame on, ``tid``'s inputs are a new person
+        (id ``<stage I id>#<k>``, glamr_core.types.split_origin), placed at stage I's
+        camera-frame root ``W`` like anyone seen for the first time; the old id's hidden stretch
+        keeps its own path and ends before this frame."""
+        orig = next((k for k, v in self.alias.items() if v == tid), tid)
+        k = self._splits.get(orig, 0) + 1
+        self._splits[orig] = k
+        nid = f"{orig}{SPLIT_SEPARATOR}{k}"
+        q = fr.people.pop(tid)
+        inp = replace(q.inp, track_id=nid)
+        R, p = _start_at(inp, W)
+        fr.people[nid] = _PersonFrame(inp, True, R, p, R.copy(), p.copy())
+        self.alias[orig] = nid
+        self._reentry_pending.discard(tid)
+        self.reentry_splits += 1
+
+    def _last_seen(self, tid: str, back: int) -> _LastSeen | None:
+        """Of the newest window frame ``back`` or more frames before the newest that ``tid`` was
+        visible in (a re-entry's frames since and its hidden stretch come first;
+        CausalConfig.reentry_reach_mps): the root position, the stamp, the root's depth in that
+        frame's camera and the keypoints (2D, confidences). None if there is none in the
+        window, or with the limit off."""
+        if self.config.reentry_reach_mps <= 0:
+            return None
+        frames = list(self.frames)
+        for f in reversed(frames[: max(len(frames) - back + 1, 0)]):
+            g = f.people.get(tid)
+            if g is not None and g.inp.visible:
+                z = float((g.p - f.cam_t) @ f.cam_R[:, 2])
+                return g.p.copy(), f.stamp_ns, z, (g.inp.kp2d, np.asarray(g.inp.kp_conf))
+        return None
 
     # ------------------------------------------------------------------ solving
     def _solve(self, commit_upto: int | None = None) -> None:
@@ -684,6 +758,9 @@ class CausalOptimizer:
                 f"CausalOptimizer.step expects frame {self.newest + 1}, got {index}: feed every "
                 "frame in order (an empty people list for frames without anyone)"
             )
+        if self.alias:
+            people = [replace(p, track_id=self.alias[p.track_id]) if p.track_id in self.alias
+                      else p for p in people]  # fmt: skip
         self._append(index, stamp_ns, people, tuple(evidence))
         self.newest = index
         self.since_solve += 1

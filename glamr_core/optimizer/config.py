@@ -345,6 +345,24 @@ class CausalConfig:
     frame whose image could not decide that the centre held) is checked on the next frame
     with one while they stay visible (session 20: on the fast-pan bag one such re-entry left a
     person 9 m off their keypoints, 664 px, for the rest of the run). 0 disables it."""
+    reentry_reach_mps: float = 2.5
+    """Walking reach of a person seen again (``reentry_reanchor_deg``): this speed times the
+    time since they were last seen (a frame of the window), plus ``reentry_reach_m``. Out of
+    reach, they are taken for someone else: from that frame on their inputs are a new person
+    with the id ``<id>#<k>`` (glamr_core.types.split_origin), placed at stage I's root, and the
+    old id's hidden stretch keeps its own path and ends. Out of reach means: no point of stage
+    I's ray (the bearing of the return) is within reach of where they were last seen, or both
+    stage I's root and the point of that ray at the distance their image size gives (the RMS
+    spread of the keypoints shared with their last sight) are out of reach. Either distance
+    alone jumps by 25-45 % between frames for a small person (the demo: stage I 15.1 m, then
+    8.6 m on a return half a second later at the same box height; another track's keypoint
+    spread 24 % smaller at the same stage I depth), and judged on one alone the same person was
+    split off. Stage I's re-identification gates in the image; on the fast-pan vtest bag a
+    wrong one made one id cover 23 m in 3.5 s (track 6: 11.8 m deep, then 32.4 m, its keypoint
+    spread half as large), its committed hidden frames stepping by up to 25 m. 0 = never split
+    (before session 24)."""
+    reentry_reach_m: float = 2.0
+    """See ``reentry_reach_mps``."""
     reentry_gap_reg_factor: float = 0.01
     """Multiplier of E_reg's steps into the re-anchored frames of ``reentry_reanchor_deg`` (the
     invented stretch and the first frame seen again): their planar step (dx, dy, heading change;
@@ -406,6 +424,8 @@ class CausalConfig:
             )
         if self.anchor_weight < 0:
             raise ConfigError(f"CausalConfig.anchor_weight must be >= 0, got {self.anchor_weight}")
+        if self.reentry_reach_mps < 0 or self.reentry_reach_m < 0:
+            raise ConfigError("CausalConfig.reentry_reach_mps and reentry_reach_m must be >= 0")
         if self.hidden_motion not in ("constant_velocity", "stage3"):
             raise ConfigError("CausalConfig.hidden_motion must be 'constant_velocity' or "
                               f"'stage3', got {self.hidden_motion!r}")  # fmt: skip

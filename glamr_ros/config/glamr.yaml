@@ -545,6 +545,24 @@ optimizer:
       # (session 20: on the fast-pan bag one such re-entry left a person 9 m off their keypoints,
       # 664 px, for the rest of the run). 0 disables it.
       reentry_reanchor_deg: 3.0
+      # Walking reach of a person seen again (``reentry_reanchor_deg``): this speed times the time
+      # since they were last seen (a frame of the window), plus ``reentry_reach_m``. Out of reach,
+      # they are taken for someone else: from that frame on their inputs are a new person with the
+      # id ``<id>#<k>`` (glamr_core.types.split_origin), placed at stage I's root, and the old
+      # id's hidden stretch keeps its own path and ends. Out of reach means: no point of stage I's
+      # ray (the bearing of the return) is within reach of where they were last seen, or both
+      # stage I's root and the point of that ray at the distance their image size gives (the RMS
+      # spread of the keypoints shared with their last sight) are out of reach. Either distance
+      # alone jumps by 25-45 % between frames for a small person (the demo: stage I 15.1 m, then
+      # 8.6 m on a return half a second later at the same box height; another track's keypoint
+      # spread 24 % smaller at the same stage I depth), and judged on one alone the same person
+      # was split off. Stage I's re-identification gates in the image; on the fast-pan vtest bag a
+      # wrong one made one id cover 23 m in 3.5 s (track 6: 11.8 m deep, then 32.4 m, its keypoint
+      # spread half as large), its committed hidden frames stepping by up to 25 m. 0 = never split
+      # (before session 24).
+      reentry_reach_mps: 2.5
+      # See ``reentry_reach_mps``.
+      reentry_reach_m: 2.0
       # Multiplier of E_reg's steps into the re-anchored frames of ``reentry_reanchor_deg`` (the
       # invented stretch and the first frame seen again): their planar step (dx, dy, heading
       # change; height and tilt keep their weight). At 1 the invented path's shape pulls the

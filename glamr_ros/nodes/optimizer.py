@@ -61,6 +61,7 @@ from glamr_core.types import (
     FrameTrajectories,
     FrameWorldPoses,
     PersonObservation,
+    split_origin,
 )
 from glamr_ros.graph import lockstep
 from glamr_ros.graph.node_runner import node_main
@@ -293,14 +294,16 @@ class OptimizerNode(StageNode):
             if self.publish_markers:
                 self.send(self._markers, msgconv.skeleton_markers_msg(f, wf, make=mk))
             cam_frame, intr, obs = self._obs.pop(f.frame_index, ("camera", None, []))
+            # stage IV's id of each stage I id (they differ after a re-entry split)
+            ids = {split_origin(h.track_id): h.track_id for h in f.humans
+                   if split_origin(h.track_id) != h.track_id}  # fmt: skip
             if self.publish_rep155 and intr is not None:
-                self.send(
-                    self._tracked, msgconv.ids_list_msg([o.track_id for o in obs], s, cam_frame, mk)
-                )
+                self.send(self._tracked, msgconv.ids_list_msg(
+                    [ids.get(o.track_id, o.track_id) for o in obs], s, cam_frame, mk))  # fmt: skip
                 for o in obs:
                     if not o.visible:
                         continue
-                    roi, skel = self._body(o.track_id)
+                    roi, skel = self._body(ids.get(o.track_id, o.track_id))
                     self.send(roi, msgconv.roi_msg(o, intr, s, cam_frame, mk))
                     self.send(skel, msgconv.skeleton2d_msg(o, intr, s, cam_frame, mk))
                 for h in f.humans:
@@ -308,7 +311,8 @@ class OptimizerNode(StageNode):
                         h, s, msgconv.body_frame_id(h.track_id), mk))  # fmt: skip
             self.send(self._humans, msgconv.humans_to_msg(f, wf, mk))
             now = time.monotonic()
-            for pid in {o.track_id for o in obs if o.visible} | {h.track_id for h in f.humans}:
+            for pid in ({ids.get(o.track_id, o.track_id) for o in obs if o.visible}
+                        | {h.track_id for h in f.humans}):  # fmt: skip
                 self._person_seen[pid] = (s, now)
         for k in [k for k in self._obs if outputs and k < outputs[-1].frame_index]:
             del self._obs[k]  # frames that never came out (a gap): do not keep them
@@ -343,6 +347,7 @@ class OptimizerNode(StageNode):
                 "camera_motion_bridged": str(self.stage.bridged),
                 "camera_centre_held_frames": str(self.stage.centre_holds),
                 "reentry_reanchors": str(self.stage.reentry_reanchors),
+                "reentry_splits": str(self.stage.reentry_splits),
                 "camera_motion_missing": str(self._cm_missing),
                 "camera_motion_rejected": str(self._cm_rejected),
                 "tf": (f"camera from TF in {self.fixed_frame}" if self.tf_mode else

@@ -18,6 +18,7 @@ from glamr_core.types import (
     HumanPose,
     KeypointFormat,
     PersonObservation,
+    split_origin,
 )
 
 K = CameraIntrinsics.default_for(384, 288)
@@ -65,6 +66,19 @@ def test_camera_travel_reprojection_and_farthest_person() -> None:
     assert abs(shifted["reprojection_px"]["p90"] - 7.0) < 1e-6
     far = np.linalg.norm(np.array([1.0, 21.0, 0.9]) - [2.7, 0.0, 1.5])
     assert abs(w["person_distance_m"]["max"] - far) < 1e-9
+
+
+def test_a_person_stage_iv_split_off_is_still_paired_with_stage_ones_track() -> None:
+    """Stage IV's id ``X#k`` (a re-entry too far from where X was last seen) is stage I's X:
+    its keypoints still count in the reprojection figures (10 frames x 2 people x 12 joints)."""
+    frames, obs = _scene(shift_px=3.0)
+    for f in frames[5:]:
+        f.humans[1] = dataclasses.replace(f.humans[1], track_id="p1#1")
+    w = F.world_figures(frames, obs)
+    assert w["reprojection_px"]["keypoints"] == 10 * 2 * 12
+    assert abs(w["reprojection_px"]["median"] - 3.0) < 1e-6
+    assert [split_origin(t) for t in ("p1#1", "12#3", "7", "a#b", "#2", "x#")] == [
+        "p1", "12", "7", "a#b", "#2", "x#"]
 
 
 def test_the_ground_plane_is_fit_to_the_feet_robustly() -> None:

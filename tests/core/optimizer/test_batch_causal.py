@@ -352,6 +352,52 @@ def test_a_person_seen_again_far_from_the_invented_path_is_moved_onto_the_observ
     assert n == 0
 
 
+def _run_impostor(reach_mps: float) -> tuple[list[CommittedFrame], int, np.ndarray]:
+    """_reentry_scene, but the person seen on frames 50-52 under p1's id stands 8 m to the side
+    of p1 (stage I's re-identification gave someone else p1's id; their keypoints are that
+    person's): 30 hidden frames at 30 fps are 1 s, too little to walk 8 m. With the true camera
+    as TF evidence. Returns the committed frames, the splits and where the impostor stands."""
+    seq, gt = _reentry_scene()
+    s = seq.persons[1]
+    K = seq.intrinsics.matrix()
+    side = np.array([8.0, 0.0, 0.0])  # camera x: to the right
+    for k in range(50, 53):
+        s.cam_pos[k] = s.cam_pos[k] + side
+        x = s.points_local[k] @ s.cam_rot[k].T + s.cam_pos[k]
+        s.kp2d[k] = (x[:, :2] / x[:, 2:3]) * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+    impostor = gt.T_world_cam[50][:3, :3] @ s.cam_pos[50] + gt.T_world_cam[50][:3, 3]
+    opt = CausalOptimizer(seq.intrinsics, CausalConfig(reentry_reach_mps=reach_mps))
+    out: list[CommittedFrame] = []
+    for t in range(seq.num_frames):
+        ev = (AbsolutePose.from_sigmas(gt.T_world_cam[t], 0.01, 0.005, 0.005),)
+        out += copy.deepcopy(opt.step(t, t * 33_333_333, frame_inputs(seq, t), ev))
+    out += opt.finish()
+    return out, opt.reentry_splits, impostor
+
+
+def test_someone_seen_again_too_far_from_where_they_were_last_seen_gets_a_new_id() -> None:
+    """CausalConfig.reentry_reach_mps: 8 m in 1 s is out of reach (2 m + 2.5 m/s x 1 s), so the
+    person on frames 50-52 is a new one ("p1#1", from frame 50, placed on their own
+    observation) and p1's hidden stretch keeps walking instead of being dragged to them."""
+    out, splits, impostor = _run_impostor(2.5)
+    assert splits == 1
+    ids = {f.index: {q.track_id for q in f.people} for f in out}
+    assert "p1" in ids[49] and "p1" not in ids[50] and "p1#1" in ids[50]
+    assert all("p1#1" not in ids[t] for t in range(50))
+    new = person_track(out, "p1#1")
+    assert np.linalg.norm(new[0, :2] - impostor[:2]) < 0.3, (new[0], impostor)
+    old = person_track(out, "p1")
+    assert len(old) == 50
+    step = np.linalg.norm(np.diff(old[:, :2], axis=0), axis=-1)
+    assert step.max() < 0.15, step.max()  # a walk: about 0.04 m per frame
+    # without the limit p1 is dragged across: the same id covers the 8 m in its hidden frames
+    out, splits, _ = _run_impostor(0.0)
+    assert splits == 0
+    old = person_track(out, "p1")
+    step = np.linalg.norm(np.diff(old[:53, :2], axis=0), axis=-1)
+    assert step.max() > 0.3, step.max()
+
+
 def test_a_reentry_on_a_frame_without_camera_evidence_is_checked_on_the_next_frame_with_it(
 ) -> None:  # fmt: skip
     """The frame p1 is seen again has no camera pose (on a fast-panning vtest bag: one frame
