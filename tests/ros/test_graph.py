@@ -196,6 +196,10 @@ def test_live_slow_consumer_drops_are_counted_and_the_queue_stays_bounded(ros_gr
     out = g.subscribe("/humans/global_poses", HumanPoseArray)
     pub = g.publisher("/glamr/trajectories", TrajectoryArray, qos_profile_sensor_data)
     g.wait_until(lambda: pub.get_subscription_count() > 0, 10, "match")
+    # the publisher sees the match before the node's best-effort reader takes samples: a burst
+    # sent at once was lost whole once (frames_in stayed 0, the drain wait timed out; a fresh
+    # clone's full run, 2026-12-25); give the reader a moment
+    time.sleep(0.5)
     # 600 Hz into a stage that takes milliseconds per frame (tens of ms on a solve's frame): at
     # 60 Hz an AVX-512 machine nearly kept up with the 3-frame queue (3 of 120 dropped in one
     # run, none in another, and the test failed); at 600 Hz 74 of 120
