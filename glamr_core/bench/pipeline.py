@@ -74,7 +74,13 @@ from glamr_core.synth.suite import (
     suite_specs,
 )
 from glamr_core.trajectory import CommittedTrajectory
-from glamr_core.types import BodyMotion, CameraDelta, FrameObservations, FrameWorldPoses
+from glamr_core.types import (
+    BodyMotion,
+    CameraDelta,
+    FrameObservations,
+    FrameWorldPoses,
+    split_origin,
+)
 
 FloatArray = npt.NDArray[np.float64]
 Method = Callable[[SequenceBag], list[FrameWorldPoses]]
@@ -123,7 +129,7 @@ class OracleTrajectorySource:
                 )
 
     def _ego(self, tid: str, start: int, n: int) -> FloatArray:
-        tr = self.tr[tid.split("#")[0]]
+        tr = self.tr[split_origin(tid)]
         R = np.stack([tr[t][0] for t in range(start, start + n)])
         p = np.stack([tr[t][1] for t in range(start, start + n)])
         e = np.asarray(global_to_ego(p, R))
@@ -134,7 +140,7 @@ class OracleTrajectorySource:
         return self._ego(track_id, start, len(motions))
 
     def new_stream(self, track_id: str, start: int) -> TrajectoryTrackStream:
-        last = max(self.tr[track_id.split("#")[0]])
+        last = max(self.tr[split_origin(track_id)])
         return _ListStream(self._ego(track_id, start, last + 1 - start))
 
 

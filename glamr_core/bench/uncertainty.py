@@ -55,7 +55,7 @@ from glamr_core.paths import repo_root
 from glamr_core.stages import StreamingChain, run_batch
 from glamr_core.synth.bags import SequenceBag
 from glamr_core.synth.suite import SUITE_VERSIONS
-from glamr_core.types import FrameWorldPoses
+from glamr_core.types import FrameWorldPoses, split_origin
 
 FloatArray = npt.NDArray[np.float64]
 Method = Callable[[SequenceBag], list[FrameWorldPoses]]
@@ -92,11 +92,11 @@ def person_frames(frames: list[FrameWorldPoses], gt: list[FrameWorldPoses], alig
     Rz, shift = np.eye(2), np.zeros(2)
     if align:
         first = next(((f, h) for f in frames for h in f.humans
-                      if h.track_id.split("#")[0] in truth
-                      and f.stamp_ns in truth[h.track_id.split("#")[0]]), None)  # fmt: skip
+                      if split_origin(h.track_id) in truth
+                      and f.stamp_ns in truth[split_origin(h.track_id)]), None)  # fmt: skip
         if first is not None:
             f, h = first
-            _, tp, to = truth[h.track_id.split("#")[0]][f.stamp_ns]
+            _, tp, to = truth[split_origin(h.track_id)][f.stamp_ns]
             a = _yaw(np.asarray(axis_angle_to_matrix(to))) - _yaw(
                 np.asarray(axis_angle_to_matrix(h.root_orient)))
             c, s = np.cos(a), np.sin(a)
@@ -105,7 +105,7 @@ def person_frames(frames: list[FrameWorldPoses], gt: list[FrameWorldPoses], alig
     err, cov, ve, vt, seen = [], [], [], [], []
     for f in frames:
         for h in f.humans:
-            tid = h.track_id.split("#")[0]
+            tid = split_origin(h.track_id)
             t = truth.get(tid, {}).get(f.stamp_ns)
             if t is None or h.position_covariance is None:
                 continue

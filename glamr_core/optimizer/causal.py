@@ -65,7 +65,7 @@ from glamr_core.optimizer.uncertainty import (
     central_velocity,
     root_position_covariances,
 )
-from glamr_core.types import SPLIT_SEPARATOR, CameraIntrinsics
+from glamr_core.types import SPLIT_SEPARATOR, CameraIntrinsics, split_origin
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -241,7 +241,6 @@ class CausalOptimizer:
         (CausalConfig.reentry_reach_mps): given a new id."""
         self.alias: dict[str, str] = {}
         """Input track id -> the id stage IV goes on with after a split (its outputs')."""
-        self._splits: dict[str, int] = {}
         self._reentry_pending: set[str] = set()
         """People seen again on a frame whose camera was not known without the people (e.g. one
         frame where the image could not decide that the centre held): their re-entry is checked
@@ -458,23 +457,10 @@ class CausalOptimizer:
                 R, p = _start_at(q.inp, W)
                 fr.people[tid] = _PersonFrame(q.inp, True, R, p, R.copy(), p.copy())
                 continue
-            target = W[:3, 3]
-            last = self._last_seen(tid, len(seen) + len(gap))
-            if last is not None:
-                L, t_last, z_last, kp_last = last
-                reach = (self.config.reentry_reach_m + self.config.reentry_reach_mps
-                         * max(fr.stamp_ns - t_last, 0) * 1e-9)  # fmt: skip
-                ray = b / nb
-                on_ray = c + ray * max(float((L - c) @ ray), 0.0)  # nearest where last seen
-                ratio = _size_ratio(kp_last, (q.inp.kp2d, q.inp.kp_conf))
-                by_size = (None if ratio is None else  # its size against its last sight
-                           c + ray * z_last * ratio / max(float(ray @ cam[:3, 2]), 0.05))
-                far = [float(np.hypot(*(x[:2] - L[:2]))) > reach for x in (on_ray, W[:3, 3])]
-                if far[0] or (far[1] and by_size is not None
-                              and float(np.hypot(*(by_size[:2] - L[:2]))) > reach):
-                    self._split(fr, tid, W)  # out of walking reach of where last seen
-                    continue
-            d = np.array([target[0] - q.p[0], target[1] - q.p[1], 0.0])
+            if self._out_of_reach(tid, q, W, cam, len(seen) + len(gap), fr.stamp_ns):
+                self._split(fr, tid, W)
+                continue
+            d = np.array([W[0, 3] - q.p[0], W[1, 3] - q.p[1], 0.0])
             dphi = float(heading(W[:3, :3]) - heading(q.R))
             dphi = (dphi + np.pi) % (2.0 * np.pi) - np.pi  # geometry.wrap_angle's atan2 moves the
             # last bits, and the fast-pan figures with them (7.84 -> 7.80 px median)
@@ -491,14 +477,37 @@ class CausalOptimizer:
                 g.R = turn @ g.R
             seen[-1].reg_scale = factor
 
+    def _out_of_reach(self, tid: str, q: _PersonFrame, W: FloatArray, cam: FloatArray,
+                      back: int, stamp_ns: int) -> bool:  # fmt: skip
+        """CausalConfig.reentry_reach_mps: whether ``tid``, seen again at ``stamp_ns`` (stage I's
+        root through the camera ``cam``: ``W``), is out of walking reach of where they were
+        last seen (:meth:`_last_seen`): no point of stage I's ray is in reach, or neither stage
+        I's root nor the ray's point at the distance their image size gives is."""
+        last = self._last_seen(tid, back)
+        if last is None:
+            return False
+        L, t_last, z_last, kp_last = last
+        reach = (self.config.reentry_reach_m
+                 + self.config.reentry_reach_mps * max(stamp_ns - t_last, 0) * 1e-9)  # fmt: skip
+        c = cam[:3, 3]
+        ray = (W[:3, 3] - c) / np.linalg.norm(W[:3, 3] - c)
+
+        def far(x: FloatArray) -> bool:
+            return float(np.hypot(*(x[:2] - L[:2]))) > reach
+
+        if far(c + ray * max(float((L - c) @ ray), 0.0)):  # the ray's point nearest L
+            return True
+        ratio = _size_ratio(kp_last, (q.inp.kp2d, q.inp.kp_conf))  # its size against L's
+        return far(W[:3, 3]) and ratio is not None and far(
+            c + ray * z_last * ratio / max(float(ray @ cam[:3, 2]), 0.05))
+
     def _split(self, fr: _Frame, tid: str, W: FloatArray) -> None:
         """CausalConfig.reentry_reach_mps: from this frame on, ``tid``'s inputs are a new person
         (id ``<stage I id>#<k>``, glamr_core.types.split_origin), placed at stage I's
         camera-frame root ``W`` like anyone seen for the first time; the old id's hidden stretch
         keeps its own path and ends before this frame."""
-        orig = next((k for k, v in self.alias.items() if v == tid), tid)
-        k = self._splits.get(orig, 0) + 1
-        self._splits[orig] = k
+        orig = split_origin(tid)
+        k = int(self.alias[orig].rpartition(SPLIT_SEPARATOR)[2]) + 1 if orig in self.alias else 1
         nid = f"{orig}{SPLIT_SEPARATOR}{k}"
         q = fr.people.pop(tid)
         inp = replace(q.inp, track_id=nid)

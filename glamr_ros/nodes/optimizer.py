@@ -295,8 +295,8 @@ class OptimizerNode(StageNode):
                 self.send(self._markers, msgconv.skeleton_markers_msg(f, wf, make=mk))
             cam_frame, intr, obs = self._obs.pop(f.frame_index, ("camera", None, []))
             # stage IV's id of each stage I id (they differ after a re-entry split)
-            ids = {split_origin(h.track_id): h.track_id for h in f.humans
-                   if split_origin(h.track_id) != h.track_id}  # fmt: skip
+            ids = {sid: h.track_id for h in f.humans
+                   if (sid := split_origin(h.track_id)) != h.track_id}  # fmt: skip
             if self.publish_rep155 and intr is not None:
                 self.send(self._tracked, msgconv.ids_list_msg(
                     [ids.get(o.track_id, o.track_id) for o in obs], s, cam_frame, mk))  # fmt: skip
