@@ -42,6 +42,7 @@ body; 6D with collinear columns). Near angle pi the axis-angle of a rotation fli
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -556,6 +557,30 @@ def ego_to_global_step(
     return np.concatenate([xy, p[:, 2:3]], -1), rz @ local
 
 
+def global_to_ego_step(
+    prev_position: npt.NDArray[np.float64], prev_rotmat: npt.NDArray[np.float64],
+    position: npt.NDArray[np.float64], rotmat: npt.NDArray[np.float64],
+) -> npt.NDArray[np.float64]:
+    """One GlobalToEgo step in numpy (streaming, per frame): the root at t-1 (3,) / (3, 3) and
+    at t -> psi_t (11,). Equal to frame 1 of :func:`global_to_ego` of the two frames to float
+    rounding, without the torch round trip."""
+    p0, p1 = np.asarray(prev_position, np.float64), np.asarray(position, np.float64)
+    R0, R1 = np.asarray(prev_rotmat, np.float64), np.asarray(rotmat, np.float64)
+
+    def heading(R: npt.NDArray[np.float64]) -> float:  # _heading: forward col 2, left col 0
+        return math.atan2(R[1, 2] - R[0, 0], R[0, 2] + R[1, 0])
+
+    h0, h1 = heading(R0), heading(R1)
+    c0, s0 = math.cos(h0), math.sin(h0)
+    dx, dy = p1[0] - p0[0], p1[1] - p0[1]
+    c1, s1 = math.cos(h1), math.sin(h1)
+    local = np.array([[c1, s1, 0.0], [-s1, c1, 0.0], [0.0, 0.0, 1.0]]) @ R1  # Rz(h1)^T R1
+    dh = h1 - h0
+    dh = math.atan2(math.sin(dh), math.cos(dh))
+    return np.array([c0 * dx + s0 * dy, -s0 * dx + c0 * dy, p1[2], *local[:, 0], *local[:, 1],
+                     math.cos(dh), math.sin(dh)])  # fmt: skip
+
+
 def wrap_angle(a: ArrayT) -> ArrayT:
     """Angles (...,) wrapped to (-pi, pi]."""
     return _apply1(_wrap, a)
@@ -575,6 +600,7 @@ __all__ = [
     "compose",
     "ego_to_global",
     "global_to_ego",
+    "global_to_ego_step",
     "heading",
     "heading_matrix",
     "invert_transform",

@@ -535,8 +535,7 @@ class TrajectoryStage:
             if st.prev_out is None or self.source is not None:  # a source's ego as given
                 ego = np.asarray(c.ego, dtype=np.float64).copy()
             else:
-                ego = geo.global_to_ego(np.stack([st.prev_out[0], p]),
-                                        np.stack([st.prev_out[1], R]))[1]  # fmt: skip
+                ego = geo.global_to_ego_step(st.prev_out[0], st.prev_out[1], p, R)
             st.prev_out = (p, R)
             st.n_out += 1
             if k not in by_index:

@@ -437,10 +437,91 @@ class CommittedTrajectory:
     """(3, 3) root rotation in the trajectory frame."""
 
 
-_CELLS: weakref.WeakKeyDictionary[nn.Module, tuple[Any, list[tuple[Tensor, Tensor]]]] = (
+_NpArray = npt.NDArray[Any]
+
+
+@dataclass(frozen=True)
+class _StreamWeights:
+    """A causal net's streaming weights as numpy arrays in the net's dtype: per layer of the
+    input MLP and the decoder (W^T, b, ReLU after it), per LSTM layer the stacked
+    [W_ih W_hh]^T (in + H, 4H) and bias b_ih + b_hh (4H,)."""
+
+    in_mlp: list[tuple[_NpArray, _NpArray, bool]]
+    cells: list[tuple[_NpArray, _NpArray]]
+    decoder: list[tuple[_NpArray, _NpArray, bool]]
+    hidden: int
+    dtype: Any
+
+
+_WEIGHTS: weakref.WeakKeyDictionary[nn.Module, tuple[Any, _StreamWeights]] = (
     weakref.WeakKeyDictionary()
 )
-"""Stacked LSTM weights per causal net (TrajectoryStream._cells_of)."""
+"""Streaming weights per causal net (:func:`_stream_weights`)."""
+
+
+def _mlp_layers(seq: nn.Module) -> list[tuple[_NpArray, _NpArray, bool]]:
+    """An nn.Sequential of Linear / ReLU as (W^T, b, ReLU after it) per Linear."""
+    layers: list[tuple[_NpArray, _NpArray, bool]] = []
+    for m in seq.children():
+        if isinstance(m, nn.Linear):
+            w, b = m.weight.detach().numpy(), m.bias.detach().numpy()
+            layers.append((np.ascontiguousarray(w.T), b.copy(), False))
+        elif isinstance(m, nn.ReLU) and layers:
+            layers[-1] = (layers[-1][0], layers[-1][1], True)
+        else:
+            raise ConfigError(f"streaming stage III: unexpected layer {type(m).__name__}")
+    return layers
+
+
+def _stream_weights(net: TrajectoryNet) -> _StreamWeights:
+    """The net's :class:`_StreamWeights`, made once and shared by its streams while its
+    parameters stay the same tensors (a training step or a load makes them anew)."""
+    key = tuple((q.data_ptr(), q.dtype, q._version) for q in net.parameters())
+    cached = _WEIGHTS.get(net)
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    lstm = net.context_net.lstm
+    with torch.inference_mode():
+        cells = []
+        for k in range(lstm.num_layers):
+            w = torch.cat([getattr(lstm, f"weight_ih_l{k}"), getattr(lstm, f"weight_hh_l{k}")], 1)
+            b = getattr(lstm, f"bias_ih_l{k}") + getattr(lstm, f"bias_hh_l{k}")
+            cells.append((np.ascontiguousarray(w.T.numpy()), b.numpy().copy()))
+        weights = _StreamWeights(_mlp_layers(net.in_mlp), cells, _mlp_layers(net.decoder),
+                                 lstm.hidden_size, cells[0][0].dtype)
+    _WEIGHTS[net] = (key, weights)
+    return weights
+
+
+def _mlp(layers: list[tuple[_NpArray, _NpArray, bool]], x: _NpArray) -> _NpArray:
+    for w, b, relu in layers:
+        x = x @ w + b
+        if relu:
+            x = np.maximum(x, 0)
+    return x
+
+
+def _sigmoid(x: _NpArray) -> _NpArray:
+    out: _NpArray = 0.5 * (np.tanh(0.5 * x) + 1.0)  # no overflow warning for large |x|
+    return out
+
+
+def _fix_ego_rows(raw: _NpArray) -> _NpArray:
+    """:func:`fix_ego` (``starts=False``) of per-frame outputs (B, 11) in numpy: eta projected
+    onto the heading-free rotations (Gram-Schmidt, Rz(heading)^T R, back to 6D)."""
+    a1, a2 = raw[:, 3:6], raw[:, 6:9]
+    b1 = a1 / np.sqrt(np.maximum((a1 * a1).sum(-1, keepdims=True), 1e-12))
+    u = a2 - (b1 * a2).sum(-1, keepdims=True) * b1
+    b2 = u / np.sqrt(np.maximum((u * u).sum(-1, keepdims=True), 1e-12))
+    b3 = np.cross(b1, b2)
+    # heading of R = [b1 b2 b3] (geometry._heading: forward = column 2, left = column 0)
+    h = np.arctan2(b3[:, 1] - b1[:, 0], b3[:, 0] + b1[:, 1])
+    c, s = np.cos(h), np.sin(h)
+    # Rz(h)^T R, columns 0 and 1 only (the 6D)
+    def unturn(v: _NpArray) -> _NpArray:
+        return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], -1)
+
+    return np.concatenate([raw[:, :3], unturn(b1), unturn(b2), raw[:, 9:]], -1)
 
 
 class TrajectoryStream:
@@ -450,8 +531,9 @@ class TrajectoryStream:
     once ``delay`` more frames have arrived, returns frame ``n - delay`` with its egocentric
     psi and the integrated root position and rotation. Bounded state: the LSTM (h, c), the
     last input frame and the integration state (last psi, position, heading).
-    The LSTM state is stepped with nn.LSTM's equations and weights directly (see
-    ``_feed_many``); :func:`step_streams` steps several people's streams as one batch.
+    The net is stepped in numpy with its own weights and nn.LSTM's equations (see
+    ``_feed_many``; per frame a few small matrix products, where torch's per-operation dispatch
+    cost several times more); :func:`step_streams` steps several people's streams as one batch.
     """
 
     def __init__(self, net: TrajectoryNet, seed: int | None) -> None:
@@ -461,48 +543,34 @@ class TrajectoryStream:
         self.delay = net.cfg.delay
         self.lag = self.delay
         eps = _noise(net.cfg.latent, seed, 1)
-        self.v = (torch.zeros(1, net.cfg.latent) if eps is None else eps).to(_dtype(net))
-        self._cells: list[tuple[Tensor, Tensor]] | None = None
-        self._h: list[Tensor] = []
-        self._c: list[Tensor] = []
+        self._weights: _StreamWeights | None = None
+        dt = _dtype(net)
+        v = torch.zeros(1, net.cfg.latent) if eps is None else eps
+        self.v: _NpArray = v.to(dt).numpy()
+        self._h: list[_NpArray] = []
+        self._c: list[_NpArray] = []
         self.n_seen = 0
         """Real frames received."""
         self.n_fed = 0
         """Frames fed to the LSTM (real + end padding)."""
         self.n_committed = 0
-        self.last_input: Tensor | None = None
-        self.last_ctx: Tensor | None = None
+        self.last_input: _NpArray | None = None
+        self.last_ctx: _NpArray | None = None
         self.prev_psi: FloatArray | None = None
         self.prev_position: FloatArray | None = None
         self.prev_heading = 0.0
 
-    def _cells_of(self) -> list[tuple[Tensor, Tensor]]:
-        """Per LSTM layer the stacked weight [W_ih W_hh]^T (in + H, 4H) and bias (4H,), made
-        once; the state (h, c) (1, H) per layer starts at zero."""
-        if self._cells is None:
-            lstm = self.net.context_net.lstm
-            # shared by the streams of one net while its LSTM weights stay the same tensors
-            key = tuple((q.data_ptr(), q.dtype, q._version) for q in lstm.parameters())
-            cached = _CELLS.get(self.net)
-            cells = cached[1] if cached is not None and cached[0] == key else None
-            if cells is None:
-                with torch.inference_mode():
-                    w_ih = [getattr(lstm, f"weight_ih_l{k}") for k in range(lstm.num_layers)]
-                    w_hh = [getattr(lstm, f"weight_hh_l{k}") for k in range(lstm.num_layers)]
-                    b_ih = [getattr(lstm, f"bias_ih_l{k}") for k in range(lstm.num_layers)]
-                    b_hh = [getattr(lstm, f"bias_hh_l{k}") for k in range(lstm.num_layers)]
-                    cells = [
-                        (torch.cat([a, b], 1).T.contiguous(), c + d)
-                        for a, b, c, d in zip(w_ih, w_hh, b_ih, b_hh, strict=True)
-                    ]
-                _CELLS[self.net] = (key, cells)
-            self._cells = cells
-            z = torch.zeros(1, lstm.hidden_size, dtype=self.v.dtype)
-            self._h = [z.clone() for _ in self._cells]
-            self._c = [z.clone() for _ in self._cells]
-        return self._cells
+    def _weights_of(self) -> _StreamWeights:
+        """The net's streaming weights (made once per net); the state (h, c) (1, H) per layer
+        starts at zero."""
+        if self._weights is None:
+            w = self._weights = _stream_weights(self.net)
+            z = np.zeros((1, w.hidden), dtype=w.dtype)
+            self._h = [z.copy() for _ in w.cells]
+            self._c = [z.copy() for _ in w.cells]
+        return self._weights
 
-    def _feed(self, x: Tensor) -> None:
+    def _feed(self, x: _NpArray) -> None:
         _feed_many([self], x[None])
 
     def _emit(self) -> CommittedTrajectory:
@@ -525,26 +593,24 @@ class TrajectoryStream:
         return out
 
 
-@torch.inference_mode()
-def _feed_many(streams: list[TrajectoryStream], x: Tensor) -> None:
+def _feed_many(streams: list[TrajectoryStream], x: _NpArray) -> None:
     """One LSTM step of several streams of one net at once, x (B, 69).
 
-    Per layer a single fused matmul on [input; h] with the layer's stacked [W_ih W_hh] (nn.LSTM's
-    own equations and weights; a call of nn.LSTM for one step costs several times more), the
-    people of a frame as the rows of one batch. Equality with nn.LSTM over the whole sequence is
-    tested."""
-    net = streams[0].net
-    cells = streams[0]._cells_of()
+    Per layer one matrix product of [input; h] with the layer's stacked [W_ih W_hh] (nn.LSTM's
+    own equations and weights), the people of a frame as the rows of one batch. Equality with
+    nn.LSTM over the whole sequence is tested."""
+    w = streams[0]._weights_of()
     for s in streams[1:]:
-        s._cells_of()
-    inp = net.in_mlp(x)
-    for k, (w, b) in enumerate(cells):
-        h = streams[0]._h[k] if len(streams) == 1 else torch.cat([s._h[k] for s in streams])
-        c = streams[0]._c[k] if len(streams) == 1 else torch.cat([s._c[k] for s in streams])
-        gates = torch.addmm(b, torch.cat([inp, h], 1), w)
-        i, f, g, o = gates.chunk(4, 1)
-        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-        h = torch.sigmoid(o) * torch.tanh(c)
+        s._weights_of()
+    inp = _mlp(w.in_mlp, x)
+    one = len(streams) == 1
+    for k, (wk, bk) in enumerate(w.cells):
+        h = streams[0]._h[k] if one else np.concatenate([s._h[k] for s in streams])
+        c = streams[0]._c[k] if one else np.concatenate([s._c[k] for s in streams])
+        gates = np.concatenate([inp, h], 1) @ wk + bk
+        i, f, g, o = np.split(gates, 4, 1)
+        c = _sigmoid(f) * c + _sigmoid(i) * np.tanh(g)
+        h = _sigmoid(o) * np.tanh(c)
         for j, s in enumerate(streams):
             s._h[k], s._c[k] = h[j : j + 1], c[j : j + 1]
         inp = h
@@ -553,16 +619,14 @@ def _feed_many(streams: list[TrajectoryStream], x: Tensor) -> None:
         s.n_fed += 1
 
 
-@torch.inference_mode()
 def _emit_many(streams: list[TrajectoryStream]) -> list[CommittedTrajectory]:
-    """Decode and commit the next frame of several streams at once (one decoder call, one
+    """Decode and commit the next frame of several streams at once (one decoder pass, one
     EgoToGlobal step of all from their previous roots, geometry.ego_to_global_step; a stream's
     first frame starts from xy 0, heading 0)."""
-    net = streams[0].net
-    v = torch.cat([s.v for s in streams])
-    ctx = torch.cat([s.last_ctx for s in streams if s.last_ctx is not None])[:, None]
-    raw_t = fix_ego(net.decode(v, ctx), starts=False)[:, 0]
-    raw_all = raw_t.double().numpy()
+    w = streams[0]._weights_of()
+    v = np.concatenate([s.v for s in streams])
+    ctx = np.concatenate([s.last_ctx for s in streams if s.last_ctx is not None])
+    raw_all = _fix_ego_rows(_mlp(w.decoder, np.concatenate([v, ctx], 1))).astype(np.float64)
     prev_pos = np.zeros((len(streams), 3))
     prev_heading = np.zeros(len(streams))
     for j, s in enumerate(streams):
@@ -585,6 +649,16 @@ def _emit_many(streams: list[TrajectoryStream]) -> list[CommittedTrajectory]:
     return out
 
 
+def _joints_row(joints: FloatArray, dtype: Any) -> _NpArray:
+    """One frame's joints (23, 3) or (69,) as a checked (69,) row in ``dtype``."""
+    j = np.asarray(joints, dtype=np.float64).reshape(-1)
+    if j.size != IN_DIM:
+        raise InputDataError(f"joints must be (23, 3) or (69,), got {np.shape(joints)}")
+    if not np.isfinite(j).all():
+        raise InputDataError("joints contain NaN/inf")
+    return j.astype(np.float32).astype(dtype)
+
+
 def step_streams(
     streams: list[TrajectoryStream], joints: list[FloatArray]
 ) -> list[list[CommittedTrajectory]]:
@@ -595,9 +669,9 @@ def step_streams(
         return []
     if len(streams) != len(joints) or any(s.net is not streams[0].net for s in streams):
         raise ConfigError("step_streams needs one input per stream and streams of one net")
-    dt = _dtype(streams[0].net)
-    xs = [_joints_tensor(np.asarray(j).reshape(1, -1))[0, 0].to(dt) for j in joints]
-    _feed_many(streams, torch.stack(xs))
+    dt = streams[0]._weights_of().dtype
+    xs = [_joints_row(j, dt) for j in joints]
+    _feed_many(streams, np.stack(xs))
     for s, x in zip(streams, xs, strict=True):
         s.last_input = x
         s.n_seen += 1

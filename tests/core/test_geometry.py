@@ -516,3 +516,16 @@ def test_ego_round_trips_and_semantics_on_real_mocap(
             assert dh.sum() < -0.5, name
         else:
             assert np.linalg.norm(pos[-1, :2] - pos[0, :2]) < 1.0, name
+
+
+def test_global_to_ego_step_is_frame_one_of_global_to_ego() -> None:
+    """The streaming step (numpy, one frame) gives what the batch GlobalToEgo gives for the
+    second of two frames, across headings that wrap past +-pi."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        pos = rng.normal(size=(2, 3))
+        aa = rng.normal(size=(2, 3)) * 2.0
+        rot = np.asarray(g.axis_angle_to_matrix(aa), np.float64)
+        want = np.asarray(g.global_to_ego(pos, rot), np.float64)[1]
+        got = g.global_to_ego_step(pos[0], rot[0], pos[1], rot[1])
+        assert np.abs(got - want).max() < 1e-9
