@@ -866,6 +866,9 @@ bag_player:
     qos: reliable
     # Seconds to wait for subscribers before giving up (exit 1).
     wait_timeout: 30.0
+    # Seconds the start-up handshake waits for the consumers (0: ``wait_timeout``); larger when
+    # the player starts beside a graph that is still loading its models (``glamr run``).
+    start_timeout: 0.0
     # Play a bag whose header stamps go backwards (warn instead of refusing).
     allow_non_monotonic: false
     # Publish /clock.

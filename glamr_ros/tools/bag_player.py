@@ -125,6 +125,9 @@ class PlayerConfig:
     'best_effort' (live mode: slow subscribers drop messages; not with lockstep)."""
     wait_timeout: float = 30.0
     """Seconds to wait for subscribers before giving up (exit 1)."""
+    start_timeout: float = 0.0
+    """Seconds the start-up handshake waits for the consumers (0: ``wait_timeout``); larger when
+    the player starts beside a graph that is still loading its models (``glamr run``)."""
     allow_non_monotonic: bool = False
     """Play a bag whose header stamps go backwards (warn instead of refusing)."""
     clock: bool = True
@@ -175,6 +178,8 @@ class PlayerConfig:
             raise ConfigError("pace_window must be >= 1 and pace_timeout > 0")
         if self.ready_consumers < -1 or self.wait_subscribers < 0:
             raise ConfigError("ready_consumers must be >= -1 and wait_subscribers >= 0")
+        if self.start_timeout < 0:
+            raise ConfigError(f"start_timeout must be >= 0, got {self.start_timeout}")
         if self.qos not in lockstep.QOS_KINDS:
             raise ConfigError(f"qos must be one of {lockstep.QOS_KINDS}, got {self.qos!r}")
         if self.lockstep and self.qos != "reliable":
@@ -421,10 +426,12 @@ class BagPlayer(Node):
     def _wait_for_subscribers(self) -> None:
         """The start-up handshake (see :mod:`glamr_ros.graph.lockstep`): publish the plan, wait for
         ``ready_needed`` declarations, then for the matched subscriptions they promise (and
-        ``wait_subscribers`` on the frame topic). BagError on ``wait_timeout``."""
+        ``wait_subscribers`` on the frame topic). BagError after ``start_timeout`` (or
+        ``wait_timeout``)."""
         cfg = self.config
         self._plan_pub.publish(String(data=self._plan_text))
-        deadline = time.monotonic() + cfg.wait_timeout
+        timeout = cfg.start_timeout or cfg.wait_timeout
+        deadline = time.monotonic() + timeout
         ready_needed = self.ready_needed
         while True:
             with self._ready_lock:
@@ -434,7 +441,7 @@ class BagPlayer(Node):
             if time.monotonic() > deadline:
                 raise BagError(
                     f"only {len(declared)} of {ready_needed} consumer(s) declared ready on "
-                    f"{lockstep.READY_TOPIC} after {cfg.wait_timeout} s (seen: "
+                    f"{lockstep.READY_TOPIC} after {timeout} s (seen: "
                     f"{sorted(declared) or 'none'}); start the consumer(s) first (same "
                     "ROS_DOMAIN_ID) or lower ready_consumers"
                 )
@@ -458,7 +465,7 @@ class BagPlayer(Node):
                 break
             if time.monotonic() > deadline:
                 raise BagError(
-                    f"matched subscriptions (have, need) {short} after {cfg.wait_timeout} s "
+                    f"matched subscriptions (have, need) {short} after {timeout} s "
                     f"(ready consumers: {sorted(declared) or 'none'}); start the consumer(s) "
                     "first (same ROS_DOMAIN_ID) or lower wait_subscribers/ready_consumers"
                 )

@@ -61,6 +61,9 @@ CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
 HUMANS_TOPIC = "/humans/global_poses"
 CAMERA_TOPIC = "/glamr/camera_pose"
 RESPAWN_UPSTREAM_GONE_S = 300.0
+PLAYER_START_TIMEOUT_S = 600.0
+"""How long the player, started beside the stages, waits for them to declare ready: glamr run
+waits up to 120 s per stage itself and stops the player if one fails."""
 """With --respawn: how long a stage waits for an upstream that is gone (being restarted) before
 it ends its stream; the default 20 s was shorter than a restart on a loaded machine (a torch
 node's start-up took 29 s under load 25), so the restarted node's outputs reached nobody."""
@@ -183,6 +186,8 @@ def graph_description(
     # pace the player on the committed frames too: a stage slower than the (acking) first
     # one would otherwise queue without bound (seen in the 30-minute soak: stage IV)
     player.setdefault("parameters", {}).setdefault("pace_topic", HUMANS_TOPIC)
+    # it starts beside the stages (run_graph) and waits for them as long as glamr run does
+    player["parameters"].setdefault("start_timeout", PLAYER_START_TIMEOUT_S)
     graph = dict(data, nodes=graph_nodes, mode="composed" if composed else "processes")
     play = dict(data, nodes=[player], mode="processes")
     args = {
@@ -313,6 +318,8 @@ def run_graph(
                 stages[st.name.lstrip("/")] = vals
 
     inputs: dict[int, float] = {}
+    first_in: list[float] = []
+    t_first = t_play = t_start
     arrivals: list[float] = []
     player: Any = None
     humans: Any = None
@@ -326,13 +333,20 @@ def run_graph(
         humans = g.subscribe(HUMANS_TOPIC, HumanPoseArray, keep=bagio.header_stamp_ns, raw=True)
         timings["tails"] = _keep_tails(g, info, int(getattr(args, "interrupt_summary_frames", 0)))
         g.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 100)
-        if getattr(args, "latency", False):
+        latency = bool(getattr(args, "latency", False))
+        if info.frame_topic is not None:
+            # the frames as the player publishes them: the first one's arrival starts
+            # processing_s; with --latency every stamp's arrival is kept. Declared below, so the
+            # player's handshake waits for this subscription too and none is missed.
             from glamr_ros.tools.bag_player import _msg_class
 
             def on_input(data: bytes) -> None:
-                inputs[bagio.header_stamp_ns(data)] = time.monotonic()
+                now = time.monotonic()
+                if not first_in:
+                    first_in.append(now)
+                if latency:
+                    inputs[bagio.header_stamp_ns(data)] = now
 
-            assert info.frame_topic is not None
             ftype = _msg_class(info.topics[info.frame_topic].msgtype)
             g.node.create_subscription(ftype, info.frame_topic, on_input, RELIABLE, raw=True)
         g.node.create_subscription(String, STREAM_END_TOPIC, on_end, _end_sub_qos())
@@ -347,19 +361,21 @@ def run_graph(
 
         g.node.create_subscription(String, lockstep.DONE_TOPIC, on_done, lockstep.done_qos())
         lockstep.ReadyDeclarer(g.node, RUN_CONSUMER_ID).declare()
-        names = [n["name"] for n in graph_d["nodes"] if n["name"] in STAGE_INPUTS]
-        for name in names:
-            topic = STAGE_INPUTS[name] or info.image_topic
-            assert topic is not None
-            _wait_subscribed(g, topic, name, 120.0)
-        _wait_subscribed(g, HUMANS_TOPIC, "recorder", 60.0)
-        timings["startup_s"] = time.monotonic() - t_start
+        # the player starts beside the stages: its imports and bag opening overlap their model
+        # loading, and its start-up handshake holds the first frame until every stage, the
+        # recorder and this process declared ready (start_timeout, graph_description)
         assert g.env is not None
         player = Launch(parse_launch(play_d, largs), g.env, log_dir=log_dir / "player",
                         echo=None, cwd=repo_root())  # fmt: skip
         signals.launches.append(player)
         t_play = time.monotonic()
         player.start()
+        names = [n["name"] for n in graph_d["nodes"] if n["name"] in STAGE_INPUTS]
+        for name in names:
+            topic = STAGE_INPUTS[name] or info.image_topic
+            assert topic is not None
+            _wait_subscribed(g, topic, name, 120.0)
+        _wait_subscribed(g, HUMANS_TOPIC, "recorder", 60.0)
         progress = _Progress(info.frames, args.quiet)
         try:
             _follow(g, player, humans, progress, lock, end, t_start, args)
@@ -373,7 +389,10 @@ def run_graph(
                   "(Ctrl-C again to stop it at once)", file=sys.stderr)  # fmt: skip
         signals.can_raise = False
         progress.show(len(humans.messages), force=True)
-        timings["processing_s"] = time.monotonic() - t_play
+        t_first = first_in[0] if first_in else t_play
+        timings["startup_s"] = t_first - t_start
+        timings["processing_s"] = time.monotonic() - t_first
+        timings["player_start_s"] = t_first - t_play
         arrivals = list(humans.arrival)
         if inputs:
             stamps = list(humans.messages)
@@ -394,7 +413,7 @@ def run_graph(
             for line in g.lines(name)[-3:]:
                 print(f"[{name}] {line}", file=echo)
     timings["graph_exit_status"] = rc
-    timings["first_output_s"] = arrivals[0] - t_play if arrivals else None
+    timings["first_output_s"] = arrivals[0] - t_first if arrivals else None
     return timings
 
 

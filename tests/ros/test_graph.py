@@ -307,6 +307,9 @@ def test_demo_bag_through_all_four_nodes_one_committed_output_per_frame(demo_run
     assert s["frames_in"] == s["frames_out"] == len(info.stamps)
     assert s["missing_frames"] == [] and s["duplicate_frames"] == 0
     assert (demo_run / "top_down.png").exists() and s["video"] is not None
+    # the player starts beside the stages; processing_s counts from the first frame it played
+    t = s["timings"]
+    assert t["startup_s"] > t["player_start_s"] > 0 and t["processing_s"] > t["first_output_s"] > 0
 
 
 @pytest.mark.skipif(not (DEMO_BAG / "metadata.yaml").exists(), reason="no demo bag (bags/)")
