@@ -548,6 +548,15 @@ class TrajectoryStage:
         interpolated frames first, then the frame itself; at each of these internal frames the
         people's network streams step as one batch (glamr_core.trajectory.step_streams)."""
         outs: dict[str, list[Any]] = {pid: [] for pid, _, _ in items}
+        with blas_limit(1):  # the nets' small products: threaded OpenBLAS only spins here
+            self._feed_steps(items, outs)
+        for pid, st, x in items:
+            st.last_joints = x
+            st.n_in += 1
+            self._emit(pid, st, outs[pid])
+
+    def _feed_steps(self, items: list[tuple[str, _Person3, FloatArray]],
+                    outs: dict[str, list[Any]]) -> None:  # fmt: skip
         for j in range(1, self.ratio):
             a = j / self.ratio
             self._step_batch(
@@ -556,10 +565,6 @@ class TrajectoryStage:
                 outs,
             )  # fmt: skip
         self._step_batch(items, outs)
-        for pid, st, x in items:
-            st.last_joints = x
-            st.n_in += 1
-            self._emit(pid, st, outs[pid])
 
     @staticmethod
     def _step_batch(batch: list[tuple[str, _Person3, FloatArray]], outs: dict[str, list[Any]]
@@ -575,7 +580,9 @@ class TrajectoryStage:
 
     def _end_person(self, pid: str) -> None:
         st = self._people.pop(pid)
-        self._emit(pid, st, st.stream.flush())
+        with blas_limit(1):
+            outs = st.stream.flush()
+        self._emit(pid, st, outs)
 
     def _ready(self, upto: int) -> list[FrameTrajectories]:
         out = []
@@ -944,8 +951,9 @@ class StreamingChain:
     conversion (glamr_core.msgconv: float32 fields), as the node graph does; then the chain's
     output equals the graph's bit for bit. Off, the stages exchange float64 arrays.
     ``trajectory_source``: stage III from this source instead of ``traj_pred.method`` (an
-    oracle, for measuring stage IV alone). ``cpu_s``: CPU seconds spent in each stage (this
-    thread's CPU time, so waiting for a core is not counted; torch runs on one thread here).
+    oracle, for measuring stage IV alone). ``cpu_s``: CPU seconds spent in each stage (the
+    process's CPU time, so a BLAS library's worker threads count and waiting for a core does
+    not; torch runs on one thread here).
     ``camera_evidence``: more stage IV camera evidence per frame stamp (e.g. the camera from a
     robot's TF, glamr_core.odometry.tf_camera_evidence), as the optimizer node adds from /tf.
     """
@@ -1000,46 +1008,46 @@ class StreamingChain:
                 for f in frames]  # fmt: skip
 
     def _four(self, trs: list[FrameTrajectories]) -> list[FrameWorldPoses]:
-        t0 = time.thread_time()
+        t0 = time.process_time()
         out: list[FrameWorldPoses] = []
         for t in trs:
             ev = measured_rotation(self._deltas.pop(t.stamp_ns, None),
                                    self.stage4.config.camera_dof != "free")  # fmt: skip
             ev += tuple(self._extra.get(t.stamp_ns, ()))
             out.extend(self.stage4.step(self._t(t), ev))
-        self.cpu_s["stage4"] += time.thread_time() - t0
+        self.cpu_s["stage4"] += time.process_time() - t0
         return out
 
     def _down(self, motions: list[FrameBodyMotion]) -> list[FrameWorldPoses]:
         out = []
         for m in motions:
-            t0 = time.thread_time()
+            t0 = time.process_time()
             trs = self.stage3.step(self._m(m))
-            self.cpu_s["stage3"] += time.thread_time() - t0
+            self.cpu_s["stage3"] += time.process_time() - t0
             out.extend(self._four(trs))
         return self._w(out)
 
     def step(self, frame: FrameObservations) -> list[FrameWorldPoses]:
         """One frame of observations -> committed world poses."""
         self._camera(frame)
-        t0 = time.thread_time()
+        t0 = time.process_time()
         motions = self.stage2.step(frame)
-        self.cpu_s["stage2"] += time.thread_time() - t0
+        self.cpu_s["stage2"] += time.process_time() - t0
         return self._down(motions)
 
     def flush(self) -> list[FrameWorldPoses]:
         """End of stream: every pending frame, committed."""
-        t0 = time.thread_time()
+        t0 = time.process_time()
         motions = self.stage2.flush()
-        self.cpu_s["stage2"] += time.thread_time() - t0
+        self.cpu_s["stage2"] += time.process_time() - t0
         out = self._down(motions)
-        t0 = time.thread_time()
+        t0 = time.process_time()
         trs = self.stage3.flush()
-        self.cpu_s["stage3"] += time.thread_time() - t0
+        self.cpu_s["stage3"] += time.process_time() - t0
         out.extend(self._w(self._four(trs)))
-        t0 = time.thread_time()
+        t0 = time.process_time()
         last = self.stage4.flush()
-        self.cpu_s["stage4"] += time.thread_time() - t0
+        self.cpu_s["stage4"] += time.process_time() - t0
         return out + self._w(last)
 
     def run(self, frames: list[FrameObservations]) -> list[FrameWorldPoses]:

@@ -11,7 +11,8 @@ ran by default), torch on one thread, on the first ``--frames`` frames of every 
 synthetic suite and on a recorded observation stream (``--obs-bag``, e.g. the outputs bag of
 ``glamr run bags/demo``). The base commit's ``glamr_core`` is exported with ``git archive`` into
 build/speed_base/<commit> and run from there; base and new alternate per input. Each stage's
-``step`` / ``flush`` is timed from outside with the thread's CPU time (the same wrapper on both
+``step`` / ``flush`` is timed from outside with the process's CPU time, BLAS worker threads
+included (session 25: the thread's alone missed them; the same wrapper on both
 sides), so waiting for a core is not counted. The committed outputs of both are compared.
 
 ``--graph BAG ...``: also the node graph (``glamr run``, separate processes, lockstep) of both
@@ -60,16 +61,16 @@ def timed(stage, name):
     for meth in ("step", "flush"):
         f = getattr(stage, meth)
         def w(*a, f=f):
-            c0 = time.thread_time()
+            c0 = time.process_time()
             try:
                 return f(*a)
             finally:
-                cpu[name] += time.thread_time() - c0
+                cpu[name] += time.process_time() - c0
         setattr(stage, meth, w)
 timed(chain.stage2, "stage2"); timed(chain.stage3, "stage3"); timed(chain.stage4, "stage4")
-c0 = time.thread_time()
+c0 = time.process_time()
 res = chain.run(obs)
-total = time.thread_time() - c0
+total = time.process_time() - c0
 np.savez(out, cams=np.stack([f.T_world_cam for f in res]),
          joints=np.concatenate([h.joints.ravel() for f in res for h in f.humans] or [np.zeros(0)]))
 k = len(obs)
@@ -320,7 +321,8 @@ def report(a: argparse.Namespace, rows: list[dict[str, Any]], graph: list[dict[s
         print(gt)
         md += ["## The node graph (`glamr run`, processes, lockstep), base vs new", "", gt, ""]
     md += ["## Streaming stages II-IV (StreamingChain, node configuration)", "",
-           "CPU ms per input frame (thread CPU time of each stage's step/flush, one torch "
+           "CPU ms per input frame (process CPU time of each stage's step/flush, BLAS worker "
+           "threads included, one torch "
            f"thread), the first {a.frames or 'all'} frames of each input; base {sha}, new "
            f"{new_sha}, alternating per input (load average per run in the .json).", "",
            table, "", f"All inputs together: new / base CPU = {ratio}.", ""]  # fmt: skip

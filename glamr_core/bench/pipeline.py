@@ -25,7 +25,8 @@ node's default trust), the outputs are in odom (the true world at frame 0), and 
 camera's centre / rotation errors against the truth (no alignment) are reported too.
 
 Speed (``--speed``): the streaming chain, node configuration, one torch thread, CPU time per
-stage per frame (thread CPU time, so waiting for a core is not counted), on every sequence of
+stage per frame (the process's CPU time, a BLAS library's worker threads included; waiting
+for a core is not counted), on every sequence of
 the suite (its first ``--speed-frames`` frames) and, with ``--obs-bag``, on a recorded
 observation stream (``glamr run bags/demo --out D`` records stage I's output in D/outputs).
 ``--graph BAG`` also runs ``glamr run`` on an observation bag and reports its real-time factor.
@@ -346,14 +347,15 @@ def accuracy(args: argparse.Namespace, cfg: GlamrConfig) -> dict[str, Any]:
 
 
 def stream_speed(cfg: GlamrConfig, obs: list[FrameObservations]) -> dict[str, Any]:
-    """The streaming chain over ``obs``: CPU ms per frame per stage (thread CPU time)."""
+    """The streaming chain over ``obs``: CPU ms per frame per stage (process CPU time,
+    BLAS worker threads included)."""
     chain = StreamingChain(cfg)
     n_out = 0
-    c0, t0 = time.thread_time(), time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     for f in obs:
         n_out += len(chain.step(f))
     n_out += len(chain.flush())
-    cpu, wall = time.thread_time() - c0, time.perf_counter() - t0
+    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
     n = max(len(obs), 1)
     people = sum(len(f.people) for f in obs) / n
     return {
@@ -554,7 +556,8 @@ def run(args: argparse.Namespace) -> int:
         t = speed_table(sp)
         print(t)
         md += ["## Streaming cost per stage (node configuration, one torch thread)", "",
-               "CPU ms per input frame (thread CPU time of the process doing the work, so time "
+               "CPU ms per input frame (CPU time of the process doing the work, its BLAS worker "
+               "threads included; time "
                "spent waiting for a core is not counted); every suite sequence's first "
                f"{args.speed_frames or 'all'} frames.", "", t, ""]  # fmt: skip
     if args.graph:
