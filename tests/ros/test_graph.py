@@ -310,6 +310,21 @@ def test_demo_bag_through_all_four_nodes_one_committed_output_per_frame(demo_run
     # the player starts beside the stages; processing_s counts from the first frame it played
     t = s["timings"]
     assert t["startup_s"] > t["player_start_s"] > 0 and t["processing_s"] > t["first_output_s"] > 0
+    # ... and its first frame waits until the recorder records every stage output (glamr run
+    # declares ready last), so none of their first messages is lost
+    def stamps(log: Path, needle: str) -> dict[str, float]:
+        out = {}
+        for line in log.read_text().splitlines():
+            if needle in line:
+                out[line.split(needle)[1].split()[0]] = float(line.split("[")[2].split("]")[0])
+        return out
+
+    rec = stamps(demo_run / "logs" / "graph" / "recorder.log", "recording ")
+    ready = min(stamps(demo_run / "logs" / "player" / "bag_player.log", "ready:").values(),
+                default=0.0)
+    stage_topics = ["/glamr/observations", "/glamr/camera_motion", "/glamr/body_motion",
+                    "/glamr/trajectories", "/humans/global_poses", "/glamr/camera_pose"]
+    assert ready > 0 and all(rec[tp] < ready for tp in stage_topics), (rec, ready)
 
 
 @pytest.mark.skipif(not (DEMO_BAG / "metadata.yaml").exists(), reason="no demo bag (bags/)")
