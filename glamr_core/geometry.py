@@ -436,7 +436,20 @@ def project_to_so3(m: ArrayT) -> ArrayT:
     Torch gradients through the SVD are undefined when singular values repeat (e.g. exactly
     at a rotation); use :func:`rot6d_to_matrix` inside losses instead.
     """
-    return _apply1(_project_so3, m)
+    if isinstance(m, Tensor):
+        return _project_so3(m)
+    a = np.asarray(m, dtype=np.float64)  # numpy in, numpy out: LAPACK's SVD without torch
+    _check_last_np(a, (3, 3), "matrix")
+    u, _s, vh = np.linalg.svd(a)
+    det = np.linalg.det(u @ vh)
+    d = np.stack([np.ones_like(det), np.ones_like(det), np.sign(det) + (det == 0)], -1)
+    out: ArrayT = u @ (d[..., :, None] * vh)
+    return out
+
+
+def _check_last_np(a: npt.NDArray[np.float64], shape: tuple[int, ...], what: str) -> None:
+    if a.shape[len(a.shape) - len(shape):] != shape:
+        raise InputDataError(f"{what}: expected (..., {', '.join(map(str, shape))}), got {a.shape}")
 
 
 def rotation_z(h: ArrayT) -> ArrayT:

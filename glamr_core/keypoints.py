@@ -280,6 +280,50 @@ def _smpl_to_keypoints(
     return torch.stack([pts[n] for n in names], -2)
 
 
+_SKIN_OFFSETS_NP = {k: v.numpy() for k, v in _SKIN_OFFSETS.items()}
+
+
+def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # type: ignore[type-arg]
+    n = np.sqrt(np.maximum((v * v).sum(-1, keepdims=True), 1e-12))
+    return v / n, n
+
+
+def joint_keypoints(fmt: KeypointFormat, joints: np.ndarray) -> np.ndarray:  # type: ignore[type-arg]
+    """:func:`smpl_to_keypoints` from joints alone (no vertices), in numpy float64: the same
+    points by the same arithmetic (equal to rounding, tested), without torch's per-operation
+    cost; stage IV makes every person-frame's points with it."""
+    fmt = KeypointFormat(fmt)
+    j = np.asarray(joints, dtype=np.float64)
+    if j.shape[-2:] != (24, 3):
+        raise InputDataError(f"joints must be (..., 24, 3) SMPL joints, got {j.shape}")
+    if fmt == KeypointFormat.SMPL24:
+        return j.copy()
+    p = {n: j[..., i, :] for n, i in _J.items()}
+    frames: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}  # type: ignore[type-arg]
+    for name, (frame, _) in _SKIN.items():
+        if frame not in frames:
+            origin, (a0, a1), (b0, b1) = _FRAMES[frame]
+            e1, unit = _unit(p[a1] - p[a0])
+            sec = p[b1] - p[b0]
+            e2, _n = _unit(sec - (sec * e1).sum(-1, keepdims=True) * e1)
+            axes = np.stack([e1, e2, np.cross(e1, e2)], -1)
+            frames[frame] = (p[origin], axes, unit)
+        origin_p, axes, unit = frames[frame]
+        p[name] = origin_p + unit * (axes @ _SKIN_OFFSETS_NP[name])
+    half = (p["left_eye"] - p["right_eye"]) / 2
+    p["left_eye_inner"] = p["left_eye"] - 0.35 * half
+    p["left_eye_outer"] = p["left_eye"] + 0.35 * half
+    p["right_eye_inner"] = p["right_eye"] + 0.35 * half
+    p["right_eye_outer"] = p["right_eye"] - 0.35 * half
+    for side in ("left", "right"):
+        wrist, hand = p[f"{side}_wrist"], p[f"{side}_hand"]
+        p[f"{side}_pinky"] = hand
+        p[f"{side}_index"] = hand
+        p[f"{side}_thumb"] = wrist + 0.6 * (hand - wrist)
+    p["neck_openpose"] = (p["left_shoulder"] + p["right_shoulder"]) / 2
+    return np.stack([p[_point_key(fmt, n)] for n in _SET_NAMES[fmt]], -2)
+
+
 def smpl_keypoint_function(
     fmt: KeypointFormat, landmarks: Mapping[str, int] | None = None
 ) -> Callable[[Tensor, Tensor | None], Tensor]:

@@ -59,7 +59,7 @@ from glamr_core.infiller import (
     LinearInterpolationInfiller,
     smooth_observed_poses,
 )
-from glamr_core.keypoints import keypoint_names, keypoint_weights, smpl_to_keypoints
+from glamr_core.keypoints import joint_keypoints, keypoint_names, keypoint_weights
 from glamr_core.optimizer.causal import CausalOptimizer, CommittedFrame, PersonFrameInput
 from glamr_core.optimizer.evidence import (
     CameraEvidence,
@@ -742,7 +742,7 @@ class OptimizerStage:
         fmt = self._format
         if fmt is None:
             fmt = pts[0].motion.observation.keypoint_format
-        kps = np.asarray(smpl_to_keypoints(fmt, js), dtype=np.float64)
+        kps = joint_keypoints(fmt, js)
         return [self._person(pt, j, kp) for pt, j, kp in zip(pts, js, kps, strict=True)]
 
     def _person(self, pt: PersonTrajectory, joints: FloatArray | None = None,
@@ -756,7 +756,7 @@ class OptimizerStage:
         fmt = self._format if self._format is not None else obs.keypoint_format
         self._format = fmt
         K = len(keypoint_names(fmt))
-        pts = (np.asarray(smpl_to_keypoints(fmt, j), dtype=np.float64) if points is None
+        pts = (joint_keypoints(fmt, j) if points is None
                else points)  # fmt: skip
         kp = np.asarray(obs.keypoints_2d, dtype=np.float64).reshape(-1, 3)
         visible = bool(obs.visible and not m.infilled)

@@ -87,13 +87,24 @@ def extend_roots(R_prev: FloatArray, p_prev: FloatArray, psi: FloatArray
                  ) -> tuple[FloatArray, FloatArray]:  # fmt: skip
     """:func:`extend_root` of n roots at once: R_prev (n, 3, 3), p_prev (n, 3), psi (n, 11) ->
     R (n, 3, 3), p (n, 3)."""
-    h_prev = np.asarray(heading(R_prev), dtype=np.float64)
+    # geometry.heading / rot6d_to_matrix / rotation_z in numpy (the same formulas; called per
+    # frame, where torch's per-operation cost was most of it)
+    Rp = np.asarray(R_prev, dtype=np.float64)
+    h_prev = np.arctan2(Rp[:, 1, 2] - Rp[:, 0, 0], Rp[:, 0, 2] + Rp[:, 1, 0])
     dh = np.arctan2(psi[:, 10], psi[:, 9])
     c, s = np.cos(h_prev), np.sin(h_prev)
     p = np.stack([p_prev[:, 0] + c * psi[:, 0] - s * psi[:, 1],
                   p_prev[:, 1] + s * psi[:, 0] + c * psi[:, 1], psi[:, 2]], -1)  # fmt: skip
-    R_local = rot6d_to_matrix(np.ascontiguousarray(psi[:, 3:9], dtype=np.float64))
-    return np.asarray(rotation_z(h_prev + dh) @ R_local), p
+    a1, a2 = np.asarray(psi[:, 3:6], np.float64), np.asarray(psi[:, 6:9], np.float64)
+    b1 = a1 / np.sqrt(np.maximum((a1 * a1).sum(-1, keepdims=True), 1e-12))
+    u = a2 - (b1 * a2).sum(-1, keepdims=True) * b1
+    b2 = u / np.sqrt(np.maximum((u * u).sum(-1, keepdims=True), 1e-12))
+    R_local = np.stack([b1, b2, np.cross(b1, b2)], -1)
+    h = h_prev + dh
+    ch, sh = np.cos(h), np.sin(h)
+    o, one = np.zeros_like(h), np.ones_like(h)
+    rz = np.stack([ch, -sh, o, sh, ch, o, o, o, one], -1).reshape(-1, 3, 3)
+    return rz @ R_local, p
 
 
 def initial_camera(

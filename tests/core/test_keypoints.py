@@ -240,3 +240,17 @@ def test_docs_tables_match_the_code(model: BodyModel) -> None:
         wv, wj = kp.keypoint_weights(f, model.landmarks), kp.keypoint_weights(f)
         for i, ((n, a, b), x, y) in enumerate(zip(kp.KEYPOINT_SOURCES[f], wv, wj, strict=True)):
             assert f"| {i} | {n} | {a} | {x:.1f} | {b} | {y:.1f} |" in text, (f.name, n)
+
+
+@pytest.mark.parametrize("fmt", list(KeypointFormat))
+def test_numpy_joint_keypoints_equal_the_torch_ones(model: BodyModel, fmt: KeypointFormat) -> None:
+    """joint_keypoints (numpy, stage IV's per person-frame path) gives smpl_to_keypoints'
+    joints-only points, on posed bodies one at a time and batched."""
+    rng = np.random.default_rng(5)
+    pose = rng.normal(scale=0.4, size=(6, 23, 3))
+    joints = np.asarray(model.joints(pose), np.float64)
+    want = np.asarray(kp.smpl_to_keypoints(fmt, joints), np.float64)
+    assert np.abs(kp.joint_keypoints(fmt, joints) - want).max() < 1e-12
+    assert np.abs(kp.joint_keypoints(fmt, joints[2]) - want[2]).max() < 1e-12
+    with pytest.raises(InputDataError, match="24, 3"):
+        kp.joint_keypoints(fmt, joints[:, :23])

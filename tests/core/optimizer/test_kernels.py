@@ -140,3 +140,20 @@ def test_band_layout_is_cached_by_the_variable_ids() -> None:
     w.visible[1, 3] = False  # other instances: another layout
     other = S._band(build_blocks(w, cfg, anchor_weight=anchor), N)
     assert other is not first and len(other.pair_flat) < len(first.pair_flat)
+
+
+def test_extend_roots_in_numpy_equals_extend_root_one_by_one() -> None:
+    """init.extend_roots (numpy formulas, stage IV's per-frame path) steps n roots as
+    extend_root (geometry's heading / rot6d / rotation_z) steps each."""
+    from glamr_core import geometry as geo
+    from glamr_core.optimizer.init import extend_root, extend_roots
+
+    rng = np.random.default_rng(11)
+    n = 7
+    R = np.asarray(geo.axis_angle_to_matrix(rng.normal(size=(n, 3)) * 1.5), np.float64)
+    p = rng.normal(size=(n, 3))
+    psi = rng.normal(size=(n, 11))
+    R2, p2 = extend_roots(R, p, psi)
+    for k in range(n):
+        Rk, pk = extend_root(R[k], p[k], psi[k])
+        assert np.abs(R2[k] - Rk).max() < 1e-12 and np.abs(p2[k] - pk).max() < 1e-12
