@@ -227,6 +227,13 @@ def _named_points(
         origin, axes, unit = frames[frame]
         local = _SKIN_OFFSETS[name].to(dtype=joints.dtype, device=joints.device)
         p[name] = origin + unit * (axes @ local)
+    _derived_points(p)
+    return p
+
+
+def _derived_points(p: dict[str, ArrayT]) -> None:
+    """The points made from others by plain arithmetic (torch or numpy alike), added to ``p``:
+    the inner / outer eye corners, the hand landmarks and OpenPose's neck."""
     half = (p["left_eye"] - p["right_eye"]) / 2
     p["left_eye_inner"] = p["left_eye"] - 0.35 * half
     p["left_eye_outer"] = p["left_eye"] + 0.35 * half
@@ -240,7 +247,6 @@ def _named_points(
         p[f"{side}_index"] = hand
         p[f"{side}_thumb"] = wrist + 0.6 * (hand - wrist)
     p["neck_openpose"] = (p["left_shoulder"] + p["right_shoulder"]) / 2
-    return p
 
 
 def smpl_to_keypoints(
@@ -310,17 +316,7 @@ def joint_keypoints(fmt: KeypointFormat, joints: np.ndarray) -> np.ndarray:  # t
             frames[frame] = (p[origin], axes, unit)
         origin_p, axes, unit = frames[frame]
         p[name] = origin_p + unit * (axes @ _SKIN_OFFSETS_NP[name])
-    half = (p["left_eye"] - p["right_eye"]) / 2
-    p["left_eye_inner"] = p["left_eye"] - 0.35 * half
-    p["left_eye_outer"] = p["left_eye"] + 0.35 * half
-    p["right_eye_inner"] = p["right_eye"] + 0.35 * half
-    p["right_eye_outer"] = p["right_eye"] - 0.35 * half
-    for side in ("left", "right"):
-        wrist, hand = p[f"{side}_wrist"], p[f"{side}_hand"]
-        p[f"{side}_pinky"] = hand
-        p[f"{side}_index"] = hand
-        p[f"{side}_thumb"] = wrist + 0.6 * (hand - wrist)
-    p["neck_openpose"] = (p["left_shoulder"] + p["right_shoulder"]) / 2
+    _derived_points(p)
     return np.stack([p[_point_key(fmt, n)] for n in _SET_NAMES[fmt]], -2)
 
 
