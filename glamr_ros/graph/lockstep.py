@@ -138,16 +138,24 @@ def subscription_needs(declared: dict[str, list[str]], published: list[str]) -> 
     return {t: sum(t in topics for topics in declared.values()) for t in published}
 
 
+ALL_TOPICS = "*"
+"""In a declaration's topics: the consumer reads every topic the other consumers publish (the
+recorder without a topic list). The player then also waits for its match on each of them
+(:func:`chain_needs`), though the consumer can only subscribe once it has discovered them."""
+
+
 def chain_needs(declared: dict[str, list[str]], publishes: dict[str, dict[str, int]]
                 ) -> dict[str, dict[str, tuple[int, int]]]:  # fmt: skip
     """Between the consumers themselves (stage -> stage -> recorder): for each consumer's
-    published topic that other consumers declared subscriptions on, (matched, needed): its
-    publisher's matched subscriptions and how many other consumers declared the topic.
-    ``declared`` {id: topics}, ``publishes`` {id: {topic: matched}}."""
+    published topic that other consumers declared subscriptions on (by name or by
+    :data:`ALL_TOPICS`), (matched, needed): its publisher's matched subscriptions and how many
+    other consumers declared the topic. ``declared`` {id: topics}, ``publishes``
+    {id: {topic: matched}}."""
     needs: dict[str, dict[str, tuple[int, int]]] = {}
     for pid, pubs in publishes.items():
         for topic, matched in pubs.items():
-            need = sum(topic in topics for cid, topics in declared.items() if cid != pid)
+            need = sum(topic in topics or ALL_TOPICS in topics
+                       for cid, topics in declared.items() if cid != pid)  # fmt: skip
             if need:
                 needs.setdefault(pid, {})[topic] = (matched, need)
     return needs

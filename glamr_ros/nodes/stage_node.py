@@ -202,14 +202,15 @@ class StageNode(Node):
 
         # Offline, every stage node declares its subscriptions on /glamr/lockstep/ready (the
         # player's start-up handshake: it plays once all declared readers are matched); only
-        # the acking stage does so through its Acker.
-        self.acker = lockstep.Acker(self) if (c.offline and c.lockstep) else None
+        # the acking stage does so through its Acker. The declaration is made in start(), once
+        # the subclass has made its output publishers: it carries their matched counts, so the
+        # player also waits until the next stage and the recorder have matched them.
+        self.acker = lockstep.Acker(self, declare=False) if (c.offline and c.lockstep) else None
         self._ready: lockstep.ReadyDeclarer | None = None
         if c.offline:
             self._ready = (
                 self.acker.ready if self.acker is not None else lockstep.ReadyDeclarer(self)
             )
-            self._ready.declare()
         self._end_pub = self.create_publisher(String, STREAM_END_TOPIC, lockstep.done_qos())
         self.create_subscription(String, lockstep.DONE_TOPIC, self._on_end, lockstep.done_qos())
         self.create_subscription(String, STREAM_END_TOPIC, self._on_end, _end_sub_qos())
@@ -222,7 +223,10 @@ class StageNode(Node):
                                         daemon=True)  # fmt: skip
 
     def start(self) -> None:
-        """Start the worker (subclasses call this at the end of their ``__init__``)."""
+        """Declare ready (offline) and start the worker (subclasses call this at the end of
+        their ``__init__``, after making their publishers and subscriptions)."""
+        if self._ready is not None:
+            self._ready.declare()
         if self.restarted and self.acker is not None:
             self.get_logger().warning(
                 "restarted in a running lockstep graph: rejoining (frames lost with the previous "

@@ -245,8 +245,15 @@ class Recorder(Node):
             f"recording {topic} ({msgtype}, {kind}{', transient local' if latched else ''})"
         )
         if self._planned:  # the declaration lists every recorded topic (the player's check)
-            self._ready.declare(sorted(self._subs))
+            self._declare()
         return True
+
+    def _declare(self) -> None:
+        """Declare the recorded topics; without a topic list also :data:`lockstep.ALL_TOPICS`,
+        so the player waits until the stages' outputs have matched this recorder too (their
+        publishers may not exist yet when the plan comes: their first messages would be lost)."""
+        extra = [] if self.config.topics else [lockstep.ALL_TOPICS]
+        self._ready.declare(sorted(self._subs) + extra)
 
     def _on_plan(self, msg: Any) -> None:
         """The player's plan: subscribe to every planned topic recorded, declare them ready."""
@@ -255,7 +262,7 @@ class Recorder(Node):
             if topic not in self._subs and self._wanted(topic):
                 self._subscribe(topic, msgtype, qos == "best_effort")
         self._planned = True
-        self._ready.declare(sorted(self._subs))
+        self._declare()
 
     def _callback(self, topic: str) -> Any:
         is_frame = topic == self.config.frame_topic

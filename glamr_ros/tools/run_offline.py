@@ -362,10 +362,9 @@ def run_graph(
         g.node.create_subscription(String, lockstep.DONE_TOPIC, on_done, lockstep.done_qos())
         # the player starts beside the stages: its imports and bag opening overlap their model
         # loading, and its start-up handshake holds the first frame until every stage, the
-        # recorder and this process declared ready (start_timeout, graph_description). This
-        # process declares last, once the recorder records every stage output: the recorder
-        # declares the topics it has discovered when the player's plan comes, which can be
-        # before a stage's publishers exist, and it would then miss their first messages.
+        # recorder and this process declared ready and every stage output has matched its
+        # readers, the recorder included (lockstep.ALL_TOPICS; start_timeout,
+        # graph_description)
         assert g.env is not None
         player = Launch(parse_launch(play_d, largs), g.env, log_dir=log_dir / "player",
                         echo=None, cwd=repo_root())  # fmt: skip
@@ -378,7 +377,6 @@ def run_graph(
             assert topic is not None
             _wait_subscribed(g, topic, name, 120.0)
         _wait_subscribed(g, HUMANS_TOPIC, "recorder", 60.0)
-        _wait_recorded(g, names, 60.0)
         lockstep.ReadyDeclarer(g.node, RUN_CONSUMER_ID).declare()
         progress = _Progress(info.frames, args.quiet)
         try:
@@ -527,32 +525,6 @@ def msgconv_counts(text: str) -> dict[str, int]:
 
 def _tail(launch: Any) -> str:
     return "\n".join(f"  {line}" for p in launch.processes for line in p.lines[-20:])
-
-
-def stage_outputs(g: Any, stages: list[str]) -> list[str]:
-    """The topics the ``stages`` nodes publish now, less the ROS and lockstep internals."""
-    from glamr_ros.tools.recorder import INTERNAL_TOPICS
-
-    out = []
-    for topic, _ in g.node.get_topic_names_and_types():
-        if topic in INTERNAL_TOPICS or topic.startswith("/glamr/lockstep"):
-            continue
-        if any(i.node_name in stages for i in g.node.get_publishers_info_by_topic(topic)):
-            out.append(topic)
-    return sorted(out)
-
-
-def _wait_recorded(g: Any, stages: list[str], timeout: float) -> None:
-    """Wait until the recorder subscribes to every topic the stages publish (GraphError after
-    ``timeout`` s, naming the topics still unrecorded)."""
-
-    def missing() -> list[str]:
-        return [t for t in stage_outputs(g, stages)
-                if not any(i.node_name == "recorder"
-                           for i in g.node.get_subscriptions_info_by_topic(t))]  # fmt: skip
-
-    g.wait_until(lambda: not missing(), timeout, "the recorder subscribed to the stages' "
-                 "outputs (not yet: {n})", progress=missing)  # fmt: skip
 
 
 def _wait_subscribed(g: Any, topic: str, node_name: str, timeout: float) -> None:

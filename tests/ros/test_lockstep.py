@@ -72,3 +72,23 @@ def test_ready_round_trip_and_the_check_between_consumers() -> None:
     assert chain_shortfalls(declared, pubs) == {}
     # a consumer's own subscription to a topic it publishes does not count (the optimizer's /tf)
     assert chain_shortfalls({"/opt": ["/tf"]}, {"/opt": {"/tf": 0}}) == {}
+
+
+def test_a_recorder_of_every_topic_is_waited_for_on_every_consumer_output() -> None:
+    """A declaration with ALL_TOPICS (the recorder without a topic list) needs a match on every
+    topic the other consumers publish, also one it has not discovered (nor declared) yet: the
+    stages' first outputs reach it. Its own publishers and the player's topics are not
+    affected."""
+    from glamr_ros.graph.lockstep import ALL_TOPICS, subscription_needs
+
+    declared = {"/infiller": ["/obs"], "/traj": ["/motion"], "/recorder": ["/obs", ALL_TOPICS]}
+    pubs = {"/infiller": {"/motion": 1, "/diagnostics": 0}, "/traj": {"/traj_out": 0},
+            "/recorder": {"/rec_side": 0}}  # fmt: skip
+    assert chain_shortfalls(declared, pubs) == {
+        "/infiller": {"/motion": (1, 2), "/diagnostics": (0, 1)}, "/traj": {"/traj_out": (0, 1)}}
+    pubs = {"/infiller": {"/motion": 2, "/diagnostics": 1}, "/traj": {"/traj_out": 1},
+            "/recorder": {"/rec_side": 0}}  # fmt: skip
+    assert chain_shortfalls(declared, pubs) == {}
+    # the player's own topics: only explicit declarations count (the recorder subscribes to the
+    # planned topics by name; /clock it never records)
+    assert subscription_needs(declared, ["/obs", "/clock"]) == {"/obs": 2, "/clock": 0}
