@@ -108,7 +108,8 @@ def batch_shape(*shapes: tuple[int, ...] | torch.Size) -> tuple[int, ...]:
     return tuple(np.broadcast_shapes(*(tuple(s) for s in shapes)))
 
 
-def _check_last(x: Tensor, shape: tuple[int, ...], name: str) -> None:
+def _check_last(x: Tensor | npt.NDArray[np.float64], shape: tuple[int, ...], name: str
+                ) -> None:  # fmt: skip
     if tuple(x.shape[x.ndim - len(shape) :]) != shape or x.ndim < len(shape):
         want = "(..., " + ", ".join(str(s) for s in shape) + ")"
         raise InputDataError(f"{name} must have shape {want}, got {tuple(x.shape)}")
@@ -439,17 +440,12 @@ def project_to_so3(m: ArrayT) -> ArrayT:
     if isinstance(m, Tensor):
         return _project_so3(m)
     a = np.asarray(m, dtype=np.float64)  # numpy in, numpy out: LAPACK's SVD without torch
-    _check_last_np(a, (3, 3), "matrix")
+    _check_last(a, (3, 3), "matrix")
     u, _s, vh = np.linalg.svd(a)
     det = np.linalg.det(u @ vh)
     d = np.stack([np.ones_like(det), np.ones_like(det), np.sign(det) + (det == 0)], -1)
     out: ArrayT = u @ (d[..., :, None] * vh)
     return out
-
-
-def _check_last_np(a: npt.NDArray[np.float64], shape: tuple[int, ...], what: str) -> None:
-    if a.shape[len(a.shape) - len(shape):] != shape:
-        raise InputDataError(f"{what}: expected (..., {', '.join(map(str, shape))}), got {a.shape}")
 
 
 def rotation_z(h: ArrayT) -> ArrayT:
@@ -559,15 +555,32 @@ def ego_to_global_step(
     xy = np.asarray(prev_position, dtype=np.float64)[:, :2] + np.stack(
         [c0 * p[:, 0] - s0 * p[:, 1], s0 * p[:, 0] + c0 * p[:, 1]], -1
     )
-    a1, a2 = p[:, 3:6], p[:, 6:9]
+    return np.concatenate([xy, p[:, 2:3]], -1), rotation_z_np(h) @ rot6d_to_matrix_np(p[:, 3:9])
+
+
+def rot6d_to_matrix_np(d6: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """:func:`rot6d_to_matrix` in numpy for the per-frame streaming steps (the same
+    Gram-Schmidt, no torch round trip): 6D (..., 6) -> R (..., 3, 3)."""
+    a1, a2 = d6[..., 0:3], d6[..., 3:6]
     b1 = a1 / np.sqrt(np.maximum((a1 * a1).sum(-1, keepdims=True), 1e-12))
     u = a2 - (b1 * a2).sum(-1, keepdims=True) * b1
     b2 = u / np.sqrt(np.maximum((u * u).sum(-1, keepdims=True), 1e-12))
-    local = np.stack([b1, b2, np.cross(b1, b2)], -1)
+    return np.stack([b1, b2, np.cross(b1, b2)], -1)
+
+
+def rotation_z_np(h: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """:func:`rotation_z` in numpy (streaming steps): h (n,) -> (n, 3, 3)."""
     c, s = np.cos(h), np.sin(h)
     o, one = np.zeros_like(h), np.ones_like(h)
-    rz = np.stack([c, -s, o, s, c, o, o, o, one], -1).reshape(-1, 3, 3)
-    return np.concatenate([xy, p[:, 2:3]], -1), rz @ local
+    return np.stack([c, -s, o, s, c, o, o, o, one], -1).reshape(-1, 3, 3)
+
+
+def heading_np(R: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """:func:`heading` in numpy (streaming steps): R (..., 3, 3) -> (...,) (forward = column 2,
+    left = column 0, as ``_heading``)."""
+    out: npt.NDArray[np.float64] = np.arctan2(R[..., 1, 2] - R[..., 0, 0],
+                                              R[..., 0, 2] + R[..., 1, 0])  # fmt: skip
+    return out
 
 
 def global_to_ego_step(
@@ -580,7 +593,7 @@ def global_to_ego_step(
     p0, p1 = np.asarray(prev_position, np.float64), np.asarray(position, np.float64)
     R0, R1 = np.asarray(prev_rotmat, np.float64), np.asarray(rotmat, np.float64)
 
-    def heading(R: npt.NDArray[np.float64]) -> float:  # _heading: forward col 2, left col 0
+    def heading(R: npt.NDArray[np.float64]) -> float:  # heading_np's formula, libm's atan2
         return math.atan2(R[1, 2] - R[0, 0], R[0, 2] + R[1, 0])
 
     h0, h1 = heading(R0), heading(R1)

@@ -549,22 +549,18 @@ class TrajectoryStage:
         people's network streams step as one batch (glamr_core.trajectory.step_streams)."""
         outs: dict[str, list[Any]] = {pid: [] for pid, _, _ in items}
         with blas_limit(1):  # the nets' small products: threaded OpenBLAS only spins here
-            self._feed_steps(items, outs)
+            for j in range(1, self.ratio):
+                a = j / self.ratio
+                self._step_batch(
+                    [(pid, st, (1 - a) * st.last_joints + a * x)
+                     for pid, st, x in items if st.last_joints is not None],
+                    outs,
+                )  # fmt: skip
+            self._step_batch(items, outs)
         for pid, st, x in items:
             st.last_joints = x
             st.n_in += 1
             self._emit(pid, st, outs[pid])
-
-    def _feed_steps(self, items: list[tuple[str, _Person3, FloatArray]],
-                    outs: dict[str, list[Any]]) -> None:  # fmt: skip
-        for j in range(1, self.ratio):
-            a = j / self.ratio
-            self._step_batch(
-                [(pid, st, (1 - a) * st.last_joints + a * x)
-                 for pid, st, x in items if st.last_joints is not None],
-                outs,
-            )  # fmt: skip
-        self._step_batch(items, outs)
 
     @staticmethod
     def _step_batch(batch: list[tuple[str, _Person3, FloatArray]], outs: dict[str, list[Any]]

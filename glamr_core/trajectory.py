@@ -509,18 +509,14 @@ def _sigmoid(x: _NpArray) -> _NpArray:
 def _fix_ego_rows(raw: _NpArray) -> _NpArray:
     """:func:`fix_ego` (``starts=False``) of per-frame outputs (B, 11) in numpy: eta projected
     onto the heading-free rotations (Gram-Schmidt, Rz(heading)^T R, back to 6D)."""
-    a1, a2 = raw[:, 3:6], raw[:, 6:9]
-    b1 = a1 / np.sqrt(np.maximum((a1 * a1).sum(-1, keepdims=True), 1e-12))
-    u = a2 - (b1 * a2).sum(-1, keepdims=True) * b1
-    b2 = u / np.sqrt(np.maximum((u * u).sum(-1, keepdims=True), 1e-12))
-    b3 = np.cross(b1, b2)
-    # heading of R = [b1 b2 b3] (geometry._heading: forward = column 2, left = column 0)
-    h = np.arctan2(b3[:, 1] - b1[:, 0], b3[:, 0] + b1[:, 1])
+    R = geo.rot6d_to_matrix_np(raw[:, 3:9])
+    h = geo.heading_np(R)
     c, s = np.cos(h), np.sin(h)
-    # Rz(h)^T R, columns 0 and 1 only (the 6D)
-    def unturn(v: _NpArray) -> _NpArray:
+
+    def unturn(v: _NpArray) -> _NpArray:  # Rz(h)^T v: columns 0 and 1 only (the 6D)
         return np.stack([c * v[:, 0] + s * v[:, 1], -s * v[:, 0] + c * v[:, 1], v[:, 2]], -1)
 
+    b1, b2 = R[:, :, 0], R[:, :, 1]
     return np.concatenate([raw[:, :3], unturn(b1), unturn(b2), raw[:, 9:]], -1)
 
 

@@ -16,7 +16,16 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from glamr_core.geometry import ego_to_global, heading, project_to_se3, rot6d_to_matrix, rotation_z
+from glamr_core.geometry import (
+    ego_to_global,
+    heading,
+    heading_np,
+    project_to_se3,
+    rot6d_to_matrix,
+    rot6d_to_matrix_np,
+    rotation_z,
+    rotation_z_np,
+)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -87,24 +96,15 @@ def extend_roots(R_prev: FloatArray, p_prev: FloatArray, psi: FloatArray
                  ) -> tuple[FloatArray, FloatArray]:  # fmt: skip
     """:func:`extend_root` of n roots at once: R_prev (n, 3, 3), p_prev (n, 3), psi (n, 11) ->
     R (n, 3, 3), p (n, 3)."""
-    # geometry.heading / rot6d_to_matrix / rotation_z in numpy (the same formulas; called per
-    # frame, where torch's per-operation cost was most of it)
-    Rp = np.asarray(R_prev, dtype=np.float64)
-    h_prev = np.arctan2(Rp[:, 1, 2] - Rp[:, 0, 0], Rp[:, 0, 2] + Rp[:, 1, 0])
+    # geometry's numpy heading / 6D / Rz: called per frame, where torch's per-operation cost
+    # was most of it
+    h_prev = heading_np(np.asarray(R_prev, dtype=np.float64))
     dh = np.arctan2(psi[:, 10], psi[:, 9])
     c, s = np.cos(h_prev), np.sin(h_prev)
     p = np.stack([p_prev[:, 0] + c * psi[:, 0] - s * psi[:, 1],
                   p_prev[:, 1] + s * psi[:, 0] + c * psi[:, 1], psi[:, 2]], -1)  # fmt: skip
-    a1, a2 = np.asarray(psi[:, 3:6], np.float64), np.asarray(psi[:, 6:9], np.float64)
-    b1 = a1 / np.sqrt(np.maximum((a1 * a1).sum(-1, keepdims=True), 1e-12))
-    u = a2 - (b1 * a2).sum(-1, keepdims=True) * b1
-    b2 = u / np.sqrt(np.maximum((u * u).sum(-1, keepdims=True), 1e-12))
-    R_local = np.stack([b1, b2, np.cross(b1, b2)], -1)
-    h = h_prev + dh
-    ch, sh = np.cos(h), np.sin(h)
-    o, one = np.zeros_like(h), np.ones_like(h)
-    rz = np.stack([ch, -sh, o, sh, ch, o, o, o, one], -1).reshape(-1, 3, 3)
-    return rz @ R_local, p
+    R_local = rot6d_to_matrix_np(np.asarray(psi[:, 3:9], np.float64))
+    return rotation_z_np(h_prev + dh) @ R_local, p
 
 
 def initial_camera(

@@ -61,12 +61,12 @@ CAMERA_MOTION_TOPIC = "/glamr/camera_motion"
 HUMANS_TOPIC = "/humans/global_poses"
 CAMERA_TOPIC = "/glamr/camera_pose"
 RESPAWN_UPSTREAM_GONE_S = 300.0
-PLAYER_START_TIMEOUT_S = 600.0
-"""How long the player, started beside the stages, waits for them to declare ready: glamr run
-waits up to 120 s per stage itself and stops the player if one fails."""
 """With --respawn: how long a stage waits for an upstream that is gone (being restarted) before
 it ends its stream; the default 20 s was shorter than a restart on a loaded machine (a torch
 node's start-up took 29 s under load 25), so the restarted node's outputs reached nobody."""
+PLAYER_START_TIMEOUT_S = 600.0
+"""How long the player, started beside the stages, waits for them to declare ready: glamr run
+waits up to 120 s per stage itself and stops the player if one fails."""
 DEFAULT_MAX_LOSS = 0.05
 """Share of the input frames that may be lost before ``glamr run`` exits 1."""
 INTERRUPT_SUMMARY_FRAMES = 300

@@ -310,8 +310,9 @@ def test_demo_bag_through_all_four_nodes_one_committed_output_per_frame(demo_run
     # the player starts beside the stages; processing_s counts from the first frame it played
     t = s["timings"]
     assert t["startup_s"] > t["player_start_s"] > 0 and t["processing_s"] > t["first_output_s"] > 0
-    # ... and its first frame waits until the recorder records every stage output (glamr run
-    # declares ready last), so none of their first messages is lost
+    # ... and its first frame waits until the recorder records every stage output (the stages
+    # declare ready with their publishers, the recorder with lockstep.ALL_TOPICS), so none of
+    # their first messages is lost
     def stamps(log: Path, needle: str) -> dict[str, float]:
         out = {}
         for line in log.read_text().splitlines():
